@@ -1,0 +1,96 @@
+"""The chapter notebooks, executed for real through papermill at the smoke preset."""
+
+import json
+import math
+import time
+from pathlib import Path
+
+import jupytext
+import pytest
+
+from thesislib import regenerate as RG
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CH02_FIGURES = ["value_iteration", "control_sample_efficiency", "td3_overestimation", "successor_fb",
+                "trajectory_stitching", "offline_continuum", "planners", "memory"]
+CH02_VALUES = ["vi.iterations", "vi.bellman_residual", "vi.optimal_return",
+               "control.final_return.Q-learning", "control.final_return.REINFORCE",
+               "overestimation.bias.single critic", "overestimation.bias.clipped double-Q (TD3)",
+               "successor.sr_error.goal (G)", "successor.sf_error.random",
+               "fb.zero_shot_normalised_return", "fb.q_correlation",
+               "stitching.q_learning_steps", "stitching.bc_expected_steps",
+               "continuum.return.BC", "continuum.overestimation.Offline TD3 (naive)",
+               "continuum.return.CQL", "planning.model_mse", "memory.success.GRU (memory)",
+               "memory.success.MLP (memoryless)"]
+CH02_CLAIMS = ["vi.fixed_point", "control.value_based_more_efficient", "overestimation.td3_reduces_bias",
+               "successor.sr_exact", "fb.zero_shot", "stitching.q_stitches", "continuum.naive_overestimates",
+               "continuum.middle_best", "planning.iterative_beats_rs", "memory.gru_solves"]
+
+
+@pytest.fixture(scope="module")
+def ch02(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ch02")
+    kw = dict(preset="smoke", chapters=[2], executor="local", out=tmp / "figures",
+              build=tmp / "build", results=tmp / "results", progress=False)
+    start = time.perf_counter()
+    [first] = RG.regenerate(**kw)
+    first_time = time.perf_counter() - start
+    start = time.perf_counter()
+    [second] = RG.regenerate(**kw)
+    second_time = time.perf_counter() - start
+    return tmp, first, second, first_time, second_time
+
+
+def test_ch02_runs_at_smoke(ch02):
+    tmp, first, second, *_ = ch02
+    assert first.status == "ok", first.message
+    assert second.status == "ok", second.message
+
+
+def test_ch02_writes_every_figure_table_and_value(ch02):
+    tmp = ch02[0]
+    out = tmp / "figures" / "ch02"
+    for name in CH02_FIGURES:
+        for ext in (".pdf", ".png"):
+            f = out / f"{name}{ext}"
+            assert f.exists() and f.stat().st_size > 1000, f
+    for table in ("offline_continuum", "planning", "verdicts"):
+        assert (out / f"{table}.csv").exists() and (out / f"{table}.tex").exists()
+    values = json.loads((out / "values.json").read_text())
+    assert values["preset"] == "smoke" and values["chapter"] == 2
+    for key in CH02_VALUES:
+        assert key in values["values"], key
+        v = values["values"][key]["value"]
+        assert v is None or (isinstance(v, (int, float)) and math.isfinite(v)), (key, v)
+    assert sorted(values["claims"]) == sorted(CH02_CLAIMS)
+    # claims that hold at any size (exact computations) must hold at smoke too
+    for key in ("vi.fixed_point", "successor.sr_exact", "stitching.q_stitches"):
+        assert values["claims"][key]["holds"], key
+    assert values["values"]["stitching.q_learning_steps"]["value"] == 4
+    assert values["values"]["successor.sr_error.goal (G)"]["value"] < 1e-9
+
+
+def test_ch02_second_run_is_cached(ch02):
+    *_, first_time, second_time = ch02
+    results = ch02[0] / "results"
+    assert any(results.glob("*/*/result.json"))
+    assert second_time < first_time
+
+
+def test_ch02_executed_notebook_has_parameters_injected(ch02):
+    nb = jupytext.read(ch02[1].executed)
+    injected = [c for c in nb.cells if "injected-parameters" in c.metadata.get("tags", [])]
+    assert injected and 'PRESET = "smoke"' in injected[0].source
+
+
+@pytest.mark.parametrize("stem", sorted(RG.NOTEBOOKS.values()))
+def test_paired_ipynb_matches_the_percent_source(stem):
+    py = ROOT / "notebooks" / f"{stem}.py"
+    if not py.exists():
+        pytest.skip(f"{stem} not written yet")
+    ipynb = py.with_suffix(".ipynb")
+    assert ipynb.exists(), f"run: jupytext --sync {py}"
+    src = [c.source for c in jupytext.read(py).cells]
+    paired = [c.source for c in jupytext.read(ipynb).cells]
+    assert src == paired, f"{ipynb.name} is out of date: run jupytext --sync notebooks/{py.name}"

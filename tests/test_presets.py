@@ -1,0 +1,54 @@
+import dataclasses
+
+import pytest
+
+from thesislib.presets import PRESET_NAMES, UnknownPresetError, get_preset
+
+
+def test_three_presets_exist():
+    assert PRESET_NAMES == ("smoke", "default", "full")
+    for name in PRESET_NAMES:
+        assert get_preset(name).name == name
+
+
+def test_unknown_preset_lists_valid_names():
+    with pytest.raises(UnknownPresetError, match="valid presets are: smoke, default, full"):
+        get_preset("huge")
+
+
+def test_presets_are_frozen():
+    p = get_preset("default")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.name = "x"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.fb.d = 3
+
+
+def test_full_carries_thesis_hyperparameters():
+    """Appendix C tables: FB/USF, CQL/TD3/GC-IQL, PEARL, PPO, SAC."""
+    full = get_preset("full")
+    fb = full.fb
+    assert (fb.d, fb.d_maze) == (50, 100)
+    assert fb.forward_hidden == (1024, 1024) and fb.backward_hidden == (256, 256, 256)
+    assert fb.preprocessor_hidden == (1024, 1024)
+    assert (fb.batch_size, fb.lr, fb.learning_steps) == (512, 1e-4, 1_000_000)
+    assert (fb.discount, fb.discount_maze, fb.polyak) == (0.98, 0.99, 0.01)
+    assert (fb.policy_noise_std, fb.policy_noise_clip) == (0.2, 0.3)
+    assert (fb.z_inference_labels, fb.z_mix_ratio) == (10_000, 0.5)
+    assert (fb.conservative_budget, fb.conservative_budget_d4rl, fb.ood_action_samples) == (50, 45, 3)
+    assert (fb.gru_hidden, fb.context_length) == ((512, 512), 32)
+    off = full.offline
+    assert (off.batch_size, off.lr, off.cql_alpha, off.iql_expectile) == (1024, 1e-4, 0.01, 0.7)
+    pearl = full.buildings.pearl
+    assert (pearl.horizon_minutes, pearl.candidates, pearl.particles, pearl.mppi_iterations) == (300, 25, 10, 5)
+    assert (pearl.ensemble, pearl.width, pearl.layers, pearl.system_id_minutes) == (5, 200, 5, 180)
+    assert full.buildings.ppo.gae_lambda == 0.95 and full.buildings.sac.polyak == 0.005
+    assert full.buildings.simulated_days == 365 and full.buildings.runs == 3
+    assert len(full.seeds) == 5
+
+
+def test_sizes_grow_from_smoke_to_full():
+    s, d, f = (get_preset(n) for n in PRESET_NAMES)
+    for field in ("control_steps", "td3_steps", "fb_steps", "offline_steps", "memory_updates"):
+        assert getattr(s.background, field) < getattr(d.background, field) <= getattr(f.background, field)
+    assert s.fb.learning_steps < d.fb.learning_steps < f.fb.learning_steps

@@ -1,0 +1,349 @@
+"""Run sizes: the ``smoke``, ``default`` and ``full`` presets.
+
+One preset fixes how large every experiment of every chapter is.
+
+* ``smoke``   exists so that the test suite exercises every code path in minutes.
+* ``default`` is the largest size at which each chapter notebook finishes within an
+  hour on a 2-core CPU, chosen so that the thesis's qualitative claims already show.
+* ``full``    carries the thesis's own hyperparameters (Appendix C tables) and is meant
+  for GPUs, spread over many machines with :mod:`thesislib.sweep`.
+
+Presets are frozen dataclasses. Ask for one with :func:`get_preset`; derive a variant
+with :func:`dataclasses.replace` (configs are hashed for the results cache, so a changed
+field always means a new run).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+
+class UnknownPresetError(ValueError):
+    """Raised for a preset name that does not exist."""
+
+
+# --------------------------------------------------------------------------------------
+# Chapter 2: background demonstrations (sizes of the small didactic experiments)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BackgroundConfig:
+    """Sizes of the Chapter 2 demos (``notebooks/ch02_background.py``)."""
+
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Independent runs per stochastic experiment."""
+    gamma: float = 0.95
+    """Discount of the tabular gridworld demos."""
+    # (a) model-free control in the gridworld
+    control_steps: int = 20_000
+    """Environment steps given to Q-learning and to REINFORCE."""
+    # (b) overestimation: single critic vs TD3's clipped double-Q
+    td3_steps: int = 6_000
+    """Online environment steps (= critic updates) per overestimation run."""
+    td3_hidden: int = 64
+    """Width of the two hidden layers of the TD3 actor and critics in the demo."""
+    # (c) successor representations, successor features and FB from data
+    sr_transitions: int = 20_000
+    """Reward-free transitions collected by a uniform policy for learned SFs/FB."""
+    fb_steps: int = 3_000
+    """Gradient steps of the discrete-action FB model."""
+    fb_dim: int = 32
+    """Representation dimension d of the demo FB model."""
+    fb_hidden: int = 128
+    """Width of the demo F and B networks."""
+    # (d) offline RL: the behaviour-cloning <-> RL continuum
+    offline_transitions: int = 5_000
+    """Size of the offline dataset of the continuum demo."""
+    offline_steps: int = 3_000
+    """Gradient steps per offline method."""
+    td3bc_lambdas: tuple[float, ...] = (0.0, 0.1, 1.0, 10.0, 100.0)
+    """TD3-BC lambda sweep (0 is pure behaviour cloning)."""
+    # (e) one-step model-based control
+    planner_budgets: tuple[int, ...] = (16, 64, 256)
+    """Action sequences evaluated per planning step (summed over iterations)."""
+    planner_episodes: int = 4
+    """Evaluation episodes per planner and budget."""
+    model_transitions: int = 4_000
+    """Random transitions used to fit the dynamics model."""
+    # (f) memory
+    memory_updates: int = 400
+    """Policy-gradient updates of the memory demo."""
+    memory_delay: int = 8
+    """Steps between the cue and the decision in the recall task."""
+
+
+# --------------------------------------------------------------------------------------
+# Chapters 3-4: forward-backward representations and offline baselines
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FBConfig:
+    """FB / USF hyperparameters, Table "Hyperparameters for FB and USF" (Appendix C).
+
+    Conservative FB (VC-FB, MC-FB, DVC-FB) adds ``conservative_budget`` and
+    ``ood_action_samples``; FB-M adds the memory fields.
+    """
+
+    d: int = 50
+    """Latent dimension d (100 for the point-mass maze)."""
+    d_maze: int = 100
+    forward_hidden: tuple[int, ...] = (1024, 1024)
+    backward_hidden: tuple[int, ...] = (256, 256, 256)
+    preprocessor_hidden: tuple[int, ...] = (1024, 1024)
+    preprocessor_out: int = 512
+    policy_noise_std: float = 0.2
+    policy_noise_clip: float = 0.3
+    learning_steps: int = 1_000_000
+    batch_size: int = 512
+    lr: float = 1e-4
+    actor_lr_conservative: float = 3e-5
+    """Actor learning rate of the conservative variants in the reference code (SPEC)."""
+    discount: float = 0.98
+    discount_maze: float = 0.99
+    polyak: float = 0.01
+    """Target network Polyak coefficient (target <- (1-polyak) target + polyak online)."""
+    orthonormality_coef: float = 1.0
+    z_inference_labels: int = 10_000
+    z_mix_ratio: float = 0.5
+    conservative_budget: float = 50.0
+    conservative_budget_d4rl: float = 45.0
+    ood_action_samples: int = 3
+    """N per source of Eq. (logsumexp); the reference code uses 12 in total (SPEC)."""
+    gru_hidden: tuple[int, ...] = (512, 512)
+    context_length: int = 32
+    context_length_backward: int = 8
+    transformer_heads: int = 4
+    transformer_dim: int = 32
+    eval_every: int = 20_000
+    eval_episodes: int = 10
+    dataset_transitions: int | None = None
+    """None: the whole dataset; an int sub-samples uniformly (the thesis's 100k sets)."""
+
+
+@dataclass(frozen=True)
+class OfflineBaselineConfig:
+    """CQL / offline TD3 / GC-IQL, Table "Hyperparameters for CQL, Offline TD3, and GC-IQL"."""
+
+    critic_hidden: tuple[int, ...] = (1024, 1024)
+    actor_hidden: tuple[int, ...] = (1024, 1024)
+    learning_steps: int = 1_000_000
+    batch_size: int = 1024
+    lr: float = 1e-4
+    discount: float = 0.98
+    discount_maze: float = 0.99
+    polyak: float = 0.01
+    cql_action_samples: int = 3
+    cql_alpha: float = 0.01
+    cql_lagrange: bool = False
+    td3_policy_noise_std: float = 0.2
+    td3_policy_noise_clip: float = 0.3
+    iql_temperature: float = 1.0
+    iql_expectile: float = 0.7
+
+
+# --------------------------------------------------------------------------------------
+# Chapter 5: building control
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PEARLConfig:
+    """PEARL and MPC-DNN, Table "PEARL and MPC-DNN hyperparameters" (Appendix C)."""
+
+    horizon_minutes: int = 300
+    history: int = 2
+    lr: float = 3e-4
+    epochs: int = 25
+    minibatch: int = 32
+    candidates: int = 25
+    particles: int = 10
+    mppi_iterations: int = 5
+    layers: int = 5
+    width: int = 200
+    activation: str = "tanh"
+    ensemble: int = 5
+    system_id_minutes: int = 180
+    discount: float = 1.0
+    emissions_phi: float = 0.001
+    """phi of the reward's emissions term (Appendix A, reward function)."""
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Table "PPO hyperparameters" (Appendix C)."""
+
+    batch_size: int = 32
+    history: int = 2
+    lr: float = 3e-4
+    epochs: int = 50
+    discount: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    layers: int = 5
+    width: int = 200
+    activation: str = "tanh"
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Table "SAC hyperparameters" (Appendix C)."""
+
+    batch_size: int = 256
+    history: int = 2
+    lr: float = 3e-4
+    epochs: int = 20
+    discount: float = 0.99
+    polyak: float = 0.005
+    layers: int = 2
+    width: int = 256
+    activation: str = "relu"
+    reward_scale: float = 2.0
+    emissions_phi: float = 1.0
+
+
+@dataclass(frozen=True)
+class BuildingsConfig:
+    """Size of the Chapter 5 experiments."""
+
+    simulated_days: int = 365
+    runs: int = 3
+    buildings: tuple[str, ...] = ("mixed_use", "offices", "seminar_centre")
+    control_step_minutes: int = 10
+    pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+
+
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Preset:
+    """Everything that sets the size of a reproduction run."""
+
+    name: str
+    description: str
+    background: BackgroundConfig
+    fb: FBConfig
+    offline: OfflineBaselineConfig
+    buildings: BuildingsConfig
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Training seeds of the Chapter 3-4 experiments (the thesis uses 5)."""
+
+
+def _smoke() -> Preset:
+    return Preset(
+        name="smoke",
+        description="every code path, tiny sizes: the test suite (minutes on 2 CPU cores)",
+        background=BackgroundConfig(
+            seeds=(0, 1),
+            control_steps=1_500,
+            td3_steps=300,
+            td3_hidden=32,
+            sr_transitions=2_000,
+            fb_steps=150,
+            fb_dim=16,
+            fb_hidden=64,
+            offline_transitions=1_000,
+            offline_steps=150,
+            td3bc_lambdas=(0.0, 10.0),
+            planner_budgets=(8, 32),
+            planner_episodes=1,
+            model_transitions=500,
+            memory_updates=30,
+            memory_delay=4,
+        ),
+        fb=FBConfig(
+            d=8,
+            d_maze=8,
+            forward_hidden=(32, 32),
+            backward_hidden=(32, 32),
+            preprocessor_hidden=(32,),
+            preprocessor_out=32,
+            learning_steps=50,
+            batch_size=64,
+            z_inference_labels=256,
+            gru_hidden=(32, 32),
+            context_length=4,
+            context_length_backward=2,
+            eval_every=25,
+            eval_episodes=1,
+            dataset_transitions=5_000,
+        ),
+        offline=OfflineBaselineConfig(
+            critic_hidden=(32, 32), actor_hidden=(32, 32), learning_steps=50, batch_size=64
+        ),
+        buildings=BuildingsConfig(
+            simulated_days=2,
+            runs=1,
+            buildings=("mixed_use",),
+            pearl=PEARLConfig(epochs=2, candidates=8, particles=2, mppi_iterations=2,
+                              layers=2, width=32, ensemble=2, system_id_minutes=30),
+        ),
+        seeds=(0,),
+    )
+
+
+def _default() -> Preset:
+    return Preset(
+        name="default",
+        description="at most an hour per chapter on a 2-core CPU; the qualitative claims show",
+        background=BackgroundConfig(),
+        fb=FBConfig(
+            forward_hidden=(256, 256),
+            backward_hidden=(256, 256),
+            preprocessor_hidden=(256,),
+            preprocessor_out=256,
+            learning_steps=20_000,
+            batch_size=512,
+            z_inference_labels=5_000,
+            gru_hidden=(128, 128),
+            eval_every=5_000,
+            eval_episodes=5,
+            dataset_transitions=100_000,
+        ),
+        offline=OfflineBaselineConfig(
+            critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512
+        ),
+        buildings=BuildingsConfig(simulated_days=14, runs=2),
+        seeds=(0, 1, 2),
+    )
+
+
+def _full() -> Preset:
+    return Preset(
+        name="full",
+        description="the thesis's own hyperparameters (Appendix C); GPUs, many machines",
+        background=BackgroundConfig(
+            seeds=tuple(range(20)),
+            control_steps=50_000,
+            td3_steps=20_000,
+            sr_transitions=100_000,
+            fb_steps=20_000,
+            offline_transitions=20_000,
+            offline_steps=20_000,
+            planner_budgets=(16, 64, 256, 1024),
+            planner_episodes=10,
+            memory_updates=1_000,
+        ),
+        fb=FBConfig(),
+        offline=OfflineBaselineConfig(),
+        buildings=BuildingsConfig(),
+        seeds=(0, 1, 2, 3, 4),
+    )
+
+
+_FACTORIES = {"smoke": _smoke, "default": _default, "full": _full}
+PRESET_NAMES: tuple[str, ...] = tuple(_FACTORIES)
+
+
+def get_preset(name: str) -> Preset:
+    """Return the preset called ``name`` (one of :data:`PRESET_NAMES`)."""
+    if isinstance(name, Preset):
+        return name
+    try:
+        return _FACTORIES[name]()
+    except KeyError:
+        raise UnknownPresetError(
+            f"unknown preset {name!r}; valid presets are: {', '.join(PRESET_NAMES)}"
+        ) from None
+
+
+def as_dict(config) -> dict:
+    """A dataclass config as a plain nested dict (for hashing and display)."""
+    return dataclasses.asdict(config)

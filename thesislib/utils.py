@@ -1,0 +1,50 @@
+"""Seeding and device selection, from one place."""
+
+from __future__ import annotations
+
+import os
+import random
+
+import numpy as np
+
+DEVICES = ("auto", "cpu", "cuda")
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed Python, numpy's global RNG and torch (CPU and CUDA); return a fresh Generator.
+
+    Code in this package passes the returned generator (or a ``torch.Generator``) around
+    explicitly; the global seeds are for third-party code that draws from global state.
+    Environments are seeded separately with the same integer (``task_kwargs={'random': seed}``).
+    """
+    seed = int(seed)
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+        if torch.cuda.is_available():  # pragma: no cover - no GPU in CI
+            torch.cuda.manual_seed_all(seed)
+    except ImportError:  # pragma: no cover
+        pass
+    return np.random.default_rng(seed)
+
+
+def select_device(name: str = "auto"):
+    """``"auto"`` picks CUDA when present, else CPU; ``"cuda"`` without a GPU is an error."""
+    import torch
+
+    if name not in DEVICES:
+        raise ValueError(f"unknown device {name!r}; valid devices are: {', '.join(DEVICES)}")
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("device 'cuda' was asked for but torch sees no CUDA GPU; "
+                           "use --device cpu or --device auto")
+    return torch.device(name)
+
+
+def num_threads() -> int:
+    """Threads a single process should use (respects OMP_NUM_THREADS when set)."""
+    return int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1))
