@@ -35,7 +35,7 @@ test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
 
 benchmark: $(STAMP)
-	$(VENV)/bin/python benchmarks/bench_update_step.py
+	$(VENV)/bin/python benchmarks/bench_foundation.py
 
 lock: | $(UV)
 	$(UV) pip compile pyproject.toml --universal --python-version 3.12 --generate-hashes --all-extras -o environment.lock

@@ -79,7 +79,7 @@ report.figure(FIG.value_iteration_figure(vi), "value_iteration")
 # we track the exact return $J(\pi)$ of the current (greedy, resp. softmax) policy.
 
 # %%
-control = X.control_curves(bg, desc="Q-learning vs REINFORCE")
+control = X.control_curves(bg, desc="Q-learning vs REINFORCE", **sweep)
 reach = X.steps_to_fraction(control, 0.9)
 for method, g in control[control.step == control.step.max()].groupby("method"):
     m, lo, hi = mean_ci(g["return"])
@@ -109,7 +109,7 @@ report.figure(FIG.control_figure(control), "control_sample_efficiency")
 # policy, $Q_1(s, \pi(s))$, with the true discounted return of $\pi$ from the same states.
 
 # %%
-over = X.overestimation_curves(bg, desc="overestimation")
+over = X.overestimation_curves(bg, desc="overestimation", **sweep)
 late = over[over.step > over.step.max() / 2].groupby(["critic", "seed"])["bias"].mean().reset_index()
 bias = {}
 for critic, g in late.groupby("critic"):
@@ -154,7 +154,7 @@ report.claim("successor.sr_exact", succ["table"]["SR max error"].max() < 1e-9,
 # normalised so that 0 is the uniform random policy and 1 the optimal policy.
 
 # %%
-fb = X.fb_zero_shot(bg, desc="FB")
+fb = X.fb_zero_shot(bg, desc="FB", **sweep)
 per_seed = fb.groupby("seed")["normalised"].mean()
 m, lo, hi = mean_ci(per_seed)
 report.value("fb.zero_shot_normalised_return", m, note=f"mean over 4 goals; 95% CI over seeds [{lo:.2f}, {hi:.2f}]")
@@ -193,7 +193,7 @@ report.figure(FIG.stitching_figure(stitch), "trajectory_stitching")
 # overestimate them and take the short cut through the pit.
 
 # %%
-cont = X.continuum_results(bg, desc="offline continuum")
+cont = X.continuum_results(bg, desc="offline continuum", **sweep)
 table = (cont.groupby(["order", "method"])[["return", "overestimation", "pit_rate"]].mean()
          .reset_index(level=0, drop=True))
 display(table)
@@ -221,7 +221,7 @@ report.figure(FIG.continuum_figure(cont), "offline_continuum")
 # beat random shooting.
 
 # %%
-plan = X.planning_results(bg, desc="planners")
+plan = X.planning_results(bg, desc="planners", **sweep)
 ptable = plan.pivot_table(index="planner", columns="budget", values="return", aggfunc="mean")
 display(ptable)
 report.table(ptable, "planning", caption="Episode return of MPC on the pendulum swing-up")
@@ -245,7 +245,7 @@ report.figure(FIG.planning_figure(plan), "planners")
 # mode, and the fix, that Chapter 4 studies for zero-shot RL.
 
 # %%
-mem = X.memory_curves(bg, desc="memory")
+mem = X.memory_curves(bg, desc="memory", **sweep)
 fin = mem[mem["update"] == mem["update"].max()]
 rates = {}
 for policy, g in fin.groupby("policy"):

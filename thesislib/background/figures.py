@@ -138,7 +138,7 @@ def continuum_figure(df: pd.DataFrame):
     axes[0].axhline(df["dataset_return"].iloc[0], ls="--", c="k", lw=1, label="behaviour policy")
     axes[0].legend()
     axes[1].axhline(0, c="k", lw=1)
-    fig.suptitle("behaviour cloning  ←→  reinforcement learning", y=1.02)
+    fig.suptitle("behaviour cloning  ←→  reinforcement learning")
     return fig
 
 

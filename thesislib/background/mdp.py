@@ -167,7 +167,7 @@ class Sampler:
         return s2, float(self.mdp.R[s2]), bool(self.mdp.terminal[s2])
 
 
-def q_learning(mdp: TabularMDP, *, steps: int, rng: np.random.Generator, alpha: float = 0.5,
+def q_learning(mdp: TabularMDP, *, steps: int, rng: np.random.Generator, alpha: float = 0.1,
                epsilon: float = 0.1, max_episode_steps: int = 100, eval_every: int = 500):
     """Tabular Q-learning with epsilon-greedy exploration.
 
@@ -239,6 +239,12 @@ class ControlConfig:
     steps: int = 20_000
     gamma: float = 0.95
     slip: float = 0.1
+    alpha: float = 0.1
+    """Q-learning step size."""
+    epsilon: float = 0.1
+    """Q-learning exploration rate."""
+    pg_lr: float = 0.5
+    """REINFORCE step size."""
     eval_every: int = 500
 
 
@@ -246,9 +252,12 @@ def run_control(cfg: ControlConfig, ctx=None) -> dict:
     """Learning curve J(pi) vs environment steps of one model-free learner."""
     mdp = gridworld(slip=cfg.slip, gamma=cfg.gamma)
     rng = np.random.default_rng(cfg.seed)
-    learners = {"q_learning": q_learning, "reinforce": reinforce}
-    if cfg.method not in learners:
-        raise ValueError(f"unknown method {cfg.method!r}; choose from {sorted(learners)}")
-    _, curve = learners[cfg.method](mdp, steps=cfg.steps, rng=rng, eval_every=cfg.eval_every)
+    if cfg.method == "q_learning":
+        _, curve = q_learning(mdp, steps=cfg.steps, rng=rng, alpha=cfg.alpha, epsilon=cfg.epsilon,
+                              eval_every=cfg.eval_every)
+    elif cfg.method == "reinforce":
+        _, curve = reinforce(mdp, steps=cfg.steps, rng=rng, lr=cfg.pg_lr, eval_every=cfg.eval_every)
+    else:
+        raise ValueError(f"unknown method {cfg.method!r}; choose from ['q_learning', 'reinforce']")
     V_star, _, _ = value_iteration(mdp)
     return {"curve": curve, "optimal_return": float(mdp.rho0 @ V_star)}
