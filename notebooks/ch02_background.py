@@ -91,7 +91,7 @@ display(summary)
 for method, row in summary.iterrows():
     report.value(f"control.steps_to_90pct.{method}",
                  None if np.isnan(row.iloc[0]) else float(row.iloc[0]),
-                 note=f"{row.iloc[1]} seed(s) never reached 90% of J*")
+                 note=f"{int(row.iloc[1])} seed(s) never reached 90% of J*")
 q_steps = reach[reach.method == "Q-learning"]["steps"].fillna(np.inf).median()
 pg_steps = reach[reach.method == "REINFORCE"]["steps"].fillna(np.inf).median()
 report.claim("control.value_based_more_efficient", q_steps < pg_steps,
