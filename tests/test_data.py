@@ -190,3 +190,44 @@ def test_relabel_walker_matches_collection(tmp_path):
     np.testing.assert_allclose(relabel(d, "walker_run"), d.reward, atol=1e-6)
     flip = exorl.load("walker", "random", root=tmp_path, relabel_task="walker_flip")
     assert flip.reward.shape == d.reward.shape and not np.allclose(flip.reward, d.reward)
+
+
+def _coverage(data, bins=20):
+    hist, _, _ = np.histogram2d(data.observation[:, 0], data.observation[:, 1], bins=bins,
+                                range=[[-0.3, 0.3], [-0.3, 0.3]])
+    return (hist > 0).mean()
+
+
+def _small(agent):
+    from thesislib.data.explore import ExploreConfig
+
+    return ExploreConfig(agent=agent, hidden=64, batch_size=64, seed_steps=500, lr=1e-3)
+
+
+def test_rnd_covers_more_of_the_maze_than_random(tmp_path):
+    import torch
+
+    torch.set_num_threads(1)
+    C.collect("point_mass_maze_reach_top_left", 4, tmp_path, agent="random", progress=False)
+    C.collect("point_mass_maze_reach_top_left", 4, tmp_path, agent="rnd", explore=_small("rnd"), progress=False)
+    random = exorl.load("point_mass_maze", "random", root=tmp_path)
+    rnd = exorl.load("point_mass_maze", "rnd", root=tmp_path)
+    assert len(random) == len(rnd) == 4000
+    assert _coverage(rnd) > 1.5 * _coverage(random)
+
+
+def test_learning_collection_resumes_identically(tmp_path):
+    import torch
+
+    torch.set_num_threads(1)
+    cfg = _small("diayn")
+    C.collect("point_mass_maze_reach_top_left", 3, tmp_path / "a", agent="diayn", explore=cfg, progress=False)
+    C.collect("point_mass_maze_reach_top_left", 2, tmp_path / "b", agent="diayn", explore=cfg, progress=False,
+              checkpoint_every=1)
+    info = C.collect("point_mass_maze_reach_top_left", 3, tmp_path / "b", agent="diayn", explore=cfg,
+                     progress=False)
+    assert info["new_episodes"] == 1
+    a = exorl.load("point_mass_maze", "diayn", root=tmp_path / "a")
+    b = exorl.load("point_mass_maze", "diayn", root=tmp_path / "b")
+    np.testing.assert_array_equal(a.observation, b.observation)
+    np.testing.assert_array_equal(a.action, b.action)

@@ -1,10 +1,11 @@
 """Collecting datasets from scratch in the ExORL format.
 
-``random`` takes uniform actions. (The RND and DIAYN exploration agents of URLB/ExORL are
-the next step; their collected data goes through the same writer.) Collection is
-resumable: episodes already in the buffer folder are kept and skipped, and each episode's
-seed depends only on the collection seed and its index, so a resumed collection writes
-exactly what an uninterrupted one would.
+``random`` takes uniform actions; ``rnd`` and ``diayn`` are the URLB exploration agents
+of :mod:`.explore`, trained online on their intrinsic reward while everything they
+experience is written out. Collection is resumable: for ``random`` each episode's seed
+depends only on the collection seed and its index, so episodes already in the buffer
+folder are skipped; the learning agents checkpoint themselves (networks, optimisers,
+replay buffer, random generators) atomically every few episodes and continue from there.
 """
 
 from __future__ import annotations
@@ -19,11 +20,14 @@ from tqdm.auto import tqdm
 from ..results import atomic_write_json
 from .exorl import buffer_dir, existing_indices, write_episode
 
-AGENTS = ("random",)
+AGENTS = ("random", "rnd", "diayn")
 
 
-def rollout_episode(env, policy, rng: np.random.Generator) -> dict:
-    """One episode in ExORL layout: T+1 rows, row 0 the reset observation (dummy action)."""
+def rollout_episode(env, policy, rng: np.random.Generator, on_step=None) -> dict:
+    """One episode in ExORL layout: T+1 rows, row 0 the reset observation (dummy action).
+
+    ``policy(obs, rng) -> action``; ``on_step(obs, action, discount, next_obs)`` is called
+    after every step (online learners update there)."""
     from ..envs.wrappers import flatten
 
     spec = env.action_spec()
@@ -33,6 +37,8 @@ def rollout_episode(env, policy, rng: np.random.Generator) -> dict:
     while not ts.last():
         a = np.asarray(policy(obs[-1], rng), dtype=np.float32)
         ts = env.step(a)
+        if on_step is not None:
+            on_step(obs[-1], a, ts.discount, flatten(ts.observation))
         obs.append(flatten(ts.observation))
         act.append(a)
         rew.append(ts.reward)
@@ -44,7 +50,8 @@ def rollout_episode(env, policy, rng: np.random.Generator) -> dict:
 
 
 def collect(task: str, episodes: int, root, *, agent: str = "random", seed: int = 0,
-            dynamics_scale: float | None = None, progress: bool = True) -> dict:
+            dynamics_scale: float | None = None, progress: bool = True, explore=None,
+            checkpoint_every: int = 5) -> dict:
     """Collect ``episodes`` episodes of ``task``'s domain into
     ``<root>/<domain>/<agent>[_mass<scale>]/buffer``; returns throughput numbers."""
     from .. import envs
@@ -55,9 +62,11 @@ def collect(task: str, episodes: int, root, *, agent: str = "random", seed: int 
     algo = agent if dynamics_scale is None else f"{agent}_scale{dynamics_scale:g}"
     folder = buffer_dir(root, domain, algo)
     folder.mkdir(parents=True, exist_ok=True)
+    if agent != "random":
+        return _collect_learning(task, episodes, folder, agent=agent, seed=seed, dynamics_scale=dynamics_scale,
+                                 progress=progress, cfg=explore, checkpoint_every=checkpoint_every)
     done = existing_indices(folder)
     todo = [i for i in range(episodes) if i not in done]
-    env = None
     steps, start = 0, time.perf_counter()
     for idx in tqdm(todo, desc=f"collect {domain}/{algo}", disable=not progress):
         env = envs.make(task, seed=seed * 1_000_003 + idx, dynamics_scale=dynamics_scale)
@@ -74,4 +83,73 @@ def collect(task: str, episodes: int, root, *, agent: str = "random", seed: int 
             "steps": steps, "seconds": elapsed, "steps_per_second": steps / elapsed if elapsed else None,
             "dynamics_scale": dynamics_scale}
     atomic_write_json(Path(folder).parent / "collection.json", info)
+    return info
+
+
+def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_scale, progress, cfg,
+                      checkpoint_every) -> dict:
+    import torch
+
+    from .. import envs
+    from ..results import atomic_torch_save
+    from .explore import ExploreConfig, Explorer, ReplayBuffer
+
+    cfg = cfg or ExploreConfig(agent=agent)
+    if cfg.agent != agent:
+        raise ValueError(f"explore config is for {cfg.agent!r}, collection asked for {agent!r}")
+    probe = envs.make(task, seed=seed, dynamics_scale=dynamics_scale)
+    obs_dim = sum(int(np.prod(v.shape)) for v in probe.observation_spec().values())
+    act_spec = probe.action_spec()
+    torch.manual_seed(seed)
+    explorer = Explorer(obs_dim, act_spec.shape[0], cfg)
+    buffer = ReplayBuffer(obs_dim, act_spec.shape[0], explorer.skill_dim)
+    rng, gen = np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+    ckpt_path = folder.parent / "agent_checkpoint.pt"
+    first, total_steps = 0, 0
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, weights_only=False)
+        explorer.load_state_dict(ckpt["model"])
+        explorer.opt_actor.load_state_dict(ckpt["opt_actor"])
+        explorer.opt_critic.load_state_dict(ckpt["opt_critic"])
+        explorer.opt_intr.load_state_dict(ckpt["opt_intr"])
+        for k in ("obs_rms", "intr_rms"):
+            if k in ckpt:
+                setattr(explorer, k, ckpt[k])
+        buffer.load(ckpt["buffer"])
+        rng.bit_generator.state = ckpt["rng"]
+        gen.set_state(ckpt["gen"])
+        first, total_steps = ckpt["episode"], ckpt["steps"]
+    start, new_steps = time.perf_counter(), 0
+    state = {"skill": None, "steps": total_steps}
+
+    def policy(obs, _rng):
+        if explorer.skill_dim and state["steps"] % cfg.skill_every == 0:
+            state["skill"] = np.eye(explorer.skill_dim, dtype=np.float32)[rng.integers(explorer.skill_dim)]
+        if state["steps"] < cfg.seed_steps:
+            return rng.uniform(act_spec.minimum, act_spec.maximum)
+        return explorer.act(obs, state["skill"], rng)
+
+    def learn(obs, action, discount, next_obs):
+        buffer.add(obs, action, discount, next_obs, state["skill"])
+        state["steps"] += 1
+        if state["steps"] >= cfg.seed_steps and state["steps"] % cfg.update_every == 0:
+            explorer.update(buffer.sample(cfg.batch_size, rng, explorer.skill_dim > 0), gen)
+
+    for idx in tqdm(range(first, episodes), desc=f"collect {folder.parent.name}", disable=not progress):
+        env = envs.make(task, seed=seed * 1_000_003 + idx, dynamics_scale=dynamics_scale)
+        ep = rollout_episode(env, policy, rng, on_step=learn)
+        write_episode(folder, idx, ep)
+        new_steps += len(ep["action"]) - 1
+        if (idx + 1) % checkpoint_every == 0 or idx + 1 == episodes:
+            atomic_torch_save(ckpt_path, {
+                "model": explorer.state_dict(), "opt_actor": explorer.opt_actor.state_dict(),
+                "opt_critic": explorer.opt_critic.state_dict(), "opt_intr": explorer.opt_intr.state_dict(),
+                **({k: getattr(explorer, k) for k in ("obs_rms", "intr_rms")} if agent == "rnd" else {}),
+                "buffer": buffer.state(), "rng": rng.bit_generator.state, "gen": gen.get_state(),
+                "episode": idx + 1, "steps": state["steps"]})
+    elapsed = time.perf_counter() - start
+    info = {"task": task, "agent": agent, "episodes": episodes, "new_episodes": episodes - first,
+            "steps": new_steps, "seconds": elapsed, "steps_per_second": new_steps / elapsed if elapsed else None,
+            "dynamics_scale": dynamics_scale, "config": cfg}
+    atomic_write_json(folder.parent / "collection.json", info)
     return info
