@@ -36,10 +36,12 @@ from thesislib.plotting import set_style
 from thesislib.presets import get_preset
 from thesislib.report import Report
 from thesislib.stats import interval_estimate
+from thesislib.sweep import make_executor
 
 preset = get_preset(PRESET)
 bg = preset.background
-sweep = dict(executor=EXECUTOR, store=RESULTS_DIR, progress=PROGRESS)
+pool = make_executor(EXECUTOR)  # one pool for the whole notebook: workers start once
+sweep = dict(executor=pool, store=RESULTS_DIR, progress=PROGRESS)
 report = Report(OUT_DIR, chapter=2, preset=PRESET)
 set_style()
 print(f"preset {preset.name!r}: {preset.description}; seeds {bg.seeds}")
@@ -269,3 +271,4 @@ verdicts = report.claims_frame()
 display(verdicts)
 report.table(verdicts, "verdicts", caption="Chapter 2 claims checked at this preset")
 print("wrote", report.write())
+pool.shutdown()

@@ -48,3 +48,17 @@ def test_minari_round_trip(tmp_path, monkeypatch):
     np.testing.assert_allclose(data.action[data.transitions], np.concatenate([b.actions for b in buffers]), rtol=1e-6)
     with pytest.raises(DatasetError, match="not in the local store"):
         d4rl.load_minari("halfcheetah", "medium-expert")
+
+
+@pytest.mark.parametrize("kind", d4rl.KINDS)
+def test_generator_makes_each_kind(kind):
+    """Tiny sizes: the code path of the SAC-based generator, not a medium-level policy."""
+    data = d4rl.generate("halfcheetah", kind, medium_train_steps=300, expert_train_steps=400,
+                         transitions=500, seed=0)
+    assert data.obs_dim == 17 and data.action_dim == 6
+    expected = 300 if kind == "medium-replay" else 500
+    assert len(data) == expected
+    assert np.all(np.isfinite(data.reward[data.transitions]))
+    b = data.sample(32, np.random.default_rng(0))
+    # consecutive rows of an episode are (s, s') pairs of the simulator
+    assert b.obs.shape == b.next_obs.shape == (32, 17)

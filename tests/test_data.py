@@ -231,3 +231,36 @@ def test_learning_collection_resumes_identically(tmp_path):
     b = exorl.load("point_mass_maze", "diayn", root=tmp_path / "b")
     np.testing.assert_array_equal(a.observation, b.observation)
     np.testing.assert_array_equal(a.action, b.action)
+
+
+def test_pomdp_views_route_partial_observations(maze_root):
+    from thesislib.data import pomdp
+
+    d = exorl.load("point_mass_maze", "random", root=maze_root)
+    task = "point_mass_maze_reach_top_left"
+    occl = pomdp.partial(d.observation, task, "occluded")
+    np.testing.assert_array_equal(occl, d.observation[:, :2])  # position kept, velocity dropped
+    noisy = pomdp.partial(d.observation, task, "noisy", noise_std=0.2)
+    assert np.std(noisy - d.observation) == pytest.approx(0.2, rel=0.05)
+    flick = pomdp.partial(d.observation, task, "flickering", flicker_prob=0.2)
+    zero_rows = np.all(flick == 0, axis=1) & ~np.all(d.observation == 0, axis=1)
+    assert zero_rows.mean() == pytest.approx(0.2, abs=0.03)
+    fwd, bwd = pomdp.views(d, task, "noisy", route="forward")
+    assert fwd is not d.observation and bwd is d.observation
+    fwd, bwd = pomdp.views(d, task, "noisy", route="backward")
+    assert fwd is d.observation and bwd is not d.observation
+    fwd, bwd = pomdp.views(d, task, "noisy", route="all")
+    np.testing.assert_array_equal(fwd, bwd)
+    with pytest.raises(ValueError, match="unknown route"):
+        pomdp.views(d, task, "noisy", route="policy")
+    with pytest.raises(ValueError, match="columns"):
+        pomdp.partial(d.observation, "walker_walk", "occluded")
+
+
+def test_collect_cli(tmp_path):
+    from thesislib.__main__ import main
+
+    assert main(["collect", "--preset", "smoke", "--root", str(tmp_path), "--domains", "point_mass_maze",
+                 "--agents", "random"]) == 0
+    assert len(exorl.episode_files(tmp_path, "point_mass_maze", "random")) == 2
+    assert main(["collect", "--domains", "humanoid"]) == 2

@@ -36,7 +36,7 @@ def test_registry_and_episode_lengths():
     assert set(reg["quadruped"]) == {"stand", "walk", "run", "jump", "roll", "roll_fast", "escape"}
     assert reg["cheetah"] == ("walk", "run", "walk_backward", "run_backward")
     lengths = {"walker_walk": 1000, "quadruped_jump": 1000, "point_mass_maze_reach_top_left": 1000,
-               "cheetah_run": 1000}
+               "cheetah_run": 1000, "jaco_reach_bottom_left": 250}
     for name, T in lengths.items():
         env = envs.make(name)
         ts, steps = env.reset(), 0
@@ -51,8 +51,8 @@ def test_unknown_name_lists_close_matches():
         envs.make("walker_wlak")
     with pytest.raises(envs.UnknownTaskError, match="Known tasks"):
         envs.make("humanoid_dance")
-    with pytest.raises(NotImplementedError, match="jaco"):
-        envs.make("jaco_reach_top_left")
+    with pytest.raises(envs.UnknownTaskError, match="did you mean jaco_reach_top_left"):
+        envs.make("jaco_reach_top_lft")
 
 
 def test_same_seed_same_trajectory():
@@ -212,3 +212,23 @@ def test_headless_rendering():
     env.reset()
     frame = env.physics.render(height=48, width=64, camera_id=0)
     assert frame.shape == (48, 64, 3) and frame.std() > 0
+
+
+def test_jaco_reward_at_and_away_from_the_target():
+    env = envs.make("jaco_reach_top_right", seed=0)
+    env.reset()
+    task, physics = env.task, env.physics
+    target = physics.bind(task._target).xpos.copy()
+    np.testing.assert_allclose(target[:2], (0.09, 0.09), atol=0.02)
+    tcp = physics.bind(task._hand.tool_center_point).xpos
+    d = np.linalg.norm(tcp - target)
+    expected = 1.0 if d <= 0.05 else np.exp(np.log(0.1) * ((d - 0.05) / 0.05) ** 2)
+    assert task.get_reward(physics) == pytest.approx(expected, rel=1e-6)
+    assert sum(int(np.prod(v.shape)) for v in env.observation_spec().values()) == 55
+    # each task scores its own target (the reference code's top-right bug is not reproduced)
+    targets = {}
+    for t in envs.registry()["jaco"]:
+        e = envs.make(f"jaco_{t}", seed=0)
+        e.reset()
+        targets[t] = np.round(e.physics.bind(e.task._target).xpos[:2], 2)
+    assert len({tuple(v) for v in targets.values()}) == 4

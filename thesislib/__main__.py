@@ -33,6 +33,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="results cache (default: $THESISLIB_RESULTS or ./results)")
     r.add_argument("--build", default=None, help="executed notebooks (default: _build/<preset>/)")
     r.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
+    c = sub.add_parser("collect", help="collect a preset's offline datasets (ExORL format)",
+                       description="Collect RANDOM/DIAYN/RND datasets for the preset's domains into "
+                                   "<root>/<domain>/<agent>/buffer (resumable).")
+    c.add_argument("--preset", default="default", choices=PRESET_NAMES)
+    c.add_argument("--root", default=None, help="dataset root (default: $THESISLIB_EXORL_ROOT or ./datasets)")
+    c.add_argument("--domains", nargs="+", default=None)
+    c.add_argument("--agents", nargs="+", default=None, choices=["random", "diayn", "rnd"])
     return p
 
 
@@ -46,6 +53,18 @@ def main(argv: list[str] | None = None) -> int:
             print("no chapter notebooks found", file=sys.stderr)
             return 2
         return 0 if all(o.status == "ok" for o in outcomes) else 1
+    if args.command == "collect":
+        import os
+
+        from .data.collect import COLLECTION_TASK, collect_preset
+
+        bad = [d for d in args.domains or [] if d not in COLLECTION_TASK]
+        if bad:
+            print(f"unknown domain(s) {bad}; choose from {sorted(COLLECTION_TASK)}", file=sys.stderr)
+            return 2
+        root = args.root or os.environ.get("THESISLIB_EXORL_ROOT", "datasets")
+        collect_preset(args.preset, root, domains=args.domains, agents=args.agents)
+        return 0
     return 2  # pragma: no cover
 
 

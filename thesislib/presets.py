@@ -140,6 +140,20 @@ class OfflineBaselineConfig:
     iql_expectile: float = 0.7
 
 
+@dataclass(frozen=True)
+class DatasetsConfig:
+    """Datasets collected here when no ExORL download is available (Appendix B)."""
+
+    episodes: int = 100
+    """Episodes per domain and agent (1,000 steps each; jaco 250): 100 = the thesis's 100k sets."""
+    agents: tuple[str, ...] = ("random", "diayn", "rnd")
+    domains: tuple[str, ...] = ("walker", "quadruped", "point_mass_maze", "jaco", "cheetah")
+    explore_hidden: int = 256
+    """Width of the RND/DIAYN actor-critic (URLB: 1024)."""
+    explore_batch: int = 256
+    """RND/DIAYN batch size (URLB: 1024)."""
+
+
 # --------------------------------------------------------------------------------------
 # Chapter 5: building control
 # --------------------------------------------------------------------------------------
@@ -222,6 +236,7 @@ class Preset:
     fb: FBConfig
     offline: OfflineBaselineConfig
     buildings: BuildingsConfig
+    datasets: DatasetsConfig = field(default_factory=DatasetsConfig)
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Training seeds of the Chapter 3-4 experiments (the thesis uses 5)."""
 
@@ -268,6 +283,7 @@ def _smoke() -> Preset:
         offline=OfflineBaselineConfig(
             critic_hidden=(32, 32), actor_hidden=(32, 32), learning_steps=50, batch_size=64
         ),
+        datasets=DatasetsConfig(episodes=2, explore_hidden=32, explore_batch=32),
         buildings=BuildingsConfig(
             simulated_days=2,
             runs=1,
@@ -324,6 +340,7 @@ def _full() -> Preset:
         fb=FBConfig(),
         offline=OfflineBaselineConfig(),
         buildings=BuildingsConfig(),
+        datasets=DatasetsConfig(episodes=5_000, explore_hidden=1024, explore_batch=1024),
         seeds=(0, 1, 2, 3, 4),
     )
 

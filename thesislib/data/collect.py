@@ -153,3 +153,29 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
             "dynamics_scale": dynamics_scale, "config": cfg}
     atomic_write_json(folder.parent / "collection.json", info)
     return info
+
+
+#: the task whose reward is recorded at collection time (any task of the domain would do:
+#: datasets are relabelled for every task later)
+COLLECTION_TASK = {"walker": "walker_stand", "quadruped": "quadruped_stand",
+                   "point_mass_maze": "point_mass_maze_reach_top_left", "jaco": "jaco_reach_top_left",
+                   "cheetah": "cheetah_run"}
+
+
+def collect_preset(preset, root, *, domains=None, agents=None, progress: bool = True) -> list[dict]:
+    """Collect every (domain, agent) dataset of a preset's :class:`DatasetsConfig`."""
+    from ..presets import get_preset
+    from .explore import ExploreConfig
+
+    cfg = get_preset(preset).datasets
+    out = []
+    for domain in domains or cfg.domains:
+        for agent in agents or cfg.agents:
+            explore = None if agent == "random" else ExploreConfig(
+                agent=agent, hidden=cfg.explore_hidden, batch_size=cfg.explore_batch)
+            info = collect(COLLECTION_TASK[domain], cfg.episodes, root, agent=agent, explore=explore,
+                           progress=progress)
+            print(f"{domain}/{agent}: {info['new_episodes']} new episodes, "
+                  f"{info['steps_per_second'] or 0:.0f} steps/s", flush=True)
+            out.append(info)
+    return out

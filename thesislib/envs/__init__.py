@@ -25,15 +25,12 @@ from .dynamics import scale_dynamics  # noqa: E402
 from .tasks import DOMAINS  # noqa: E402
 from .wrappers import OBSERVATIONS, GymAdapter, PartialObservation  # noqa: E402
 
-PLANNED = {"jaco": ("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right")}
-
-
 class UnknownTaskError(ValueError):
     pass
 
 
 def registry() -> dict[str, tuple[str, ...]]:
-    """Domain -> its task names (only implemented ones)."""
+    """Domain -> its task names."""
     return {d: tasks for d, (_, tasks) in DOMAINS.items()}
 
 
@@ -43,12 +40,10 @@ def all_tasks() -> list[str]:
 
 def split_name(name: str) -> tuple[str, str]:
     """``"point_mass_maze_reach_top_left"`` -> ``("point_mass_maze", "reach_top_left")``."""
-    for domain in sorted(list(DOMAINS) + list(PLANNED), key=len, reverse=True):
+    for domain in sorted(DOMAINS, key=len, reverse=True):
         if name.startswith(domain + "_"):
             task = name[len(domain) + 1:]
-            if domain in PLANNED and task in PLANNED[domain]:
-                raise NotImplementedError(f"the {domain} domain ({name}) is not implemented yet")
-            if domain in DOMAINS and task in DOMAINS[domain][1]:
+            if task in DOMAINS[domain][1]:
                 return domain, task
             break
     close = difflib.get_close_matches(name, all_tasks(), n=4, cutoff=0.5)

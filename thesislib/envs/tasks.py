@@ -189,9 +189,18 @@ def point_mass_maze(task: str, random=None, environment_kwargs=None) -> control.
                                time_limit=MAZE_TIME_LIMIT, **(environment_kwargs or {}))
 
 
+def jaco(task: str, random=None, environment_kwargs=None):
+    from .jaco import jaco as make_jaco  # composer-based; imported only when asked for
+
+    return make_jaco(task, random=random, environment_kwargs=environment_kwargs)
+
+
+JACO_TASKS = ("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right")
+
 DOMAINS = {
     "walker": (walker, ("stand", "walk", "run", "flip")),
     "quadruped": (quadruped, ("stand", "walk", "run", "jump", "roll", "roll_fast", "escape")),
     "point_mass_maze": (point_mass_maze, tuple(MAZE_GOALS)),
     "cheetah": (cheetah, tuple(CHEETAH_SPEEDS)),
+    "jaco": (jaco, JACO_TASKS),
 }

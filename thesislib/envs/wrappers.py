@@ -17,7 +17,8 @@ def flatten(obs: dict) -> np.ndarray:
 
 
 def is_velocity_key(key: str) -> bool:
-    return "velocity" in key
+    """dm_control names velocity observations ``velocity``, ``torso_velocity`` or ``*_vel``."""
+    return "velocity" in key or key.endswith("_vel")
 
 
 class PartialObservation:
@@ -25,7 +26,7 @@ class PartialObservation:
 
     * ``noisy``: ``o = s + eps``, ``eps ~ N(0, noise_std^2)`` (sigma is a standard deviation)
     * ``flickering``: the whole observation is zeroed with probability ``flicker_prob``
-    * ``occluded``: velocity entries removed (observation keys containing "velocity")
+    * ``occluded``: velocity entries removed (see :func:`is_velocity_key`)
 
     The wrapper has its own generator seeded with ``seed``; everything else (``physics``,
     ``task``, specs of the actions) is the wrapped environment's.
@@ -86,8 +87,11 @@ class GymAdapter:
         self._seed = seed
 
     def reset(self, *, seed: int | None = None, options=None):
-        if seed is not None:
-            self.env.task._random = np.random.RandomState(seed)
+        if seed is not None:  # suite tasks keep their generator on the task, composer on the env
+            if hasattr(self.env, "_random_state"):
+                self.env._random_state.seed(seed)
+            else:
+                self.env.task._random = np.random.RandomState(seed)
             if hasattr(self.env, "rng"):
                 self.env.rng = np.random.default_rng([seed, 7919])
         ts = self.env.reset()
