@@ -22,7 +22,7 @@ from thesislib.data import exorl
 from thesislib.data.relabel import relabel
 
 TASKS = {"walker": "walker_walk", "quadruped": "quadruped_run", "point_mass_maze": "point_mass_maze_reach_top_left",
-         "cheetah": "cheetah_run"}
+         "cheetah": "cheetah_run", "jaco": "jaco_reach_top_left"}
 
 
 def main() -> None:
