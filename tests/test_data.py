@@ -264,3 +264,14 @@ def test_collect_cli(tmp_path):
                  "--agents", "random"]) == 0
     assert len(exorl.episode_files(tmp_path, "point_mass_maze", "random")) == 2
     assert main(["collect", "--domains", "humanoid"]) == 2
+
+
+def test_collection_under_changed_dynamics(tmp_path):
+    C.collect("walker_walk", 1, tmp_path, dynamics_scale=1.5, progress=False)
+    C.collect("walker_walk", 1, tmp_path, progress=False)
+    heavy = exorl.load("walker", "random_scale1.5", root=tmp_path)
+    normal = exorl.load("walker", "random", root=tmp_path)
+    assert heavy.num_episodes == normal.num_episodes == 1
+    # same seeds and actions, heavier bodies: the trajectories part ways
+    np.testing.assert_array_equal(heavy.action, normal.action)
+    assert not np.allclose(heavy.observation[100:], normal.observation[100:])
