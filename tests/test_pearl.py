@@ -1,0 +1,159 @@
+"""Chapter 5 building blocks that need no building: reward, RBC, random walk, the
+probabilistic ensemble, MPPI and max-variance system identification."""
+
+import numpy as np
+import pytest
+import torch
+
+from thesislib.agents import baselines as BL
+from thesislib.agents import pearl as P
+from thesislib.envs.buildings import reward as RW
+
+
+def test_reward_matches_the_thesis_formula():
+    temps = np.array([[18.0, 21.0, 25.5], [19.0, 24.0, 22.0]])
+    # zone 1: 1 below 19 -> -min(1, 36) = -1; zone 3: 1.5 above 24 -> -min(42.25, 2.25) = -2.25
+    np.testing.assert_allclose(RW.temperature_term(temps), [-3.25, 0.0])
+    r = RW.reward(energy=[2000.0, 1000.0], carbon=[500.0, 100.0], zone_temperatures=temps)
+    np.testing.assert_allclose(r, [-0.001 * 2000 * 500 - 3.25, -0.001 * 1000 * 100])
+    assert RW.emissions_term(10.0, 0.0) == 0.0, "no carbon, no emissions penalty"
+
+
+def test_rbc_follows_its_rule():
+    sp = np.array([22.0, 22.0, 22.0, 21.0, 23.0])
+    T = np.array([21.2, 22.8, 22.0, 20.0, 25.0])
+    np.testing.assert_allclose(BL.rbc_action(sp, T), [22.5, 21.5, 22.0, 21.5, 22.5])
+    with pytest.raises(ValueError):
+        BL.rbc_action(sp, T[:2])
+
+
+def test_random_walk_stays_in_bounds_and_steps_at_most_delta():
+    rng = np.random.default_rng(0)
+    a = np.zeros(3)
+    for _ in range(500):
+        b = BL.random_walk(a, -1.0, 1.0, 0.1, rng)
+        assert np.all(np.abs(b - a) <= 0.1 + 1e-12) and np.all(np.abs(b) <= 1)
+        a = b
+
+
+def _toy_data(n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, (n, 1))
+    y = np.sin(3 * x) + 0.05 * rng.standard_normal((n, 1))
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+def test_ensemble_nll_falls_and_is_uncertain_off_data():
+    torch.manual_seed(0)
+    x, y = _toy_data()
+    model = P.ProbabilisticEnsemble(1, 1, members=5, layers=3, width=64)
+    hist = P.fit_ensemble(model, x, y, epochs=60, batch_size=32, lr=3e-3)
+    assert hist[-1] < hist[0] - 1.0
+    with torch.no_grad():
+        grid = torch.tensor([[0.0], [0.5], [3.0], [-3.0]]).expand(5, 4, 1)
+        mean, logvar = model(grid)
+    epistemic = mean.var(0).squeeze(-1)  # disagreement between members
+    assert epistemic[2:].min() > 5 * epistemic[:2].max(), "members disagree off the data"
+    pred = (mean.mean(0).squeeze(-1) * model.y_std + model.y_mean)[:2]
+    np.testing.assert_allclose(pred.numpy(), np.sin([0.0, 1.5]), atol=0.15)
+
+
+def test_mppi_finds_the_optimum_of_a_known_quadratic():
+    target = torch.tensor([0.4, -0.6])
+    cfg = P.PlannerConfig(horizon=3, candidates=64, particles=1, iterations=8)
+    planner = P.MPPIPlanner(2, cfg, seed=0)
+
+    def step(s, a):  # the state is the last action
+        return a
+
+    def reward(s, a):
+        return -((a - target) ** 2).sum(-1)
+
+    for _ in range(5):  # replanning with warm starts, as in MPC
+        action = planner.plan(step, reward, np.zeros(2))
+    np.testing.assert_allclose(action, target.numpy(), atol=0.03)
+
+
+def test_particles_are_tied_to_members_and_evaluated_in_one_batch():
+    torch.manual_seed(0)
+    model = P.ProbabilisticEnsemble(3, 2, members=2, layers=2, width=8)
+    with torch.no_grad():
+        model.min_logvar.fill_(-30), model.max_logvar.fill_(-29)  # almost deterministic
+    step = P.ensemble_step(model, lambda s, a: torch.cat([s, a], -1), torch.Generator().manual_seed(0))
+    s, a = torch.zeros(3, 4, 2), torch.ones(3, 4, 1)
+    with torch.no_grad():
+        out = step(s, a)
+        mean, _ = model(torch.cat([s, a], -1).reshape(1, -1, 3).expand(2, -1, -1))
+    expect = mean * model.y_std + model.y_mean  # member k applied to everything
+    for m in range(4):
+        np.testing.assert_allclose(out[:, m], expect[m % 2].view(3, 4, 2)[:, m], atol=1e-5)
+    with pytest.raises(ValueError, match="multiple"):
+        step(torch.zeros(3, 3, 2), torch.ones(3, 3, 1))
+
+
+def _explore(kind, steps=80, seed=0):
+    """A 2-D first-order system that follows its setpoints, s' = 0.7 s + 0.3 a (like zone
+    temperatures following thermostat setpoints), explored by PEARL's max-variance system
+    identification or by Lazic et al.'s random walk over the setpoints (safe step 0.1 per
+    control step, a tenth of the range); returns the visited states."""
+    rng = np.random.default_rng(seed)
+    s = np.zeros(2, np.float32)
+    visited = [s.copy()]
+    if kind == "pearl":
+        cfg = P.PEARLAgentConfig(step_minutes=10, horizon_minutes=50, history=0, epochs=3, candidates=16,
+                                 particles=4, mppi_iterations=2, layers=2, width=32, ensemble=4,
+                                 system_id_minutes=10 * steps)
+        # a reward linear in the state: its variance across particles is the model's uncertainty
+        agent = P.PEARL(2, 2, lambda s, a: s.sum(-1), cfg, seed=seed)
+    a = np.zeros(2)
+    for _ in range(steps):
+        if kind == "pearl":
+            a = agent.act(s)
+        else:
+            a = BL.random_walk(a, -1.0, 1.0, 0.1, rng)
+        s2 = (0.7 * s + 0.3 * np.asarray(a)).astype(np.float32)
+        if kind == "pearl":
+            agent.observe(s, a, s2)
+        s = s2
+        visited.append(s.copy())
+    return np.array(visited)
+
+
+def test_max_variance_system_id_covers_more_than_a_random_walk():
+    torch.set_num_threads(1)
+
+    def cells(visited):  # distinct 0.1 x 0.1 cells of the state space visited
+        return len({tuple(c) for c in np.floor(visited / 0.1).astype(int)})
+
+    mv = [cells(_explore("pearl", seed=s)) for s in range(2)]
+    rw = [cells(_explore("random", seed=s)) for s in range(2)]
+    assert np.mean(mv) > 1.5 * np.mean(rw), (mv, rw)
+
+
+def test_planner_flop_count():
+    cfg = P.PlannerConfig()
+    flops = P.planner_flops(cfg, d_in=10, d_out=4, layers=2, width=20)
+    assert flops == (2 * 10 * 20 + 2 * 20 * 8) * 25 * 10 * 30 * 5
+
+
+def test_pearl_with_history_commissions_then_plans_for_return():
+    torch.set_num_threads(1)
+    cfg = P.PEARLAgentConfig(step_minutes=10, horizon_minutes=30, history=2, epochs=2, candidates=8,
+                             particles=4, mppi_iterations=2, layers=2, width=16, ensemble=2,
+                             system_id_minutes=50)
+    target = np.array([0.5, -0.5], np.float32)
+    agent = P.PEARL(2, 2, lambda s, a: -((s - torch.as_tensor(target)) ** 2).sum(-1), cfg, seed=0)
+    s = np.zeros(2, np.float32)
+    phases = []
+    for t in range(12):
+        phases.append(agent.commissioning)
+        a = agent.act(s)
+        assert a.shape == (2,) and np.all(np.abs(a) <= 1)
+        s2 = (0.7 * s + 0.3 * a).astype(np.float32)
+        agent.observe(s, a, s2)
+        s = s2
+    assert phases[:5] == [True] * 5 and not any(phases[5:])
+    assert agent.state(s).shape == (6,)
+    # refit after every commissioning step (the first, a single transition, cannot be fitted),
+    # then only at the end of a simulated day (144 steps away)
+    assert len(agent.model_losses) == 4

@@ -1,0 +1,324 @@
+"""PEARL: Probabilistic Emission-Abating Reinforcement Learning (Chapter 5, Algorithm "PEARL").
+
+Three pieces, each usable on its own:
+
+* :class:`ProbabilisticEnsemble` — K probabilistic networks, each predicting a diagonal
+  Gaussian over the next (normalised) state, trained with the Gaussian negative
+  log-likelihood (Eq. "loss") on bootstrap resamples of the data. All members are
+  evaluated at once: weights are stacked (K x in x out) and applied with batched matmuls.
+* :class:`MPPIPlanner` — MPPI with trajectory sampling: U candidate action sequences,
+  each rolled out by M particles, each particle tied to one fixed ensemble member; the
+  return of a sequence is the particle mean of the summed rewards (Eq. "expected reward")
+  and its *variance* across particles drives system identification. Elites are
+  re-weighted by ``exp(temperature * normalised return)`` (Eq. "mppi update") with
+  momentum on the mean. One planning step is one tensor computation per horizon step
+  over candidates x particles.
+* :class:`PEARL` — the agent: max-variance exploration with a model update after every
+  step during the commissioning period, reward maximisation afterwards, and one model
+  update per simulated day.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, actions) -> rewards
+
+
+# ============================================================================ ensemble
+class StackedLinear(nn.Module):
+    """K independent linear layers applied to a (K, N, in) batch."""
+
+    def __init__(self, k: int, d_in: int, d_out: int):
+        super().__init__()
+        bound = 1 / math.sqrt(d_in)
+        self.weight = nn.Parameter(torch.empty(k, d_in, d_out).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(k, 1, d_out).uniform_(-bound, bound))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+def soft_clamp(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """Smoothly keep ``x`` within (low, high) (PETS's log-variance bounds)."""
+    x = high - nn.functional.softplus(high - x)
+    return low + nn.functional.softplus(x - low)
+
+
+class ProbabilisticEnsemble(nn.Module):
+    """K Gaussian MLPs ``(x) -> (mean, log variance)`` over the next normalised state."""
+
+    def __init__(self, d_in: int, d_out: int, *, members: int = 5, layers: int = 5, width: int = 200,
+                 activation: type[nn.Module] = nn.Tanh):
+        super().__init__()
+        self.members, self.d_in, self.d_out = members, d_in, d_out
+        dims = [d_in] + [width] * (layers - 1)
+        self.hidden = nn.ModuleList([StackedLinear(members, a, b) for a, b in zip(dims[:-1], dims[1:])])
+        self.head = StackedLinear(members, dims[-1], 2 * d_out)
+        self.act = activation()
+        self.max_logvar = nn.Parameter(torch.full((d_out,), 0.5))
+        self.min_logvar = nn.Parameter(torch.full((d_out,), -10.0))
+        self.register_buffer("x_mean", torch.zeros(d_in))
+        self.register_buffer("x_std", torch.ones(d_in))
+        self.register_buffer("y_mean", torch.zeros(d_out))
+        self.register_buffer("y_std", torch.ones(d_out))
+
+    def set_normaliser(self, x: np.ndarray, y: np.ndarray) -> None:
+        for name, arr in (("x", x), ("y", y)):
+            arr = torch.as_tensor(arr, dtype=torch.float32)
+            getattr(self, f"{name}_mean").copy_(arr.mean(0))
+            getattr(self, f"{name}_std").copy_(arr.std(0).clamp_min(1e-6))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x: (K, N, d_in) raw inputs -> mean, logvar: (K, N, d_out) in normalised units."""
+        h = (x - self.x_mean) / self.x_std
+        for layer in self.hidden:
+            h = self.act(layer(h))
+        mean, logvar = self.head(h).chunk(2, dim=-1)
+        return mean, soft_clamp(logvar, self.min_logvar, self.max_logvar)
+
+    def sample(self, x: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
+        """A sample of the next state, in raw units, for each (member, row)."""
+        mean, logvar = self(x)
+        eps = torch.randn(mean.shape, generator=gen)
+        return (mean + eps * (0.5 * logvar).exp()) * self.y_std + self.y_mean
+
+    def nll(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Gaussian negative log-likelihood per member (constants dropped), plus the
+        small penalty on the log-variance bounds that PETS uses."""
+        mean, logvar = self(x)
+        target = (y - self.y_mean) / self.y_std
+        nll = (((mean - target) ** 2) * torch.exp(-logvar) + logvar).mean(dim=(1, 2))
+        return nll + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum()) / self.d_out
+
+
+def fit_ensemble(model: ProbabilisticEnsemble, x: np.ndarray, y: np.ndarray, *, epochs: int = 25,
+                 batch_size: int = 32, lr: float = 3e-4, rng: np.random.Generator | None = None,
+                 optimizer: torch.optim.Optimizer | None = None) -> list[float]:
+    """Train every member on its own bootstrap resample of (x, y); returns the mean NLL of
+    each epoch (Appendix C: Adam 3e-4, 25 epochs, batch 32)."""
+    rng = rng or np.random.default_rng(0)
+    model.set_normaliser(x, y)
+    X, Y = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
+    n, K = len(X), model.members
+    boot = torch.as_tensor(rng.integers(0, n, (K, n)))
+    opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
+    history = []
+    for _ in range(epochs):
+        perm = torch.as_tensor(np.stack([rng.permutation(n) for _ in range(K)]))
+        order = torch.gather(boot, 1, perm)
+        losses = []
+        for k in range(0, n, batch_size):
+            idx = order[:, k:k + batch_size]  # K x b
+            loss = model.nll(X[idx], Y[idx]).sum()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item() / K)
+        history.append(float(np.mean(losses)))
+    return history
+
+
+# ============================================================================= planner
+@dataclass(frozen=True)
+class PlannerConfig:
+    horizon: int = 30
+    """Planning steps (300 minutes at 10-minute control steps)."""
+    candidates: int = 25
+    particles: int = 10
+    iterations: int = 5
+    elite_frac: float = 0.2
+    temperature: float = 2.0
+    """Weights exp(temperature * z) of the elites, z their return standardised over the elites."""
+    momentum: float = 0.1
+    init_std: float = 0.25
+    min_std: float = 0.05
+
+
+class MPPIPlanner:
+    """MPPI over action sequences in [-1, 1]^(H x a) with trajectory sampling.
+
+    ``step_fn(states, actions, member_of_particle)`` advances a (U, M, d) particle batch;
+    with an ensemble it is :meth:`ensemble_step`. ``reward_fn(next_states, actions)``
+    scores (U, M) transitions.
+    """
+
+    def __init__(self, action_dim: int, cfg: PlannerConfig, *, seed: int = 0):
+        self.cfg, self.action_dim = cfg, action_dim
+        self.gen = torch.Generator().manual_seed(seed)
+        self.mean = torch.zeros(cfg.horizon, action_dim)
+
+    def reset(self) -> None:
+        self.mean.zero_()
+
+    def rollout(self, step_fn, reward_fn: RewardFn, s0: torch.Tensor, U: torch.Tensor):
+        """Summed rewards of each candidate for each particle: (U, M)."""
+        n_cand, M = U.shape[0], self.cfg.particles
+        s = s0.expand(n_cand, M, -1)
+        total = torch.zeros(n_cand, M)
+        for t in range(U.shape[1]):
+            a = U[:, t, None, :].expand(n_cand, M, -1)
+            s = step_fn(s, a)
+            total += reward_fn(s, a)
+        return total
+
+    @torch.no_grad()
+    def plan(self, step_fn, reward_fn: RewardFn, s0: np.ndarray, *, objective: str = "return") -> np.ndarray:
+        """One planning step; returns the action to execute. ``objective="variance"`` is
+        PEARL's max-variance system identification."""
+        cfg = self.cfg
+        s0 = torch.as_tensor(s0, dtype=torch.float32)
+        mean, std = self.mean.clone(), torch.full_like(self.mean, cfg.init_std)
+        n_elite = max(2, int(round(cfg.elite_frac * cfg.candidates)))
+        for _ in range(cfg.iterations):
+            U = (mean + std * torch.randn(cfg.candidates, *mean.shape, generator=self.gen)).clamp(-1, 1)
+            U[0] = mean  # keep the current mean among the candidates
+            G = self.rollout(step_fn, reward_fn, s0, U)
+            score = G.mean(1) if objective == "return" else G.var(1)
+            top = score.topk(n_elite)
+            z = (top.values - top.values.max()) / (top.values.std() + 1e-8)
+            w = torch.softmax(cfg.temperature * z, 0)[:, None, None]
+            elite = U[top.indices]
+            new_mean = (w * elite).sum(0)
+            std = ((w * (elite - new_mean) ** 2).sum(0)).sqrt().clamp_min(cfg.min_std)
+            mean = cfg.momentum * mean + (1 - cfg.momentum) * new_mean
+        action = mean[0].clone()
+        self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim)])  # warm start
+        return action.numpy()
+
+
+def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch.Generator):
+    """A ``step_fn`` for :class:`MPPIPlanner`: particle m of every candidate is advanced by
+    ensemble member ``m % K``, all members in one batched forward pass."""
+
+    def step(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        U, M, _ = s.shape
+        K, d = model.members, model.d_out
+        if M % K:
+            raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({K})")
+        x = make_input(s, a)  # U x M x d_in
+        xk = x.view(U, M // K, K, -1).permute(2, 0, 1, 3).reshape(K, U * (M // K), -1)
+        out = model.sample(xk, gen)  # K x (U M/K) x d
+        return out.view(K, U, M // K, d).permute(1, 2, 0, 3).reshape(U, M, d)
+
+    return step
+
+
+def planner_flops(cfg: PlannerConfig, d_in: int, d_out: int, layers: int, width: int) -> float:
+    """Multiply-add FLOPs of one planning step (2 per multiply-add) through the ensemble."""
+    dims = [d_in] + [width] * (layers - 1) + [2 * d_out]
+    per_sample = sum(2 * a * b for a, b in zip(dims[:-1], dims[1:]))
+    return float(per_sample * cfg.candidates * cfg.particles * cfg.horizon * cfg.iterations)
+
+
+# ============================================================================== agent
+@dataclass(frozen=True)
+class PEARLAgentConfig:
+    """Appendix C, Table "PEARL and MPC-DNN hyperparameters" (see presets.PEARLConfig)."""
+
+    step_minutes: int = 10
+    horizon_minutes: int = 300
+    history: int = 2
+    lr: float = 3e-4
+    epochs: int = 25
+    minibatch: int = 32
+    candidates: int = 25
+    particles: int = 10
+    mppi_iterations: int = 5
+    layers: int = 5
+    width: int = 200
+    ensemble: int = 5
+    system_id_minutes: int = 180
+
+    @classmethod
+    def from_preset(cls, pearl, step_minutes: int = 10) -> "PEARLAgentConfig":
+        fields = {k: getattr(pearl, k) for k in cls.__dataclass_fields__ if hasattr(pearl, k)}
+        return cls(step_minutes=step_minutes, **fields)
+
+
+class PEARL:
+    """The agent of Algorithm "PEARL" for any system with a known reward.
+
+    The model input is the current observation, the previous ``history`` observations and
+    the action; it predicts the next observation. ``reward_fn(next_obs, action)`` is the
+    ground-truth reward on batches (the agent knows the reward function).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, reward_fn: RewardFn, cfg: PEARLAgentConfig,
+                 seed: int = 0):
+        self.cfg, self.obs_dim, self.action_dim, self.reward_fn = cfg, obs_dim, action_dim, reward_fn
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+        d_state = obs_dim * (cfg.history + 1)
+        self.model = ProbabilisticEnsemble(d_state + action_dim, obs_dim, members=cfg.ensemble,
+                                           layers=cfg.layers, width=cfg.width)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        self.planner = MPPIPlanner(action_dim, PlannerConfig(
+            horizon=max(1, cfg.horizon_minutes // cfg.step_minutes), candidates=cfg.candidates,
+            particles=cfg.particles, iterations=cfg.mppi_iterations), seed=seed)
+        self.commissioning_steps = cfg.system_id_minutes // cfg.step_minutes
+        self.steps_per_day = 24 * 60 // cfg.step_minutes
+        self.t = 0
+        self.X, self.Y = [], []
+        self.history: list[np.ndarray] = []
+        self.model_losses: list[float] = []
+
+    # ------------------------------------------------------------------ helpers
+    def state(self, obs: np.ndarray) -> np.ndarray:
+        """[o_t, o_{t-1}, ..., o_{t-h}] with the first observation repeated at the start."""
+        past = (self.history + [obs])[-(self.cfg.history + 1):]
+        past = [past[0]] * (self.cfg.history + 1 - len(past)) + past
+        return np.concatenate(past[::-1]).astype(np.float32)
+
+    def _step_fn(self):
+        obs_dim = self.obs_dim
+
+        def make_input(s, a):
+            return torch.cat([s, a], -1)
+
+        advance = ensemble_step(self.model, make_input, self.gen)
+
+        def step(s, a):
+            nxt = advance(s, a)  # next observation
+            return torch.cat([nxt, s[..., :-obs_dim]], -1)  # shift the history window
+
+        return step
+
+    def _reward(self, s, a):
+        return self.reward_fn(s[..., : self.obs_dim], a)
+
+    @property
+    def commissioning(self) -> bool:
+        return self.t < self.commissioning_steps
+
+    # ------------------------------------------------------------------- acting
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        s = self.state(obs)
+        if len(self.X) < 2:  # nothing to fit yet: explore at random
+            return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
+        objective = "variance" if self.commissioning else "return"
+        return self.planner.plan(self._step_fn(), self._reward, s, objective=objective).astype(np.float32)
+
+    def observe(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> None:
+        """Add (s_t, a_t, s_{t+1}); refit after every commissioning step, then daily."""
+        self.X.append(np.r_[self.state(obs), action])
+        self.Y.append(np.asarray(next_obs, np.float32))
+        self.history.append(np.asarray(obs, np.float32))
+        self.history = self.history[-self.cfg.history:]
+        self.t += 1
+        if self.commissioning or self.t == self.commissioning_steps or self.t % self.steps_per_day == 0:
+            self.fit()
+
+    def fit(self) -> None:
+        if len(self.X) < 2:
+            return
+        hist = fit_ensemble(self.model, np.array(self.X), np.array(self.Y), epochs=self.cfg.epochs,
+                            batch_size=self.cfg.minibatch, rng=self.rng, optimizer=self.opt)
+        self.model_losses.append(hist[-1])

@@ -1,0 +1,1 @@
+"""EnergyPlus building environments of Chapter 5 (reward and carbon signal so far)."""
