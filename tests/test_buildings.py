@@ -1,0 +1,69 @@
+"""The default building: real EnergyPlus 25.2 through Sinergym, 2-day simulations."""
+
+import numpy as np
+import pytest
+
+office = pytest.importorskip("thesislib.envs.buildings.office")
+
+from thesislib.envs.buildings.reward import reward  # noqa: E402
+
+
+def _run(b, action):
+    obs, info = b.reset()
+    temps, energy, rewards, infos = [], [], [], []
+    done = False
+    while not done:
+        obs, r, term, trunc, info = b.step(action)
+        done = term or trunc
+        temps.append(info["zone_temperatures"].mean())
+        energy.append(info["energy_kwh"])
+        rewards.append(r)
+        infos.append(info)
+    return np.array(temps), np.array(energy), np.array(rewards), infos, obs
+
+
+@pytest.fixture(scope="module")
+def summer_runs(tmp_path_factory):
+    carbon = np.full(8760, 400.0)
+    out = {}
+    for name, level in (("cool", -0.5), ("warm", 0.5)):
+        b = office.OfficeBuilding("mediterranean", days=2, start=(15, 7), carbon=carbon,
+                                  workdir=tmp_path_factory.mktemp(name))
+        out[name] = _run(b, np.full(b.action_dim, level))
+        b.close()
+    return out
+
+
+def test_two_days_run_with_plausible_values(summer_runs):
+    temps, energy, rewards, infos, obs = summer_runs["cool"]
+    assert len(temps) == 2 * 24 * 6, "10-minute steps"
+    assert obs.shape == (38,) and np.all(np.isfinite(obs))
+    assert 15 < temps.min() and temps.max() < 35
+    assert np.all(energy >= 0) and energy.sum() > 0
+
+
+def test_setpoints_move_zone_temperatures(summer_runs):
+    cool, warm = summer_runs["cool"], summer_runs["warm"]
+    # setpoints 19 C vs 25 C (deadband 1 C): cooling to the lower setpoint costs more energy
+    assert cool[0][-144:].mean() < warm[0][-144:].mean() - 3
+    assert cool[1].sum() > warm[1].sum()
+
+
+def test_reward_is_the_thesis_formula(summer_runs):
+    _, _, rewards, infos, _ = summer_runs["cool"]
+    for r, info in zip(rewards[::37], infos[::37]):
+        assert r == pytest.approx(float(reward(info["energy_kwh"], info["carbon"], info["zone_temperatures"])))
+
+
+def test_bad_inputs_raise_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="unknown climate"):
+        office.OfficeBuilding("tropical")
+    with pytest.raises(ValueError, match="hourly series"):
+        office.OfficeBuilding(carbon=np.ones(10))
+    b = office.OfficeBuilding(days=1, workdir=tmp_path)
+    b.reset()
+    with pytest.raises(ValueError, match="one setpoint per conditioned zone"):
+        b.step(np.zeros(3))
+    with pytest.raises(ValueError, match=r"\[-1, 1\]"):
+        b.step(np.full(b.action_dim, 2.0))
+    b.close()
