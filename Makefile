@@ -38,7 +38,7 @@ benchmark: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_foundation.py
 
 lock: | $(UV)
-	$(UV) pip compile pyproject.toml --universal --python-version 3.12 --generate-hashes --all-extras --no-emit-package triton -o environment.lock
+	$(UV) pip compile pyproject.toml --universal --python-version 3.12 --generate-hashes --all-extras --no-emit-package triton -o environment.lock > /dev/null
 
 lock-check: lock
 	git diff --exit-code environment.lock
