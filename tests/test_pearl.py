@@ -8,6 +8,7 @@ import torch
 from thesislib.agents import baselines as BL
 from thesislib.agents import pearl as P
 from thesislib.envs.buildings import reward as RW
+from thesislib.presets import PEARLConfig
 
 
 def test_reward_matches_the_thesis_formula():
@@ -100,9 +101,8 @@ def _explore(kind, steps=80, seed=0):
     s = np.zeros(2, np.float32)
     visited = [s.copy()]
     if kind == "pearl":
-        cfg = P.PEARLAgentConfig(step_minutes=10, horizon_minutes=50, history=0, epochs=3, candidates=16,
-                                 particles=4, mppi_iterations=2, layers=2, width=32, ensemble=4,
-                                 system_id_minutes=10 * steps)
+        cfg = PEARLConfig(horizon_minutes=50, history=0, epochs=3, candidates=16, particles=4,
+                          mppi_iterations=2, layers=2, width=32, ensemble=4, system_id_minutes=10 * steps)
         # a reward linear in the state: its variance across particles is the model's uncertainty
         agent = P.PEARL(2, 2, lambda s, a: s.sum(-1), cfg, seed=seed)
     a = np.zeros(2)
@@ -138,9 +138,8 @@ def test_planner_flop_count():
 
 def test_pearl_with_history_commissions_then_plans_for_return():
     torch.set_num_threads(1)
-    cfg = P.PEARLAgentConfig(step_minutes=10, horizon_minutes=30, history=2, epochs=2, candidates=8,
-                             particles=4, mppi_iterations=2, layers=2, width=16, ensemble=2,
-                             system_id_minutes=50)
+    cfg = PEARLConfig(horizon_minutes=30, history=2, epochs=2, candidates=8, particles=4,
+                      mppi_iterations=2, layers=2, width=16, ensemble=2, system_id_minutes=50)
     target = np.array([0.5, -0.5], np.float32)
     agent = P.PEARL(2, 2, lambda s, a: -((s - torch.as_tensor(target)) ** 2).sum(-1), cfg, seed=0)
     s = np.zeros(2, np.float32)

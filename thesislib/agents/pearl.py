@@ -28,6 +28,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..presets import PEARLConfig
+
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, actions) -> rewards
 
 
@@ -218,40 +220,17 @@ def planner_flops(cfg: PlannerConfig, d_in: int, d_out: int, layers: int, width:
 
 
 # ============================================================================== agent
-@dataclass(frozen=True)
-class PEARLAgentConfig:
-    """Appendix C, Table "PEARL and MPC-DNN hyperparameters" (see presets.PEARLConfig)."""
-
-    step_minutes: int = 10
-    horizon_minutes: int = 300
-    history: int = 2
-    lr: float = 3e-4
-    epochs: int = 25
-    minibatch: int = 32
-    candidates: int = 25
-    particles: int = 10
-    mppi_iterations: int = 5
-    layers: int = 5
-    width: int = 200
-    ensemble: int = 5
-    system_id_minutes: int = 180
-
-    @classmethod
-    def from_preset(cls, pearl, step_minutes: int = 10) -> "PEARLAgentConfig":
-        fields = {k: getattr(pearl, k) for k in cls.__dataclass_fields__ if hasattr(pearl, k)}
-        return cls(step_minutes=step_minutes, **fields)
-
-
 class PEARL:
-    """The agent of Algorithm "PEARL" for any system with a known reward.
+    """The agent of Algorithm "PEARL" for any system with a known reward; ``cfg`` is the
+    preset's :class:`~thesislib.presets.PEARLConfig` (Appendix C table).
 
     The model input is the current observation, the previous ``history`` observations and
     the action; it predicts the next observation. ``reward_fn(next_obs, action)`` is the
     ground-truth reward on batches (the agent knows the reward function).
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, reward_fn: RewardFn, cfg: PEARLAgentConfig,
-                 seed: int = 0):
+    def __init__(self, obs_dim: int, action_dim: int, reward_fn: RewardFn, cfg: PEARLConfig,
+                 *, step_minutes: int = 10, seed: int = 0):
         self.cfg, self.obs_dim, self.action_dim, self.reward_fn = cfg, obs_dim, action_dim, reward_fn
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
@@ -261,10 +240,10 @@ class PEARL:
                                            layers=cfg.layers, width=cfg.width)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
-            horizon=max(1, cfg.horizon_minutes // cfg.step_minutes), candidates=cfg.candidates,
+            horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
             particles=cfg.particles, iterations=cfg.mppi_iterations), seed=seed)
-        self.commissioning_steps = cfg.system_id_minutes // cfg.step_minutes
-        self.steps_per_day = 24 * 60 // cfg.step_minutes
+        self.commissioning_steps = cfg.system_id_minutes // step_minutes
+        self.steps_per_day = 24 * 60 // step_minutes
         self.t = 0
         self.X, self.Y = [], []
         self.history: list[np.ndarray] = []
