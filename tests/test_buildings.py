@@ -67,3 +67,27 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
     with pytest.raises(ValueError, match=r"\[-1, 1\]"):
         b.step(np.full(b.action_dim, 2.0))
     b.close()
+
+
+def test_shipped_carbon_series():
+    from thesislib.envs.buildings.carbon import at_control_steps, carbon_intensity
+
+    gr, dk = carbon_intensity("GR"), carbon_intensity("DK")
+    assert gr.shape == dk.shape == (8760,)
+    # Greece 2017 is lignite-heavy, Denmark wind-heavy
+    assert 600 < gr.mean() < 900 and 150 < dk.mean() < 450 and gr.mean() > 2 * dk.mean()
+    assert gr.min() > 300, "no gaps left in the record"
+    steps = at_control_steps(gr, 6)
+    assert len(steps) == 6 * 8760 and np.all(steps[:6] == gr[0])
+    with pytest.raises(ValueError, match="shipped"):
+        carbon_intensity("FR")
+
+
+def test_default_carbon_follows_the_climate(tmp_path):
+    b = office.OfficeBuilding("mediterranean", days=1, start=(10, 1), workdir=tmp_path)
+    obs, info = b.reset()
+    from thesislib.envs.buildings.carbon import carbon_intensity
+
+    assert info["carbon"] == pytest.approx(carbon_intensity("GR")[9 * 24 + int(info["hour"])])
+    assert obs[-1] == pytest.approx(info["carbon"], rel=1e-6)
+    b.close()

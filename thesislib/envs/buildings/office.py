@@ -29,6 +29,8 @@ from .reward import PHI, T_HIGH, T_LOW, emissions_term, temperature_term
 
 ZONES = ("Core_bottom", "Core_mid", "Core_top",
          *(f"Perimeter_{lvl}_ZN_{k}" for lvl in ("bot", "mid", "top") for k in range(1, 5)))
+#: the grid whose carbon intensity each climate's building sees by default
+CLIMATE_GRID = {"mediterranean": "GR", "cold": "DK"}
 CLIMATES = {
     # Csa (hot-summer Mediterranean), like Athens
     "mediterranean": "ESP_Granada.084190_SWEC.epw",
@@ -93,7 +95,11 @@ class OfficeBuilding:
             actuators[f"clg_{z}"] = ("Zone Temperature Control", "Cooling Setpoint", z)
         self.lo, self.hi = setpoint_range
         self.deadband, self.phi = deadband, phi
-        self.carbon = None if carbon is None else np.asarray(carbon, float)
+        if carbon is None:
+            from .carbon import carbon_intensity
+
+            carbon = carbon_intensity(CLIMATE_GRID[climate])
+        self.carbon = np.asarray(carbon, float)
         self._env = EplusEnv(
             building_file="ASHRAE901_OfficeMedium_STD2019_Denver.epJSON",
             weather_files=CLIMATES[climate],
@@ -123,8 +129,6 @@ class OfficeBuilding:
         return self.lo + (action + 1) / 2 * (self.hi - self.lo)
 
     def _carbon_at(self, month: float, day: float, hour: float) -> float:
-        if self.carbon is None:
-            return 0.0
         doy = int(np.datetime64(f"1991-{int(month):02d}-{int(day):02d}").astype("datetime64[D]").item().timetuple().tm_yday)
         return float(self.carbon[((doy - 1) * 24 + int(hour)) % len(self.carbon)])
 
