@@ -37,7 +37,7 @@ def summer_runs(tmp_path_factory):
 def test_two_days_run_with_plausible_values(summer_runs):
     temps, energy, rewards, infos, obs = summer_runs["cool"]
     assert len(temps) == 2 * 24 * 6, "10-minute steps"
-    assert obs.shape == (38,) and np.all(np.isfinite(obs))
+    assert obs.shape == (39,) and np.all(np.isfinite(obs))
     assert 15 < temps.min() and temps.max() < 35
     assert np.all(energy >= 0) and energy.sum() > 0
 
@@ -50,9 +50,18 @@ def test_setpoints_move_zone_temperatures(summer_runs):
 
 
 def test_reward_is_the_thesis_formula(summer_runs):
+    import torch
+
+    from thesislib.envs.buildings.reward import torch_reward
+
     _, _, rewards, infos, _ = summer_runs["cool"]
     for r, info in zip(rewards[::37], infos[::37]):
         assert r == pytest.approx(float(reward(info["energy_kwh"], info["carbon"], info["zone_temperatures"])))
+    # the planner's batched version agrees on a hand-made observation
+    layout = {"zone_temperatures": slice(0, 3), "carbon": 3, "energy_kwh": 4}
+    obs = torch.tensor([[18.0, 21.0, 25.5, 500.0, 2000.0]])
+    expect = reward(2000.0, 500.0, np.array([18.0, 21.0, 25.5]))
+    assert float(torch_reward(layout)(obs, None)[0]) == pytest.approx(float(expect))
 
 
 def test_bad_inputs_raise_clear_errors(tmp_path):
@@ -89,5 +98,6 @@ def test_default_carbon_follows_the_climate(tmp_path):
     from thesislib.envs.buildings.carbon import carbon_intensity
 
     assert info["carbon"] == pytest.approx(carbon_intensity("GR")[9 * 24 + int(info["hour"])])
-    assert obs[-1] == pytest.approx(info["carbon"], rel=1e-6)
+    assert obs[b.layout["carbon"]] == pytest.approx(info["carbon"], rel=1e-6)
+    assert obs[b.layout["energy_kwh"]] == pytest.approx(info["energy_kwh"], rel=1e-5)
     b.close()

@@ -5,7 +5,8 @@ Interface shared by every Chapter 5 building (this is the first one):
 
 * observation: zone air temperatures, zone relative humidities, outdoor temperature,
   humidity and solar radiation, time features (sin/cos of hour and day of year), grid
-  carbon intensity;
+  carbon intensity, and the HVAC electricity of the last step (so that a model can
+  predict the emissions term);
 * action: one setpoint per conditioned zone, scaled to [-1, 1] over ``setpoint_range``
   (heating setpoint = sp - deadband/2, cooling setpoint = sp + deadband/2, through
   EnergyPlus's "Zone Temperature Control" actuators);
@@ -139,17 +140,24 @@ class OfficeBuilding:
         month, day, hour = v["month"], v["day_of_month"], v["hour"]
         doy = (month - 1) * 30.4 + day
         carbon = self._carbon_at(month, day, hour)
+        energy_kwh = v["hvac_electricity"] / 3.6e6  # meter is J per step
         obs = np.r_[temps, hums, v["T_out"], v["RH_out"], v["solar"],
                     np.sin(2 * np.pi * hour / 24), np.cos(2 * np.pi * hour / 24),
-                    np.sin(2 * np.pi * doy / 365), np.cos(2 * np.pi * doy / 365), carbon].astype(np.float32)
-        energy_kwh = v["hvac_electricity"] / 3.6e6  # meter is J per step
+                    np.sin(2 * np.pi * doy / 365), np.cos(2 * np.pi * doy / 365), carbon,
+                    energy_kwh].astype(np.float32)
         return obs, {"zone_temperatures": temps, "energy_kwh": energy_kwh, "carbon": carbon,
                      "month": month, "day": day, "hour": hour}
 
     # ------------------------------------------------------------------ interface
     @property
     def obs_dim(self) -> int:
-        return 2 * len(ZONES) + 3 + 4 + 1
+        return 2 * len(ZONES) + 3 + 4 + 2
+
+    @property
+    def layout(self) -> dict:
+        """Where the reward's inputs sit in the observation (for model-based planners)."""
+        n = len(ZONES)
+        return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8}
 
     def reset(self):
         raw, _ = self._env.reset()

@@ -27,3 +27,17 @@ def emissions_term(energy, carbon, phi: float = PHI) -> np.ndarray:
 def reward(energy, carbon, zone_temperatures, *, phi: float = PHI, low: float = T_LOW,
            high: float = T_HIGH) -> np.ndarray:
     return emissions_term(energy, carbon, phi) + temperature_term(zone_temperatures, low, high)
+
+
+def torch_reward(layout: dict, *, phi: float = PHI, low: float = T_LOW, high: float = T_HIGH):
+    """The same reward on batches of (predicted) observations, for planners:
+    ``reward_fn(obs, action)`` with ``obs[..., layout[...]]`` holding the inputs."""
+    import torch
+
+    def reward_fn(obs, action):
+        T = obs[..., layout["zone_temperatures"]]
+        pen = torch.minimum((low - T) ** 2, (high - T) ** 2) * ((T < low) | (T > high))
+        energy = obs[..., layout["energy_kwh"]].clamp_min(0)
+        return -phi * energy * obs[..., layout["carbon"]] - pen.sum(-1)
+
+    return reward_fn
