@@ -94,3 +94,20 @@ def test_paired_ipynb_matches_the_percent_source(stem):
     src = [c.source for c in jupytext.read(py).cells]
     paired = [c.source for c in jupytext.read(ipynb).cells]
     assert src == paired, f"{ipynb.name} is out of date: run jupytext --sync notebooks/{py.name}"
+
+
+def test_ch05_runs_at_smoke(tmp_path):
+    [out] = RG.regenerate(preset="smoke", chapters=[5], executor="local", out=tmp_path / "figures",
+                          build=tmp_path / "build", results=tmp_path / "results", progress=False)
+    assert out.status == "ok", out.message
+    folder = tmp_path / "figures" / "ch05"
+    for name in ("emissions_temperature", "load_shifting"):
+        assert (folder / f"{name}.png").stat().st_size > 1000 and (folder / f"{name}.pdf").exists()
+    values = json.loads((folder / "values.json").read_text())
+    for ctrl in ("RBC", "PEARL"):
+        for metric in ("emissions_t", "infraction_days_pct", "latency_s", "reward"):
+            v = values["values"][f"mediterranean.{ctrl}.{metric}"]["value"]
+            assert isinstance(v, (int, float)) and math.isfinite(v)
+    assert values["values"]["mediterranean.RBC.emissions_t"]["value"] > 0
+    assert values["values"]["pearl.latency_s"]["thesis"] == 0.87
+    assert {"mediterranean.pearl_emits_less", "mediterranean.pearl_comfort", "pearl.latency"} <= set(values["claims"])

@@ -219,6 +219,11 @@ class BuildingsConfig:
     simulated_days: int = 365
     runs: int = 3
     buildings: tuple[str, ...] = ("mixed_use", "offices", "seminar_centre")
+    """The thesis's Energym buildings (their EnergyPlus 25.2 transition is not done yet)."""
+    climates: tuple[str, ...] = ("mediterranean", "cold")
+    """Climates of the default building (Sinergym's OfficeMedium)."""
+    start: tuple[int, int] = (1, 1)
+    """(day, month) the simulated period starts."""
     control_step_minutes: int = 10
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -288,7 +293,8 @@ def _smoke() -> Preset:
             simulated_days=2,
             runs=1,
             buildings=("mixed_use",),
-            pearl=PEARLConfig(epochs=2, candidates=8, particles=2, mppi_iterations=2,
+            climates=("mediterranean",),
+            pearl=PEARLConfig(horizon_minutes=60, epochs=2, candidates=8, particles=2, mppi_iterations=2,
                               layers=2, width=32, ensemble=2, system_id_minutes=30),
         ),
         seeds=(0,),
