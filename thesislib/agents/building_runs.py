@@ -73,13 +73,15 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
     building.close()
     per_day = 24 * STEPS_PER_HOUR
     daily_T = np.array(temps).reshape(-1, per_day).mean(1)
-    evaluation = slice(agent.commissioning_steps if agent else 0, None)  # PEARL's commissioning is not scored
+    # every controller is scored on the same period: after PEARL's commissioning
+    evaluation = slice(cfg.pearl.system_id_minutes // (60 // STEPS_PER_HOUR), None)
     return {
         "emissions_t": float(np.sum(emissions[evaluation]) / 1e6),
         "cumulative_emissions_t": (np.cumsum(emissions) / 1e6)[per_day - 1::per_day].tolist(),
         "daily_mean_temperature": daily_T.tolist(),
         "infraction_days_pct": float(100 * np.mean((daily_T < T_LOW) | (daily_T > T_HIGH))),
-        "infraction_steps_pct": float(100 * np.mean((np.array(temps) < T_LOW) | (np.array(temps) > T_HIGH))),
+        "infraction_steps_pct": float(100 * np.mean(
+            (np.array(temps[evaluation]) < T_LOW) | (np.array(temps[evaluation]) > T_HIGH))),
         "reward": float(np.sum(rewards[evaluation])),
         "power_kw": (np.array(energy) * STEPS_PER_HOUR).tolist(),
         "latency_s": float(np.mean(latency[evaluation])),
