@@ -134,6 +134,10 @@ report.figure(fig, "load_shifting")
 
 # %% [markdown]
 # ## Verdicts
+#
+# At `smoke` (2 days, a tiny PEARL) the comparison means nothing; it only exercises the
+# code. At `default` the period is 14 days in one building, so the verdicts speak of this
+# building and period only, not of the thesis's buildings and year.
 
 # %%
 for climate in bcfg.climates:

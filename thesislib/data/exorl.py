@@ -23,7 +23,6 @@ from .dataset import DatasetError, OfflineDataset
 
 ROOT_ENV = "THESISLIB_EXORL_ROOT"
 KEYS = ("observation", "action", "reward", "discount", "physics")
-ALGOS = ("random", "rnd", "diayn", "aps", "icm", "proto", "smm", "disagreement")
 _NAME = re.compile(r"^(?P<stamp>[^_]+)_(?P<idx>\d+)_(?P<len>\d+)\.npz$")
 
 
