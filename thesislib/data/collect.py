@@ -10,7 +10,6 @@ replay buffer, random generators) atomically every few episodes and continue fro
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -37,9 +36,10 @@ def rollout_episode(env, policy, rng: np.random.Generator, on_step=None) -> dict
     while not ts.last():
         a = np.asarray(policy(obs[-1], rng), dtype=np.float32)
         ts = env.step(a)
+        nxt = flatten(ts.observation)
         if on_step is not None:
-            on_step(obs[-1], a, ts.discount, flatten(ts.observation))
-        obs.append(flatten(ts.observation))
+            on_step(obs[-1], a, ts.discount, nxt)
+        obs.append(nxt)
         act.append(a)
         rew.append(ts.reward)
         disc.append(ts.discount)
@@ -53,7 +53,7 @@ def collect(task: str, episodes: int, root, *, agent: str = "random", seed: int 
             dynamics_scale: float | None = None, progress: bool = True, explore=None,
             checkpoint_every: int = 5) -> dict:
     """Collect ``episodes`` episodes of ``task``'s domain into
-    ``<root>/<domain>/<agent>[_mass<scale>]/buffer``; returns throughput numbers."""
+    ``<root>/<domain>/<agent>[_scale<scale>]/buffer``; returns throughput numbers."""
     from .. import envs
 
     if agent not in AGENTS:
@@ -78,10 +78,13 @@ def collect(task: str, episodes: int, root, *, agent: str = "random", seed: int 
         ep = rollout_episode(env, policy, np.random.default_rng([seed, idx]))
         write_episode(folder, idx, ep)
         steps += len(ep["observation"]) - 1
-    elapsed = time.perf_counter() - start
-    info = {"task": task, "agent": agent, "episodes": episodes, "new_episodes": len(todo),
-            "steps": steps, "seconds": elapsed, "steps_per_second": steps / elapsed if elapsed else None,
-            "dynamics_scale": dynamics_scale}
+    return _record(folder, task=task, agent=agent, episodes=episodes, new_episodes=len(todo), steps=steps,
+                   seconds=time.perf_counter() - start, dynamics_scale=dynamics_scale)
+
+
+def _record(folder: Path, *, steps: int, seconds: float, **info) -> dict:
+    """Write ``collection.json`` beside the buffer folder (throughput included) and return it."""
+    info |= {"steps": steps, "seconds": seconds, "steps_per_second": steps / seconds if seconds else None}
     atomic_write_json(Path(folder).parent / "collection.json", info)
     return info
 
@@ -91,6 +94,7 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
     import torch
 
     from .. import envs
+    from ..envs.wrappers import obs_dim
     from ..results import atomic_torch_save
     from .explore import ExploreConfig, Explorer, ReplayBuffer
 
@@ -98,14 +102,13 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
     if cfg.agent != agent:
         raise ValueError(f"explore config is for {cfg.agent!r}, collection asked for {agent!r}")
     probe = envs.make(task, seed=seed, dynamics_scale=dynamics_scale)
-    obs_dim = sum(int(np.prod(v.shape)) for v in probe.observation_spec().values())
-    act_spec = probe.action_spec()
+    d_obs, act_spec = obs_dim(probe), probe.action_spec()
     torch.manual_seed(seed)
-    explorer = Explorer(obs_dim, act_spec.shape[0], cfg)
-    buffer = ReplayBuffer(obs_dim, act_spec.shape[0], explorer.skill_dim)
+    explorer = Explorer(d_obs, act_spec.shape[0], cfg)
+    buffer = ReplayBuffer(d_obs, act_spec.shape[0], explorer.skill_dim)
     rng, gen = np.random.default_rng(seed), torch.Generator().manual_seed(seed)
     ckpt_path = folder.parent / "agent_checkpoint.pt"
-    first, total_steps = 0, 0
+    first, state = 0, {"skill": None, "steps": 0}
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, weights_only=False)
         explorer.load_state_dict(ckpt["model"])
@@ -118,9 +121,8 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
         buffer.load(ckpt["buffer"])
         rng.bit_generator.state = ckpt["rng"]
         gen.set_state(ckpt["gen"])
-        first, total_steps = ckpt["episode"], ckpt["steps"]
+        first, state["steps"] = ckpt["episode"], ckpt["steps"]
     start, new_steps = time.perf_counter(), 0
-    state = {"skill": None, "steps": total_steps}
 
     def policy(obs, _rng):
         if explorer.skill_dim and state["steps"] % cfg.skill_every == 0:
@@ -147,12 +149,8 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
                 **({k: getattr(explorer, k) for k in ("obs_rms", "intr_rms")} if agent == "rnd" else {}),
                 "buffer": buffer.state(), "rng": rng.bit_generator.state, "gen": gen.get_state(),
                 "episode": idx + 1, "steps": state["steps"]})
-    elapsed = time.perf_counter() - start
-    info = {"task": task, "agent": agent, "episodes": episodes, "new_episodes": episodes - first,
-            "steps": new_steps, "seconds": elapsed, "steps_per_second": new_steps / elapsed if elapsed else None,
-            "dynamics_scale": dynamics_scale, "config": cfg}
-    atomic_write_json(folder.parent / "collection.json", info)
-    return info
+    return _record(folder, task=task, agent=agent, episodes=episodes, new_episodes=episodes - first,
+                   steps=new_steps, seconds=time.perf_counter() - start, dynamics_scale=dynamics_scale, config=cfg)
 
 
 #: the task whose reward is recorded at collection time (any task of the domain would do:

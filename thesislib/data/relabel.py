@@ -15,7 +15,8 @@ def relabel(data: OfflineDataset, task: str, *, set_control: bool = True, progre
     ``get_reward(physics)`` is called. ``set_control=True`` also sets the actuators to the
     row's action, so control-cost terms (point-mass maze) see the action that led to the
     state, as at collection time; the ExORL reference code leaves the controls at zero
-    (``set_control=False``). Episode-start rows (dummies) get reward 0.
+    (``set_control=False``). Only the dataset's transition rows are computed; episode-start
+    rows (dummies) and rows a sub-sample left out get reward 0.
     """
     from .. import envs
 
@@ -25,9 +26,7 @@ def relabel(data: OfflineDataset, task: str, *, set_control: bool = True, progre
     if data.physics.shape[1] != physics.get_state().shape[0]:
         raise ValueError(f"dataset physics states have {data.physics.shape[1]} entries; "
                          f"{task} expects {physics.get_state().shape[0]}: wrong domain?")
-    rows = data.transitions if len(data.transitions) < len(data.observation) else \
-        np.setdiff1d(np.arange(len(data.observation)), data.episode_start)
-    for r in tqdm(rows, desc=f"relabel {task}", disable=not progress, mininterval=1.0):
+    for r in tqdm(data.transitions, desc=f"relabel {task}", disable=not progress, mininterval=1.0):
         with physics.reset_context():
             physics.set_state(data.physics[r])
             if set_control:

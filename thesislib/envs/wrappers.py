@@ -16,6 +16,11 @@ def flatten(obs: dict) -> np.ndarray:
     return np.concatenate([np.asarray(v, dtype=np.float32).ravel() for v in obs.values()])
 
 
+def obs_dim(env) -> int:
+    """Length of :func:`flatten` of the environment's observations."""
+    return sum(int(np.prod(v.shape)) for v in env.observation_spec().values())
+
+
 def is_velocity_key(key: str) -> bool:
     """dm_control names velocity observations ``velocity``, ``torso_velocity`` or ``*_vel``."""
     return "velocity" in key or key.endswith("_vel")
@@ -82,8 +87,7 @@ class GymAdapter:
         self.env = env
         spec = env.action_spec()
         self.action_space = gym.spaces.Box(spec.minimum.astype(np.float32), spec.maximum.astype(np.float32))
-        dim = sum(int(np.prod(v.shape)) for v in env.observation_spec().values())
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim(env),), np.float32)
         self._seed = seed
 
     def reset(self, *, seed: int | None = None, options=None):
