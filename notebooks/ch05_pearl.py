@@ -27,8 +27,6 @@ RESULTS_DIR = "results"
 PROGRESS = True
 
 # %%
-import dataclasses
-
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd

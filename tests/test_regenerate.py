@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -96,7 +95,7 @@ def test_default_out_protects_committed_figures():
 
 
 def test_main_returns_nonzero_when_a_notebook_fails(tmp_path, monkeypatch):
-    nb = _write_notebooks(tmp_path)
+    _write_notebooks(tmp_path)  # under tmp_path/notebooks, which REPO_ROOT now points at
     monkeypatch.setattr(RG, "REPO_ROOT", tmp_path)
     code = main(["regenerate", "--preset", "smoke", "--chapters", "3", "--executor", "serial",
                  "--out", str(tmp_path / "o"), "--no-progress"])

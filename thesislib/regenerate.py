@@ -18,7 +18,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .presets import PRESET_NAMES, get_preset
+from .presets import get_preset
 from .sweep import EXECUTORS
 from .utils import DEVICES
 

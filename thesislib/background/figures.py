@@ -82,7 +82,7 @@ def successor_figure(demo: dict, fb: pd.DataFrame, state: int = 0, action: int =
     mdp = demo["mdp"]
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6), layout="constrained")
     _grid_axes(axes[0], mdp, demo["M"][state, action],
-               rf"SR $M^\pi(s_0, a_0=\mathrm{{right}}, s)$, uniform $\pi$", cmap="magma")
+               r"SR $M^\pi(s_0, a_0=\mathrm{right}, s)$, uniform $\pi$", cmap="magma")
     tab = demo["table"].reset_index().melt(id_vars="reward", value_vars=["SR max error", "SF max error"],
                                            var_name="method", value_name="error")
     sns.barplot(tab, x="reward", y="error", hue="method", ax=axes[1])

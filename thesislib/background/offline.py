@@ -198,7 +198,7 @@ def run_continuum(cfg: ContinuumConfig, ctx: RunContext | None = None) -> dict:
     if cfg.method not in METHODS:
         raise ValueError(f"unknown offline method {cfg.method!r}; choose from {METHODS}")
     data = behaviour_dataset(cfg.transitions, cfg.episode_steps, np.random.default_rng(cfg.data_seed))
-    rng = seed_everything(cfg.seed)
+    seed_everything(cfg.seed)
     actor = mlp(2, (cfg.hidden, cfg.hidden), 2, output_activation=nn.Tanh())
     critics = nn.ModuleList([mlp(4, (cfg.hidden, cfg.hidden), 1) for _ in range(2)])
     actor_t, critics_t = target_copy(actor), target_copy(critics)
