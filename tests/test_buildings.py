@@ -37,9 +37,11 @@ def summer_runs(tmp_path_factory):
 def test_two_days_run_with_plausible_values(summer_runs):
     temps, energy, rewards, infos, obs = summer_runs["cool"]
     assert len(temps) == 2 * 24 * 6, "10-minute steps"
-    assert obs.shape == (39,) and np.all(np.isfinite(obs))
+    assert obs.shape == (40,) and np.all(np.isfinite(obs))
     assert 15 < temps.min() and temps.max() < 35
     assert np.all(energy >= 0) and energy.sum() > 0
+    assert all(i["gas_kwh"] >= 0 for i in infos)
+    assert [i["day_of_year"] for i in infos[::144]] == [196, 197], "15 and 16 July"
 
 
 def test_setpoints_move_zone_temperatures(summer_runs):
@@ -56,12 +58,20 @@ def test_reward_is_the_thesis_formula(summer_runs):
 
     _, _, rewards, infos, _ = summer_runs["cool"]
     for r, info in zip(rewards[::37], infos[::37]):
-        assert r == pytest.approx(float(reward(info["energy_kwh"], info["carbon"], info["zone_temperatures"])))
+        assert r == pytest.approx(float(reward(info["energy_kwh"], info["carbon"], info["zone_temperatures"],
+                                               gas=info["gas_kwh"])))
     # the planner's batched version agrees on a hand-made observation
     layout = {"zone_temperatures": slice(0, 3), "carbon": 3, "energy_kwh": 4}
     obs = torch.tensor([[18.0, 21.0, 25.5, 500.0, 2000.0]])
     expect = reward(2000.0, 500.0, np.array([18.0, 21.0, 25.5]))
     assert float(torch_reward(layout)(obs, None)[0]) == pytest.approx(float(expect))
+    # gas burnt counts at the constant combustion factor
+    from thesislib.envs.buildings.reward import GAS_G_PER_KWH, PHI
+
+    layout_gas = layout | {"gas_kwh": 5}
+    obs_gas = torch.tensor([[18.0, 21.0, 25.5, 500.0, 2000.0, 100.0]])
+    assert float(torch_reward(layout_gas)(obs_gas, None)[0]) == pytest.approx(float(expect) - PHI * 100 * GAS_G_PER_KWH)
+    assert float(reward(0.0, 500.0, np.array([21.0]), gas=10.0)) == pytest.approx(-PHI * 10 * GAS_G_PER_KWH)
 
 
 def test_bad_inputs_raise_clear_errors(tmp_path):

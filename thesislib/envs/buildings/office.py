@@ -1,17 +1,18 @@
 """The default building for a fresh machine: Sinergym's ASHRAE 90.1 OfficeMedium (real
 EnergyPlus 25.2 from PyPI) with one thermostat setpoint per conditioned zone.
 
-Interface shared by every Chapter 5 building (this is the first one):
+Interface shared by every Chapter 5 building (the Energym buildings of :mod:`.energym` too):
 
 * observation: zone air temperatures, zone relative humidities, outdoor temperature,
   humidity and solar radiation, time features (sin/cos of hour and day of year), grid
-  carbon intensity, and the HVAC electricity of the last step (so that a model can
-  predict the emissions term);
+  carbon intensity, and the HVAC electricity and natural gas of the last step (so that a
+  model can predict the emissions term; the AHU heating coils burn gas);
 * action: one setpoint per conditioned zone, scaled to [-1, 1] over ``setpoint_range``
   (heating setpoint = sp - deadband/2, cooling setpoint = sp + deadband/2, through
   EnergyPlus's "Zone Temperature Control" actuators);
 * reward: Appendix A, ``-phi * energy * carbon`` (HVAC electricity in kWh over the step,
-  carbon in gCO2/kWh) plus the comfort penalty outside [19, 24] C summed over zones;
+  carbon in gCO2/kWh; plus gas at a constant factor, see :mod:`.reward`) plus the comfort
+  penalty outside [19, 24] C summed over zones;
 * 10-minute control steps; an episode is ``days`` days from ``start``.
 
 Sinergym writes one output folder per episode; they go under ``workdir`` (a temporary
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .reward import PHI, T_HIGH, T_LOW, emissions_term, temperature_term
+from .reward import PHI, T_HIGH, T_LOW, emissions_g, emissions_term, temperature_term
 
 ZONES = ("Core_bottom", "Core_mid", "Core_top",
          *(f"Perimeter_{lvl}_ZN_{k}" for lvl in ("bot", "mid", "top") for k in range(1, 5)))
@@ -106,8 +107,9 @@ class OfficeBuilding:
             weather_files=CLIMATES[climate],
             action_space=gym.spaces.Box(low=self.lo - deadband, high=self.hi + deadband,
                                         shape=(2 * len(ZONES),), dtype=np.float32),
-            time_variables=["month", "day_of_month", "hour"],
-            variables=variables, meters={"hvac_electricity": "Electricity:HVAC"}, actuators=actuators,
+            time_variables=["month", "day_of_month", "hour", "day_of_year"],
+            variables=variables, meters={"hvac_electricity": "Electricity:HVAC", "gas": "NaturalGas:Facility"},
+            actuators=actuators,
             reward=LinearReward,
             reward_kwargs={"temperature_variables": [f"T_{z}" for z in ZONES],
                            "energy_variables": ["hvac_electricity"], "range_comfort_winter": (T_LOW, T_HIGH),
@@ -129,35 +131,34 @@ class OfficeBuilding:
             raise ValueError(f"actions must lie in [-1, 1]; got min {action.min():.3f}, max {action.max():.3f}")
         return self.lo + (action + 1) / 2 * (self.hi - self.lo)
 
-    def _carbon_at(self, month: float, day: float, hour: float) -> float:
-        doy = int(np.datetime64(f"1991-{int(month):02d}-{int(day):02d}").astype("datetime64[D]").item().timetuple().tm_yday)
-        return float(self.carbon[((doy - 1) * 24 + int(hour)) % len(self.carbon)])
+    def _carbon_at(self, day_of_year: int, hour: int) -> float:
+        return float(self.carbon[((day_of_year - 1) * 24 + hour) % len(self.carbon)])
 
     def _observe(self, raw: np.ndarray) -> tuple[np.ndarray, dict]:
         v = dict(zip(self.names, raw))
         temps = np.array([v[f"T_{z}"] for z in ZONES])
         hums = np.array([v[f"RH_{z}"] for z in ZONES])
-        month, day, hour = v["month"], v["day_of_month"], v["hour"]
-        doy = (month - 1) * 30.4 + day
-        carbon = self._carbon_at(month, day, hour)
-        energy_kwh = v["hvac_electricity"] / 3.6e6  # meter is J per step
+        month, day, hour, doy = v["month"], v["day_of_month"], int(v["hour"]), int(v["day_of_year"])
+        carbon = self._carbon_at(doy, hour)
+        energy_kwh, gas_kwh = v["hvac_electricity"] / 3.6e6, v["gas"] / 3.6e6  # meters are J per step
         obs = np.r_[temps, hums, v["T_out"], v["RH_out"], v["solar"],
                     np.sin(2 * np.pi * hour / 24), np.cos(2 * np.pi * hour / 24),
                     np.sin(2 * np.pi * doy / 365), np.cos(2 * np.pi * doy / 365), carbon,
-                    energy_kwh].astype(np.float32)
-        return obs, {"zone_temperatures": temps, "energy_kwh": energy_kwh, "carbon": carbon,
-                     "month": month, "day": day, "hour": hour}
+                    energy_kwh, gas_kwh].astype(np.float32)
+        return obs, {"zone_temperatures": temps, "energy_kwh": energy_kwh, "gas_kwh": gas_kwh, "carbon": carbon,
+                     "month": month, "day": day, "hour": hour, "day_of_year": doy}
 
     # ------------------------------------------------------------------ interface
     @property
     def obs_dim(self) -> int:
-        return 2 * len(ZONES) + 3 + 4 + 2
+        return 2 * len(ZONES) + 3 + 4 + 3
 
     @property
     def layout(self) -> dict:
         """Where the reward's inputs sit in the observation (for model-based planners)."""
         n = len(ZONES)
-        return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8}
+        return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8,
+                "gas_kwh": 2 * n + 9}
 
     def reset(self):
         raw, _ = self._env.reset()
@@ -169,9 +170,10 @@ class OfficeBuilding:
         raw_action[0::2], raw_action[1::2] = sp - self.deadband / 2, sp + self.deadband / 2
         raw, _, terminated, truncated, _ = self._env.step(raw_action)
         obs, info = self._observe(raw)
-        e = float(emissions_term(info["energy_kwh"], info["carbon"], self.phi))
+        e = float(emissions_term(info["energy_kwh"], info["carbon"], self.phi, info["gas_kwh"]))
         comfort = float(temperature_term(info["zone_temperatures"]))
-        info |= {"emissions_g": info["energy_kwh"] * info["carbon"], "comfort_term": comfort,
+        grams = float(emissions_g(info["energy_kwh"], info["carbon"], info["gas_kwh"]))
+        info |= {"emissions_g": grams, "comfort_term": comfort,
                  "emissions_term": e, "setpoints": sp}
         return obs, e + comfort, bool(terminated), bool(truncated), info
 

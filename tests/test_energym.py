@@ -1,0 +1,193 @@
+"""The thesis's Energym buildings: 9.5 -> 25.2 transition and 2-day simulations on EnergyPlus 25.2.
+
+Needs the Energym files (``../shared/energym`` here, or ``$THESISLIB_ENERGYM``)."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pyenergyplus")
+
+from thesislib.envs.buildings import make_building  # noqa: E402
+from thesislib.envs.buildings import transition as T  # noqa: E402
+from thesislib.envs.buildings.energym import BUILDINGS, EnergymBuilding  # noqa: E402
+
+ENERGYM = Path(os.environ.get("THESISLIB_ENERGYM", Path(__file__).parents[2] / "shared" / "energym"))
+needs_energym = pytest.mark.skipif(not (ENERGYM / "MixedUse_ahu.idf").exists(),
+                                   reason="Energym building files not available")
+
+SAMPLE_95 = """
+  Version,9.5;
+  BuildingSurface:Detailed,
+    Wall 1,                  !- Name
+    Wall,                    !- Surface Type
+    EXT WALL,                !- Construction Name
+    TZ1,                     !- Zone Name
+    Outdoors,                !- Outside Boundary Condition
+    ,                        !- Outside Boundary Condition Object
+    SunExposed,              !- Sun Exposure
+    WindExposed,             !- Wind Exposure
+    ,                        !- View Factor to Ground
+    ,                        !- Number of Vertices
+    0,0,3,  !- X,Y,Z ==> Vertex 1 {m}
+    0,0,0,  !- X,Y,Z ==> Vertex 2 {m}
+    5,0,0,  !- X,Y,Z ==> Vertex 3 {m}
+    5,0,3;  !- X,Y,Z ==> Vertex 4 {m}
+  EnvironmentalImpactFactors,
+    0.3,                     !- District Heating Efficiency
+    3.0,                     !- District Cooling COP {W/W}
+    0.25,                    !- Steam Conversion Efficiency
+    80.7272,                 !- Total Carbon Equivalent Emission Factor From N2O {kg/kg}
+    6.2727,                  !- Total Carbon Equivalent Emission Factor From CH4 {kg/kg}
+    0.2727;                  !- Total Carbon Equivalent Emission Factor From CO2 {kg/kg}
+  HeatExchanger:AirToAir:SensibleAndLatent,
+    HX,                      !- Name
+    ,                        !- Availability Schedule Name
+    1.0,                     !- Nominal Supply Air Flow Rate {m3/s}
+    0.8,                     !- Sensible Effectiveness at 100% Heating Air Flow {dimensionless}
+    0.0,                     !- Latent Effectiveness at 100% Heating Air Flow {dimensionless}
+    0.8,                     !- Sensible Effectiveness at 75% Heating Air Flow {dimensionless}
+    0.0,                     !- Latent Effectiveness at 75% Heating Air Flow {dimensionless}
+    0.6,                     !- Sensible Effectiveness at 100% Cooling Air Flow {dimensionless}
+    0.0,                     !- Latent Effectiveness at 100% Cooling Air Flow {dimensionless}
+    0.75,                    !- Sensible Effectiveness at 75% Cooling Air Flow {dimensionless}
+    0.0,                     !- Latent Effectiveness at 75% Cooling Air Flow {dimensionless}
+    In1, Out1, In2, Out2;    !- Supply Air Inlet Node Name
+  ExternalInterface,
+    FunctionalMockupUnitExport;  !- Name of External Interface
+  ExternalInterface:FunctionalMockupUnitExport:To:Schedule,
+    TZ1_Tsp,                 !- Schedule Name
+    Temperature,             !- Schedule Type Limits Names
+    Z01_T_Thermostat_sp,     !- FMU Variable Name
+    20;                      !- Initial Value
+"""
+
+
+@pytest.fixture(scope="module")
+def idd():
+    return T.idd_25_2()
+
+
+def _by_type(objects, t):
+    return [o for o in objects if o.type == t]
+
+
+def test_transition_maps_fields_by_name(tmp_path, idd):
+    src = tmp_path / "sample.idf"
+    src.write_text(SAMPLE_95)
+    report, inputs = T.transition_idf(src, tmp_path / "out.idf", idd=idd)
+    out = T.parse_idf((tmp_path / "out.idf").read_text())
+    wall = _by_type(out, "BuildingSurface:Detailed")[0]
+    spec = idd["buildingsurface:detailed"]
+    assert wall.values[spec.fields.index("Zone Name")] == "TZ1"
+    assert wall.values[spec.fields.index("Space Name")] == "", "new 25.2 field left at its default"
+    assert wall.values[spec.fields.index("Outside Boundary Condition")] == "Outdoors"
+    assert wall.values[-12:] == ["0", "0", "3", "0", "0", "0", "5", "0", "0", "5", "0", "3"]
+    eif = _by_type(out, "EnvironmentalImpactFactors")[0]
+    assert eif.values[idd["environmentalimpactfactors"].fields.index("District Heating Water Efficiency")] == "0.3"
+    # the 75%-flow effectiveness becomes a linear curve through (0.75, e75/e100) and (1, 1)
+    hx = _by_type(out, "HeatExchanger:AirToAir:SensibleAndLatent")[0]
+    names = idd["heatexchanger:airtoair:sensibleandlatent"].fields
+    curve_name = hx.values[names.index("Sensible Effectiveness of Cooling Air Flow Curve Name")]
+    curve = next(o for o in out if o.type == "Curve:Linear" and o.name == curve_name)
+    a, b = float(curve.values[1]), float(curve.values[2])
+    assert a + b == pytest.approx(1.0) and a + 0.75 * b == pytest.approx(0.75 / 0.6)
+    assert hx.values[names.index("Sensible Effectiveness of Heating Air Flow Curve Name")].endswith("Effectiveness")
+    assert hx.values[names.index("Supply Air Inlet Node Name")] == "In1"
+    assert hx.values[names.index("Exhaust Air Outlet Node Name")] == "Out2"
+    # the FMU interface is gone; its input is a constant schedule at its initial value
+    assert not [o for o in out if o.type.startswith("ExternalInterface")]
+    sched = _by_type(out, "Schedule:Constant")[0]
+    assert sched.values == ["TZ1_Tsp", "Temperature", "20"]
+    assert inputs == {"Z01_T_Thermostat_sp": {"schedule": "TZ1_Tsp", "initial": 20.0}}
+    assert _by_type(out, "Version")[0].values == ["25.2"]
+    assert not report.dropped
+
+
+def test_transition_rejects_bad_files(tmp_path, idd):
+    with pytest.raises(FileNotFoundError, match="THESISLIB_ENERGYM"):
+        T.transition_idf(tmp_path / "missing.idf", tmp_path / "o.idf", idd=idd)
+    bad = tmp_path / "v8.idf"
+    bad.write_text("Version,8.9;\nZone, Z1;\n")
+    with pytest.raises(T.TransitionError, match="expected an EnergyPlus 9.5 file"):
+        T.transition_idf(bad, tmp_path / "o.idf", idd=idd)
+    cut = tmp_path / "cut.idf"
+    cut.write_text("Version,9.5;\nZone,\n  Z1,  !- Name\n")
+    with pytest.raises(T.TransitionError, match="truncated or corrupt"):
+        T.transition_idf(cut, tmp_path / "o.idf", idd=idd)
+    unknown = tmp_path / "unknown.idf"
+    unknown.write_text("Version,9.5;\nNoSuch:Object,\n  A;  !- Name\n")
+    with pytest.raises(T.TransitionError, match="does not exist in EnergyPlus 25.2"):
+        T.transition_idf(unknown, tmp_path / "o.idf", idd=idd)
+
+
+def test_unknown_building_and_missing_files(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="unknown building"):
+        make_building("hospital")
+    monkeypatch.delenv("THESISLIB_ENERGYM", raising=False)
+    with pytest.raises(FileNotFoundError, match="THESISLIB_ENERGYM"):
+        EnergymBuilding("offices")
+    with pytest.raises(FileNotFoundError, match="not found under"):
+        EnergymBuilding("offices", energym_dir=tmp_path)
+
+
+def _run(b, action):
+    obs, info = b.reset()
+    temps, energy, rewards, n, done = [], [], [], 0, False
+    while not done:
+        obs, r, term, trunc, info = b.step(action)
+        done = term or trunc
+        temps.append(info["zone_temperatures"].mean())
+        energy.append(info["energy_kwh"] + info["gas_kwh"])
+        rewards.append(r)
+        assert np.all(np.isfinite(obs)) and obs.shape == (b.obs_dim,)
+    b.close()
+    return np.array(temps), np.array(energy), np.array(rewards)
+
+
+@needs_energym
+@pytest.mark.parametrize("name,controls,cooled", [("mixed_use", 12, True), ("offices", 14, True),
+                                                  ("seminar_centre", 18, False)])
+def test_two_day_simulations_and_setpoints_move_temperatures(name, controls, cooled, tmp_path):
+    """Each thesis building runs through the common interface on EnergyPlus 25.2, and
+    16 C vs 26 C thermostats on two July days move the zones apart; the energy follows
+    the plant (the Seminar Centre only heats)."""
+    runs = {}
+    for level in (-1.0, 1.0):
+        b = EnergymBuilding(name, days=2, start=(10, 7), energym_dir=ENERGYM, workdir=tmp_path / f"{level}")
+        assert b.action_dim == controls
+        thermostats = np.array(["Thermostat" in c for c in b.controls])
+        runs[level] = _run(b, np.where(thermostats, level, 0.0))
+        assert len(runs[level][0]) == 2 * 24 * 6, "10-minute steps, exactly the period"
+        assert 10 < runs[level][0].min() and runs[level][0].max() < 40
+        assert np.all(runs[level][1] >= 0)
+    cool, warm = runs[-1.0], runs[1.0]
+    assert cool[0][-144:].mean() < warm[0][-144:].mean() - 1.0
+    if cooled:
+        assert cool[1].sum() > warm[1].sum(), "cooling a summer building to 16 C costs more energy"
+    else:
+        assert warm[1].sum() > cool[1].sum(), "heating to 26 C costs more than letting it float"
+    with pytest.raises(ValueError, match=r"each scaled to \[-1, 1\]"):
+        b.setpoints(np.zeros(3))
+
+
+@needs_energym
+def test_energym_fatal_error_surfaces(tmp_path):
+    from thesislib.envs.buildings.eplus import EnergyPlusError, EnergyPlusSimulation
+
+    b = EnergymBuilding("offices", days=1, energym_dir=ENERGYM, workdir=tmp_path)
+    broken = tmp_path / "broken.idf"
+    broken.write_text(b.idf.read_text().replace("Zone,\n", "Zone,\n    ,\n", 1))
+    sim = EnergyPlusSimulation(broken, b.weather, tmp_path / "out", variables={}, meters={}, actuators={})
+    with pytest.raises(EnergyPlusError, match="Severe|Fatal"):
+        sim.start()
+    sim = EnergyPlusSimulation(b.idf, b.weather, tmp_path / "out2", variables={"x": ("No Such Variable", "TZ_01")},
+                               meters={}, actuators={})
+    with pytest.raises(EnergyPlusError, match="has no variable"):
+        sim.start()
+
+
+def test_every_building_is_registered():
+    assert set(BUILDINGS) == {"mixed_use", "offices", "seminar_centre"}

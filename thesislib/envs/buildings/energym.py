@@ -1,0 +1,273 @@
+"""The thesis's three Energym buildings (Chapter 5, Appendix A) on EnergyPlus 25.2.
+
+Energym (Scharnhorst et al., 2021) ships its buildings as EnergyPlus 9.5 inputs driven
+through an FMU. Here each is transitioned to 25.2 (:mod:`.transition`), its FMU inputs
+become ``Schedule:Constant`` objects set through the EnergyPlus API every 10 minutes,
+and it is stepped by :class:`~.eplus.EnergyPlusSimulation` behind the same interface as
+the default building (:class:`~.office.OfficeBuilding`).
+
+The building files are not part of this package (Energym's licence allows it, but they
+are 2-3 MB each and users should get them from Energym): point ``energym_dir`` or
+``$THESISLIB_ENERGYM`` at an Energym checkout (its ``simulation/energyplus`` folder, or
+any folder holding the ``.idf`` and ``.epw`` files; they are found recursively).
+
+Controls (Energym's FMU inputs; the thesis's action spaces): zone thermostat setpoints
+in [16, 26] C (Energym's bounds), the Mixed-Use AHUs' outdoor-air fraction in [0, 1]
+and supply/water temperature setpoints in [10, 40] C (a range holding the model's own
+initial values, 18 and 38.4 C). The Offices' heating and cooling availability switches
+stay on (the thesis's Offices action space is its 14 thermostats), and the Seminar
+Centre's grid-CO2 input is fed the grid carbon intensity.
+
+Building-specific edits the transition makes, each reported in :attr:`EnergymBuilding.report`:
+
+* Mixed-Use: EnergyPlus 25.2 rejects the VRF outdoor unit's ``Scheduled`` master
+  thermostat priority although its IDD lists it (EnergyPlus issue #11610, fixed after
+  25.2), so it becomes ``LoadPriority`` (the operating mode follows the larger of the
+  zones' heating and cooling loads, which is what the schedule's summer/winter split
+  approximates).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .eplus import EnergyPlusSimulation
+from .reward import PHI, emissions_g, emissions_term, temperature_term
+from .transition import IdfObject, TransitionReport, parse_idf, transition_idf, write_idf
+
+ENERGYM_ENV = "THESISLIB_ENERGYM"
+STEPS_PER_HOUR = 6
+#: Energym's Offices heat and cool through district water loops; their energy is counted
+#: as the grid electricity a heat pump / chiller with this COP would draw for it
+DISTRICT_COP = 3.0
+
+
+@dataclass(frozen=True)
+class EnergymSpec:
+    idf: str
+    weather: str
+    grid: str
+    """Grid whose carbon intensity the building sees (shipped series, :mod:`.carbon`)."""
+    fixed_inputs: tuple[tuple[str, float], ...] = ()
+    """FMU inputs held at a value (not part of the action)."""
+    carbon_input: str | None = None
+    """FMU input fed the grid carbon intensity every step."""
+
+
+BUILDINGS = {
+    "mixed_use": EnergymSpec("MixedUse_ahu.idf", "GRC_Athens.167160_IWEC.epw", "GR"),
+    "offices": EnergymSpec("Offices_Thermostat.idf", "GRC_Athens.167160_IWEC.epw", "GR",
+                           fixed_inputs=(("Bd_Heating_onoff_sp", 1.0), ("Bd_Cooling_onoff_sp", 1.0))),
+    "seminar_centre": EnergymSpec("Seminarcenter_Thermostat.idf", "DNK_BILLUND_061040-IW2.epw", "DK",
+                                  carbon_input="Grid_CO2_sp"),
+}
+
+
+def control_range(fmu_name: str) -> tuple[float, float]:
+    if re.fullmatch(r"Z\d+_T_Thermostat_sp", fmu_name):
+        return 16.0, 26.0
+    if re.fullmatch(r"Bd_Fl_AHU\d_sp", fmu_name):
+        return 0.0, 1.0
+    if re.fullmatch(r"Bd_T_AHU\d_sp", fmu_name):
+        return 10.0, 40.0
+    raise ValueError(f"no range known for the Energym input {fmu_name!r}")
+
+
+def energym_dir(path: str | os.PathLike | None = None) -> Path:
+    found = path or os.environ.get(ENERGYM_ENV)
+    if not found:
+        raise FileNotFoundError(f"the Energym buildings are not shipped with thesislib: clone "
+                                f"https://github.com/bsl546/energym and set ${ENERGYM_ENV} (or energym_dir=) "
+                                "to its simulation/energyplus folder")
+    found = Path(found)
+    if not found.is_dir():
+        raise FileNotFoundError(f"{ENERGYM_ENV}={found} is not a folder")
+    return found
+
+
+def _find(root: Path, name: str) -> Path:
+    hits = sorted(root.rglob(name))
+    if not hits:
+        raise FileNotFoundError(f"{name} not found under {root}: is it an Energym checkout "
+                                "(simulation/energyplus)?")
+    return hits[0]
+
+
+def _set_fields(obj: IdfObject, **fields: str) -> None:
+    for name, value in fields.items():
+        key = name.replace("_", " ").lower()
+        idx = [i for i, n in enumerate(obj.names) if n and n.lower() == key]
+        if not idx:
+            raise KeyError(f"{obj.type} has no field {name!r}")
+        obj.values[idx[0]] = value
+
+
+def prepare(objects: list[IdfObject], *, start: tuple[int, int], days: int, report: TransitionReport
+            ) -> list[IdfObject]:
+    """Run period, 10-minute timesteps, no sizing-period runs, the Mixed-Use VRF fix."""
+    day, month = start
+    end = np.datetime64(f"2017-{month:02d}-{day:02d}") + np.timedelta64(days - 1, "D")
+    if str(end)[:4] != "2017":
+        raise ValueError(f"{days} days from {day}/{month} run past the end of the weather year")
+    for obj in objects:
+        t = obj.type.lower()
+        if t == "runperiod":
+            _set_fields(obj, begin_month=str(month), begin_day_of_month=str(day), end_month=str(int(str(end)[5:7])),
+                        end_day_of_month=str(int(str(end)[8:10])))
+        elif t == "timestep":
+            obj.values[0] = str(STEPS_PER_HOUR)
+        elif t == "simulationcontrol":
+            _set_fields(obj, run_simulation_for_sizing_periods="No", run_simulation_for_weather_file_run_periods="Yes")
+        elif t == "airconditioner:variablerefrigerantflow":
+            i = obj.names.index("Master Thermostat Priority Control Type")
+            if obj.values[i].lower() == "scheduled":
+                obj.values[i] = "LoadPriority"
+                report.edits.append(f"{obj.name}: master thermostat priority Scheduled -> LoadPriority "
+                                    "(EnergyPlus 25.2 rejects Scheduled, issue #11610)")
+    return objects
+
+
+def thermostat_zones(objects: list[IdfObject], schedule: str) -> list[str]:
+    """Zones whose dual-setpoint thermostat follows ``schedule``."""
+    setpoints = {o.name for o in objects if o.type == "ThermostatSetpoint:DualSetpoint" and schedule in o.values[1:]}
+    return [o.values[1] for o in objects if o.type == "ZoneControl:Thermostat"
+            and any(v in setpoints for v in o.values[3:])]
+
+
+class EnergymBuilding:
+    """One Energym building for ``days`` days from ``start`` (day, month), 10-minute steps.
+
+    Observation: comfort-zone air temperatures and relative humidities, outdoor
+    temperature, humidity and direct solar radiation, sin/cos of hour and day of year,
+    grid carbon intensity, and the last step's HVAC and plant electricity (with district
+    heating/cooling at :data:`DISTRICT_COP`) and natural gas, in kWh.
+    Reward: Appendix A (+ gas, see :mod:`.reward`).
+    """
+
+    def __init__(self, name: str, *, days: int = 2, start: tuple[int, int] = (1, 1),
+                 energym_dir: str | os.PathLike | None = None, carbon: np.ndarray | None = None,
+                 phi: float = PHI, workdir: str | os.PathLike | None = None, seed: int = 0):
+        if name not in BUILDINGS:
+            raise ValueError(f"unknown Energym building {name!r}; choose from {sorted(BUILDINGS)}")
+        if carbon is not None and len(carbon) < 8760:
+            raise ValueError("carbon intensity must be an hourly series of (at least) one year")
+        from .office import eplus_path
+
+        os.environ.setdefault("EPLUS_PATH", eplus_path())
+        self.name, self.spec, self.days, self.phi = name, BUILDINGS[name], days, phi
+        root = globals()["energym_dir"](energym_dir)
+        src, self.weather = _find(root, self.spec.idf), _find(root, self.spec.weather)
+        self.workdir = Path(workdir or tempfile.mkdtemp(prefix=f"thesislib-{name}-"))
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.idf = self.workdir / f"{name}-25.2.idf"
+        self.report, inputs = transition_idf(src, self.idf)
+        objects = prepare(parse_idf(self.idf.read_text()), start=start, days=days, report=self.report)
+        write_idf(objects, self.idf)
+        fixed = dict(self.spec.fixed_inputs)
+        self.controls = [k for k in inputs if k not in fixed and k != self.spec.carbon_input]
+        self.ranges = np.array([control_range(k) for k in self.controls])
+        self.lo, self.hi = self.ranges[:, 0], self.ranges[:, 1]
+        self.zones = sorted({z for k in self.controls if "Thermostat" in k
+                             for z in thermostat_zones(objects, inputs[k]["schedule"])}, key=_natural)
+        if carbon is None:
+            from .carbon import carbon_intensity
+
+            carbon = carbon_intensity(self.spec.grid)
+        self.carbon = np.asarray(carbon, float)
+        variables = {f"T_{z}": ("Zone Air Temperature", z) for z in self.zones}
+        variables |= {f"RH_{z}": ("Zone Air Relative Humidity", z) for z in self.zones}
+        variables |= {"T_out": ("Site Outdoor Air Drybulb Temperature", "Environment"),
+                      "RH_out": ("Site Outdoor Air Relative Humidity", "Environment"),
+                      "solar": ("Site Direct Solar Radiation Rate per Area", "Environment")}
+        actuators = {k: ("Schedule:Constant", "Schedule Value", inputs[k]["schedule"])
+                     for k in [*self.controls, *fixed, *([self.spec.carbon_input] if self.spec.carbon_input else [])]}
+        self._fixed = fixed
+        self.sim = EnergyPlusSimulation(self.idf, self.weather, self.workdir / "eplus", variables=variables,
+                                        meters={"electricity": "Electricity:HVAC", "plant": "Electricity:Plant",
+                                                "gas": "NaturalGas:Facility",
+                                                "district_heating": "DistrictHeatingWater:Facility",
+                                                "district_cooling": "DistrictCooling:Facility"},
+                                        actuators=actuators,
+                                        optional_meters=("plant", "gas", "district_heating", "district_cooling"))
+        self.action_dim = len(self.controls)
+        self.steps = days * 24 * STEPS_PER_HOUR
+        self._t = 0
+
+    # ------------------------------------------------------------------ interface
+    @property
+    def obs_dim(self) -> int:
+        return 2 * len(self.zones) + 3 + 4 + 3
+
+    @property
+    def layout(self) -> dict:
+        n = len(self.zones)
+        return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8,
+                "gas_kwh": 2 * n + 9}
+
+    def setpoints(self, action: np.ndarray) -> np.ndarray:
+        action = np.asarray(action, float)
+        if action.shape != (self.action_dim,):
+            raise ValueError(f"action has shape {action.shape}; {self.name} takes ({self.action_dim},): "
+                             f"{', '.join(self.controls)}, each scaled to [-1, 1]")
+        if not np.all(np.isfinite(action)) or np.any(np.abs(action) > 1 + 1e-6):
+            raise ValueError(f"actions must lie in [-1, 1]; got min {action.min():.3f}, max {action.max():.3f}")
+        return self.lo + (action + 1) / 2 * (self.hi - self.lo)
+
+    def _carbon_at(self, day_of_year: int, hour: int) -> float:
+        return float(self.carbon[((day_of_year - 1) * 24 + hour) % len(self.carbon)])
+
+    def _observe(self, v: dict) -> tuple[np.ndarray, dict]:
+        temps = np.array([v[f"T_{z}"] for z in self.zones])
+        hums = np.array([v[f"RH_{z}"] for z in self.zones])
+        doy, hour = int(v["day_of_year"]), int(v["hour"])
+        t_hour = hour + v["minutes"] / 60
+        carbon = self._carbon_at(doy, hour)
+        district = (v["district_heating"] + v["district_cooling"]) / DISTRICT_COP
+        elec, gas = (v["electricity"] + v["plant"] + district) / 3.6e6, v["gas"] / 3.6e6  # J per step -> kWh
+        obs = np.r_[temps, hums, v["T_out"], v["RH_out"], v["solar"],
+                    np.sin(2 * np.pi * t_hour / 24), np.cos(2 * np.pi * t_hour / 24),
+                    np.sin(2 * np.pi * doy / 365), np.cos(2 * np.pi * doy / 365), carbon, elec, gas]
+        return obs.astype(np.float32), {"zone_temperatures": temps, "energy_kwh": elec, "gas_kwh": gas,
+                                        "carbon": carbon, "day_of_year": doy, "hour": hour}
+
+    def _inputs(self, setpoints: np.ndarray, carbon: float) -> dict:
+        values = dict(zip(self.controls, setpoints)) | self._fixed
+        if self.spec.carbon_input:
+            values[self.spec.carbon_input] = carbon
+        return values
+
+    def reset(self):
+        self._t = 0
+        obs, info = self._observe(self.sim.start())
+        self._carbon_now = info["carbon"]
+        return obs, info
+
+    def step(self, action):
+        sp = self.setpoints(action)
+        raw, over = self.sim.step(self._inputs(sp, self._carbon_now))
+        if over:
+            raise RuntimeError("the simulated period is over: call reset()")
+        self._t += 1
+        obs, info = self._observe(raw)
+        self._carbon_now = info["carbon"]
+        grams = float(emissions_g(info["energy_kwh"], info["carbon"], info["gas_kwh"]))
+        e = float(emissions_term(info["energy_kwh"], info["carbon"], self.phi, info["gas_kwh"]))
+        comfort = float(temperature_term(info["zone_temperatures"]))
+        info |= {"emissions_g": grams, "comfort_term": comfort, "emissions_term": e, "setpoints": sp}
+        truncated = self._t >= self.steps
+        if truncated:
+            self.sim.close()
+        return obs, e + comfort, False, truncated, info
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def _natural(s: str):
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", s)]
