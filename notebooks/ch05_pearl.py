@@ -8,15 +8,19 @@
 # $R = -\phi \cdot \text{energy} \cdot \text{carbon} + \sum_i \text{Temp}^i$ (Appendix A),
 # with one model update per simulated day (Algorithm "PEARL").
 #
-# **What this notebook runs today.** The thesis's three Energym buildings need an
-# EnergyPlus 9.5 → 25.2 transition that is not written yet, so this notebook runs the
-# package's *default building* — Sinergym's 18-zone ASHRAE OfficeMedium on real EnergyPlus
-# 25.2, one setpoint per conditioned zone — in a Mediterranean (Athens-like) and a cold
-# (Billund-like) climate, with our own hourly grid carbon intensity for Greece and
-# Denmark 2017. It compares PEARL with the rule-based controller (RBC, Appendix C). The
-# thesis's numbers for its buildings are shown beside ours for scale only: they are
-# different buildings, a full year, and five more baselines (PPO, SAC, MPC-DNN, Oracle)
-# that are not implemented yet.
+# **Buildings.** The thesis's three Energym buildings (Mixed-Use and Offices in Athens,
+# Seminar Centre in Billund) run on EnergyPlus 25.2 after the package's own 9.5 → 25.2
+# transition, *when `$THESISLIB_ENERGYM` points at an Energym checkout* (the files are
+# not shipped). The package's default building — Sinergym's 18-zone ASHRAE OfficeMedium,
+# one setpoint per conditioned zone, in a Mediterranean (Athens-like) and a cold
+# (Billund-like) climate — always runs, from pip alone. Grid carbon intensity is our own
+# hourly series for Greece and Denmark 2017. Natural gas counts at a constant combustion
+# factor in the emissions term (the thesis's reward counts only electricity; see
+# `thesislib.envs.buildings.reward`).
+#
+# **Controllers.** The RBC (Appendix C), PEARL, MPC-DNN (deterministic network + random
+# shooting) and the agent-decomposition variants. PPO, SAC and the Oracle are not
+# implemented yet; their rows show only the thesis's numbers.
 
 # %% tags=["parameters"]
 PRESET = "default"
@@ -27,12 +31,14 @@ RESULTS_DIR = "results"
 PROGRESS = True
 
 # %%
+import os
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from IPython.display import display
 
-from thesislib.agents.building_runs import BuildingRunConfig, run_building
+from thesislib.agents.building_runs import BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
 from thesislib.plotting import PALETTE, set_style
 from thesislib.presets import get_preset
 from thesislib.reference import thesis_reported
@@ -45,62 +51,79 @@ bcfg = preset.buildings
 report = Report(OUT_DIR, chapter=5, preset=PRESET)
 set_style()
 pool = make_executor(EXECUTOR)
-print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, "
-      f"{bcfg.runs} run(s), climates {bcfg.climates}")
+energym = bool(os.environ.get("THESISLIB_ENERGYM"))
+buildings = [f"office_{c}" for c in bcfg.climates] + (list(bcfg.buildings) if energym else [])
+decomposition_building = bcfg.decomposition_building if energym else buildings[0]
+NAMES = {"rbc": "RBC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "det_mppi": "PEARL[Deterministic,MPPI]",
+         "prob_rs": "PEARL[Probabilistic,RS]"}
+THESIS_BUILDING = {"mixed_use": "Mixed-Use", "offices": "Office", "seminar_centre": "Seminar Centre"}
+print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, {bcfg.runs} run(s); "
+      f"buildings {buildings}" + ("" if energym else " (set THESISLIB_ENERGYM for the thesis's buildings)"))
 
 # %% [markdown]
 # ## Runs
 #
-# Each (controller, climate, seed) is one cached run: the controller acts every 10
-# minutes for the simulated period. PEARL's commissioning steps are not scored.
+# Each (controller, building, seed) is one cached run: the controller acts every 10
+# minutes for the simulated period. The commissioning steps are not scored, for any
+# controller. The decomposition variants run in one building.
 
 # %%
 base = BuildingRunConfig(days=bcfg.simulated_days, start=bcfg.start, pearl=bcfg.pearl)
-specs = grid(run_building, base, controller=["rbc", "pearl"], climate=list(bcfg.climates),
+specs = grid(run_building, base, controller=list(bcfg.controllers), building=buildings,
              seed=list(range(bcfg.runs)))
-results = run_grid(specs, executor=pool, store=RESULTS_DIR, progress=PROGRESS, desc="building runs")
-rows = [{"controller": s.config.controller.upper(), "climate": s.config.climate, "seed": s.config.seed, **r}
-        for s, r in zip(specs, results)]
+specs += grid(run_building, base, controller=["det_mppi", "prob_rs"], building=[decomposition_building],
+              seed=list(range(bcfg.decomposition_runs)))
+sysid_base = SystemIDConfig(building=decomposition_building, hours=bcfg.system_id_hours, start=bcfg.start,
+                            refit_every=bcfg.system_id_refit_every, pearl=bcfg.pearl)
+sysid_specs = grid(system_id_curve, sysid_base, strategy=["max_variance", "random_walk"],
+                   seed=list(range(bcfg.system_id_runs)))
+results = run_grid(specs + sysid_specs, executor=pool, store=RESULTS_DIR, progress=PROGRESS, desc="building runs")
+rows = [{"controller": NAMES[s.config.controller], "building": s.config.building, "seed": s.config.seed, **r}
+        for s, r in zip(specs, results[:len(specs)])]
 runs = pd.DataFrame(rows)
+main = runs[runs.controller.isin([NAMES[c] for c in bcfg.controllers])]
 
 # %% [markdown]
 # ## Table: emissions, temperature infractions, latency, reward (mean ± std over runs)
+#
+# Emissions and reward cover the evaluation period (after commissioning) of the simulated
+# days; the thesis's numbers are one year in its buildings.
 
 # %%
 metrics = ["emissions_t", "infraction_days_pct", "latency_s", "reward"]
-table = runs.groupby(["climate", "controller"])[metrics].agg(["mean", "std"])
+table = main.groupby(["building", "controller"])[metrics].agg(["mean", "std"])
 display(table)
-flat = runs.groupby(["climate", "controller"])[metrics].mean()
-report.table(flat, "results", caption="RBC and PEARL in the default building (mean over runs)")
-for (climate, ctrl), row in flat.iterrows():
+flat = main.groupby(["building", "controller"])[metrics].mean()
+report.table(flat, "results", caption="Chapter 5 controllers (mean over runs, evaluation period)")
+for (building, ctrl), row in flat.iterrows():
     for m in metrics:
-        report.value(f"{climate}.{ctrl}.{m}", row[m])
-thesis = thesis_reported(chapter=5, artefact="table:chapter5/results")
-thesis = thesis[thesis.method.isin(["RBC", "PEARL"])].pivot_table(
+        report.value(f"{building}.{ctrl}.{m}", row[m])
+thesis = thesis_reported(chapter=5, artefact="table:chapter5/results").pivot_table(
     index=["setting", "method"], columns="metric", values="value")
-print("The thesis's numbers (its Energym buildings, one year, 3 runs) for scale:")
+print("The thesis's numbers (one year, 3 runs; PPO, SAC and Oracle are not reproduced here):")
 display(thesis)
 
 # %% [markdown]
 # ## Figure: cumulative emissions (top) and daily mean building temperature (bottom)
 
 # %%
-fig, axes = plt.subplots(2, len(bcfg.climates), figsize=(6 * len(bcfg.climates), 6), squeeze=False,
+fig, axes = plt.subplots(2, len(buildings), figsize=(4.5 * len(buildings), 6), squeeze=False,
                          layout="constrained", sharex=True)
-for j, climate in enumerate(bcfg.climates):
-    for ctrl in ("RBC", "PEARL"):
-        sub = runs[(runs.climate == climate) & (runs.controller == ctrl)]
+for j, building in enumerate(buildings):
+    for ctrl in main.controller.unique():
+        sub = main[(main.building == building) & (main.controller == ctrl)]
         em = np.array(sub["cumulative_emissions_t"].tolist())
         T = np.array(sub["daily_mean_temperature"].tolist())
         days = np.arange(1, em.shape[1] + 1)
-        axes[0, j].plot(days, em.mean(0), label=ctrl, color=PALETTE[ctrl])
-        axes[1, j].plot(days, T.mean(0), label=ctrl, color=PALETTE[ctrl])
-    axes[1, j].axhspan(19, 24, color="0.9", zorder=0, label="comfort band")
-    axes[0, j].set_title(f"{climate} climate")
-    axes[0, j].set_ylabel("cumulative emissions (tCO$_2$)")
-    axes[1, j].set_ylabel("daily mean temperature (°C)")
+        for ax, y in ((axes[0, j], em), (axes[1, j], T)):
+            ax.plot(days, y.mean(0), label=ctrl, color=PALETTE[ctrl])
+            ax.fill_between(days, y.mean(0) - y.std(0), y.mean(0) + y.std(0), color=PALETTE[ctrl], alpha=0.2)
+    axes[1, j].axhspan(19, 24, color="tab:green", alpha=0.1, zorder=0, label="comfort band")
+    axes[0, j].set_title(building.replace("_", " "))
     axes[1, j].set_xlabel("day")
-    axes[0, j].legend()
+axes[0, 0].set_ylabel("cumulative emissions (tCO$_2$)")
+axes[1, 0].set_ylabel("daily mean temperature (°C)")
+axes[0, 0].legend()
 report.figure(fig, "emissions_temperature")
 
 # %% [markdown]
@@ -108,21 +131,24 @@ report.figure(fig, "emissions_temperature")
 
 # %%
 from thesislib.envs.buildings.carbon import carbon_intensity  # noqa: E402
+from thesislib.envs.buildings.energym import BUILDINGS as ENERGYM_BUILDINGS  # noqa: E402
 from thesislib.envs.buildings.office import CLIMATE_GRID  # noqa: E402
 
-climate = bcfg.climates[0]
+shift_building = decomposition_building
+grid_name = (ENERGYM_BUILDINGS[shift_building].grid if shift_building in ENERGYM_BUILDINGS
+             else CLIMATE_GRID[shift_building.removeprefix("office_")])
 day = max(0, min(bcfg.simulated_days - 1, bcfg.simulated_days // 2))
 fig, ax = plt.subplots(figsize=(7, 3.5), layout="constrained")
 steps = slice(day * 144, (day + 1) * 144)
-hours = np.arange(144) / 6
 for ctrl in ("RBC", "PEARL"):
-    sub = runs[(runs.climate == climate) & (runs.controller == ctrl)]
-    ax.plot(hours, np.array(sub["power_kw"].tolist())[:, steps].mean(0), label=f"{ctrl} HVAC power",
+    sub = main[(main.building == shift_building) & (main.controller == ctrl)]
+    ax.plot(np.arange(144) / 6, np.array(sub["power_kw"].tolist())[:, steps].mean(0), label=f"{ctrl} HVAC power",
             color=PALETTE[ctrl])
 ax2 = ax.twinx()
 start_doy = pd.Timestamp(2017, bcfg.start[1], bcfg.start[0]).dayofyear - 1
-ci = carbon_intensity(CLIMATE_GRID[climate])[(start_doy + day) * 24:(start_doy + day + 1) * 24]
+ci = carbon_intensity(grid_name)[(start_doy + day) * 24:(start_doy + day + 1) * 24]
 ax2.step(np.arange(24), ci, where="post", color="k", ls="--", label="grid carbon intensity")
+ax.set_title(f"{shift_building.replace('_', ' ')}, day {day + 1}")
 ax.set_xlabel("hour of day")
 ax.set_ylabel("kW")
 ax2.set_ylabel("gCO$_2$/kWh")
@@ -131,31 +157,117 @@ ax2.legend(loc="upper right")
 report.figure(fig, "load_shifting")
 
 # %% [markdown]
+# ## Figure: system identification — planning error vs commissioning duration
+#
+# The model after $h$ hours of commissioning (max-variance exploration, MV, or the random
+# walk of Appendix C, RW) predicts the zone temperatures over PEARL's planning horizon,
+# open loop, on a held-out day run by the RBC; the error is the mean absolute error over
+# the horizon (the thesis uses 100 held-out trajectories from another controller).
+
+# %%
+sysid = pd.DataFrame([{"strategy": s.config.strategy, "seed": s.config.seed, "hours": h, "error": e}
+                      for s, r in zip(sysid_specs, results[len(specs):])
+                      for h, e in zip(r["hours"], r["planning_error_c"])])
+curve = sysid.groupby(["strategy", "hours"]).error.agg(["mean", "std"]).reset_index()
+fig, ax = plt.subplots(figsize=(5, 3.5), layout="constrained")
+for strategy, label, color in (("max_variance", "MV (PEARL)", PALETTE["PEARL"]), ("random_walk", "RW", "0.4")):
+    c = curve[curve.strategy == strategy]
+    ax.errorbar(c.hours, c["mean"], yerr=c["std"].fillna(0), marker="o", label=label, color=color, capsize=3)
+ax.set_yscale("log")
+ax.set_xlabel("commissioning period (hours)")
+ax.set_ylabel("planning error, zone temperature (°C)")
+ax.set_title(decomposition_building.replace("_", " "))
+ax.legend()
+report.figure(fig, "system_id")
+display(curve.pivot(index="hours", columns="strategy", values="mean"))
+
+# %% [markdown]
+# ## Table: agent decomposition (mean daily reward, evaluation days)
+
+# %%
+dec = runs[(runs.building == decomposition_building)
+           & runs.controller.isin(["PEARL", "MPC-DNN", "PEARL[Deterministic,MPPI]", "PEARL[Probabilistic,RS]"])].copy()
+dec["mean_daily_reward"] = [np.mean(d[1:]) for d in dec.daily_reward]  # day 1 holds the commissioning
+cells = {"MPC-DNN": ("Deterministic", "Random Shooting (RS)"), "PEARL[Probabilistic,RS]": ("Probabilistic", "Random Shooting (RS)"),
+         "PEARL[Deterministic,MPPI]": ("Deterministic", "MPPI"), "PEARL": ("Probabilistic", "MPPI")}
+dec["network"], dec["planner"] = zip(*[cells[c] for c in dec.controller])
+decomposition = dec.pivot_table(index="planner", columns="network", values="mean_daily_reward")
+display(decomposition)
+report.table(decomposition, "agent_decomposition", caption=f"Mean daily reward, {decomposition_building}")
+ref = thesis_reported(chapter=5, artefact="table:chapter5/agent-decomposition")
+for (planner, network), v in decomposition.stack().items():
+    short = "RS" if planner.startswith("Random") else "MPPI"
+    t = ref[ref.method == f"PEARL[{network},{short}]"].value
+    report.value(f"decomposition.{network}.{short}", v, thesis=float(t.iloc[0]) if len(t) else None)
+print("thesis (Mixed-Use, one year):")
+display(ref[["method", "value"]])
+
+# %% [markdown]
+# ## Figure: daily reward
+
+# %%
+fig, axes = plt.subplots(1, len(buildings), figsize=(4.5 * len(buildings), 3.2), squeeze=False, layout="constrained")
+for j, building in enumerate(buildings):
+    for ctrl in main.controller.unique():
+        sub = main[(main.building == building) & (main.controller == ctrl)]
+        r = np.array(sub["daily_reward"].tolist())
+        axes[0, j].plot(np.arange(1, r.shape[1] + 1), r.mean(0), label=ctrl, color=PALETTE[ctrl])
+    axes[0, j].set_title(building.replace("_", " "))
+    axes[0, j].set_xlabel("day")
+axes[0, 0].set_ylabel("daily reward")
+axes[0, 0].legend()
+report.figure(fig, "daily_reward")
+
+# %% [markdown]
 # ## Verdicts
 #
 # At `smoke` (2 days, a tiny PEARL) the comparison means nothing; it only exercises the
-# code. At `default` the period is 14 days in one building, so the verdicts speak of this
-# building and period only, not of the thesis's buildings and year.
+# code. At `default` the period is 14 January days, so the verdicts speak of these
+# buildings and this period only, not of the thesis's year.
 
 # %%
-for climate in bcfg.climates:
-    f = flat.loc[climate]
-    e_pearl, e_rbc = f.loc["PEARL", "emissions_t"], f.loc["RBC", "emissions_t"]
-    per_run = runs[(runs.climate == climate)].pivot_table(index="seed", columns="controller", values="emissions_t")
-    m, lo, hi = interval_estimate((per_run["RBC"] - per_run["PEARL"]).to_numpy()[:, None], np.mean, reps=1000)
-    report.claim(f"{climate}.pearl_emits_less", e_pearl < e_rbc,
-                 "PEARL emits less than the RBC (thesis: in the Mixed-Use building)",
-                 f"{climate}: PEARL {e_pearl:.2f} t vs RBC {e_rbc:.2f} t (saving {m:.2f} t, 95% CI [{lo:.2f}, {hi:.2f}])")
-    report.claim(f"{climate}.pearl_comfort", f.loc["PEARL", "infraction_days_pct"] <= f.loc["RBC", "infraction_days_pct"] + 10,
+def saving(building, a="RBC", b="PEARL"):
+    per_run = main[main.building == building].pivot_table(index="seed", columns="controller", values="emissions_t")
+    return interval_estimate((per_run[a] - per_run[b]).to_numpy()[:, None], np.mean, reps=1000)
+
+
+for building in buildings:
+    f = flat.loc[building]
+    m, lo, hi = saving(building)
+    where = THESIS_BUILDING.get(building, "the thesis: in the Mixed-Use building")
+    report.claim(f"{building}.pearl_emits_less", f.loc["PEARL", "emissions_t"] < f.loc["RBC", "emissions_t"],
+                 f"PEARL emits less than the RBC ({where})",
+                 f"PEARL {f.loc['PEARL', 'emissions_t']:.2f} t vs RBC {f.loc['RBC', 'emissions_t']:.2f} t "
+                 f"(saving {m:.2f} t, 95% CI [{lo:.2f}, {hi:.2f}])")
+    report.claim(f"{building}.pearl_comfort",
+                 f.loc["PEARL", "infraction_days_pct"] <= f.loc["RBC", "infraction_days_pct"] + 10,
                  "PEARL keeps the building comfortable (thesis: infractions comparable to the RBC)",
-                 f"{climate}: days outside [19, 24] C: PEARL {f.loc['PEARL', 'infraction_days_pct']:.0f}%, "
+                 f"days outside [19, 24] C: PEARL {f.loc['PEARL', 'infraction_days_pct']:.0f}%, "
                  f"RBC {f.loc['RBC', 'infraction_days_pct']:.0f}%")
-lat = runs[runs.controller == "PEARL"]["latency_s"].mean()
+    if "MPC-DNN" in f.index:
+        report.claim(f"{building}.pearl_beats_mpc_dnn", f.loc["PEARL", "reward"] > f.loc["MPC-DNN", "reward"],
+                     "PEARL earns more reward than MPC-DNN (thesis: in every building)",
+                     f"reward PEARL {f.loc['PEARL', 'reward']:.3g} vs MPC-DNN {f.loc['MPC-DNN', 'reward']:.3g}")
+if decomposition.shape == (2, 2):
+    planner_gap = (decomposition.loc["MPPI"] - decomposition.loc["Random Shooting (RS)"]).abs().mean()
+    network_gap = (decomposition["Probabilistic"] - decomposition["Deterministic"]).abs().mean()
+    report.claim("decomposition.mppi_matters_more", planner_gap > network_gap,
+                 "The planner (MPPI vs RS) matters more than the network (probabilistic vs deterministic)",
+                 f"mean |MPPI - RS| {planner_gap:.3g} vs |prob - det| {network_gap:.3g} daily reward")
+    report.claim("decomposition.mppi_beats_rs",
+                 bool((decomposition.loc["MPPI"] > decomposition.loc["Random Shooting (RS)"]).all()),
+                 "MPPI beats random shooting with either network", decomposition.round(1).to_string())
+final = curve[curve.hours == max(bcfg.system_id_hours)].set_index("strategy")["mean"]
+report.claim("system_id.mv_beats_rw", final["max_variance"] < final["random_walk"],
+             "Max-variance system ID gives a more accurate model than a random walk",
+             f"planning error after {max(bcfg.system_id_hours)} h: MV {final['max_variance']:.2f} C, "
+             f"RW {final['random_walk']:.2f} C")
+lat = main[main.controller == "PEARL"]["latency_s"].mean()
 report.value("pearl.latency_s", lat, thesis=0.87, note="per action, CPU here vs the thesis's laptop GPU")
 report.claim("pearl.latency", lat < 0.87, "PEARL plans faster than the thesis's 0.87 s per action",
              f"{lat:.3f} s per action")
 verdicts = report.claims_frame()
 display(verdicts)
-report.table(verdicts, "verdicts", caption="Chapter 5 claims checked at this preset (default building)")
+report.table(verdicts, "verdicts", caption="Chapter 5 claims checked at this preset")
 print("wrote", report.write())
 pool.shutdown()

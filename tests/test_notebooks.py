@@ -1,6 +1,7 @@
 """The chapter notebooks, executed for real through papermill at the smoke preset."""
 
 import json
+import os
 import math
 import time
 from pathlib import Path
@@ -101,13 +102,18 @@ def test_ch05_runs_at_smoke(tmp_path):
                           build=tmp_path / "build", results=tmp_path / "results", progress=False)
     assert out.status == "ok", out.message
     folder = tmp_path / "figures" / "ch05"
-    for name in ("emissions_temperature", "load_shifting"):
+    for name in ("emissions_temperature", "load_shifting", "system_id", "daily_reward"):
         assert (folder / f"{name}.png").stat().st_size > 1000 and (folder / f"{name}.pdf").exists()
+    assert (folder / "agent_decomposition.csv").exists()
     values = json.loads((folder / "values.json").read_text())
-    for ctrl in ("RBC", "PEARL"):
-        for metric in ("emissions_t", "infraction_days_pct", "latency_s", "reward"):
-            v = values["values"][f"mediterranean.{ctrl}.{metric}"]["value"]
-            assert isinstance(v, (int, float)) and math.isfinite(v)
-    assert values["values"]["mediterranean.RBC.emissions_t"]["value"] > 0
+    buildings = ["office_mediterranean"] + (["mixed_use"] if os.environ.get("THESISLIB_ENERGYM") else [])
+    for building in buildings:
+        for ctrl in ("RBC", "PEARL", "MPC-DNN"):
+            for metric in ("emissions_t", "infraction_days_pct", "latency_s", "reward"):
+                v = values["values"][f"{building}.{ctrl}.{metric}"]["value"]
+                assert isinstance(v, (int, float)) and math.isfinite(v)
+        assert values["values"][f"{building}.RBC.emissions_t"]["value"] > 0
     assert values["values"]["pearl.latency_s"]["thesis"] == 0.87
-    assert {"mediterranean.pearl_emits_less", "mediterranean.pearl_comfort", "pearl.latency"} <= set(values["claims"])
+    assert values["values"]["decomposition.Probabilistic.MPPI"]["thesis"] == -565000.0
+    assert {"office_mediterranean.pearl_emits_less", "office_mediterranean.pearl_comfort", "pearl.latency",
+            "system_id.mv_beats_rw", "decomposition.mppi_matters_more"} <= set(values["claims"])

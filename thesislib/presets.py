@@ -174,6 +174,15 @@ class PEARLConfig:
     activation: str = "tanh"
     ensemble: int = 5
     system_id_minutes: int = 180
+    probabilistic: bool = True
+    """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
+    planner: str = "mppi"
+    """"mppi" (PEARL) or "random_shooting" (MPC-DNN: candidates x iterations uniform
+    sequences, the best one's first action)."""
+    system_id: str = "max_variance"
+    """Commissioning policy: "max_variance" (PEARL) or "random_walk" (Appendix C)."""
+    random_walk_delta: float = 0.1
+    """Largest step of the random walk per control step, in the [-1, 1] action scale."""
     discount: float = 1.0
     emissions_phi: float = 0.001
     """phi of the reward's emissions term (Appendix A, reward function)."""
@@ -219,9 +228,17 @@ class BuildingsConfig:
     simulated_days: int = 365
     runs: int = 3
     buildings: tuple[str, ...] = ("mixed_use", "offices", "seminar_centre")
-    """The thesis's Energym buildings (their EnergyPlus 25.2 transition is not done yet)."""
+    """The thesis's Energym buildings, run when ``$THESISLIB_ENERGYM`` points at Energym."""
     climates: tuple[str, ...] = ("mediterranean", "cold")
-    """Climates of the default building (Sinergym's OfficeMedium)."""
+    """Climates of the default building (Sinergym's OfficeMedium), always run."""
+    controllers: tuple[str, ...] = ("rbc", "pearl", "mpc_dnn")
+    decomposition_building: str = "mixed_use"
+    """Where the agent-decomposition table is measured (the OfficeMedium's first climate
+    stands in when the Energym files are absent)."""
+    decomposition_runs: int = 3
+    system_id_hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
+    system_id_runs: int = 3
+    system_id_refit_every: int = 1
     start: tuple[int, int] = (1, 1)
     """(day, month) the simulated period starts."""
     control_step_minutes: int = 10
@@ -294,6 +311,10 @@ def _smoke() -> Preset:
             runs=1,
             buildings=("mixed_use",),
             climates=("mediterranean",),
+            decomposition_runs=1,
+            system_id_hours=(0, 1, 2),
+            system_id_runs=1,
+            system_id_refit_every=3,
             pearl=PEARLConfig(horizon_minutes=60, epochs=2, candidates=8, particles=2, mppi_iterations=2,
                               layers=2, width=32, ensemble=2, system_id_minutes=30),
         ),
@@ -322,7 +343,8 @@ def _default() -> Preset:
         offline=OfflineBaselineConfig(
             critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512
         ),
-        buildings=BuildingsConfig(simulated_days=14, runs=2),
+        buildings=BuildingsConfig(simulated_days=14, runs=2, buildings=("mixed_use",), decomposition_runs=1,
+                                  system_id_runs=1),
         seeds=(0, 1, 2),
     )
 

@@ -1,12 +1,24 @@
 """One controller in one building for a simulated period: the unit of the Chapter 5 sweeps.
 
 Metrics (Chapter 5, "Results"): cumulative emissions (tCO2), the daily mean building
-temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total reward
-and the controller's latency per action.
+temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total and
+daily reward, and the controller's latency per action.
+
+Controllers: ``rbc`` (Appendix C), ``pearl`` and the agent-decomposition variants of
+Table "agent decomposition" — {deterministic, probabilistic} network x {random shooting,
+MPPI} planner — where ``mpc_dnn`` is deterministic + random shooting (Ding et al.).
+Deterministic variants commission with the random walk (a single network has no
+variance to maximise).
+
+:func:`system_id_curve` is the system-identification experiment (Figure "system ID"):
+the model's planning error on held-out days after 0-72 hours of commissioning with
+max-variance exploration or a random walk.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -17,55 +29,87 @@ from ..results import RunContext
 from ..utils import seed_everything
 from .baselines import rbc_action
 
-CONTROLLERS = ("rbc", "pearl")
+#: model-based variants: PEARLConfig overrides
+VARIANTS = {
+    "pearl": {"probabilistic": True, "planner": "mppi", "system_id": "max_variance"},
+    "mpc_dnn": {"probabilistic": False, "planner": "random_shooting", "system_id": "random_walk"},
+    "det_mppi": {"probabilistic": False, "planner": "mppi", "system_id": "random_walk"},
+    "prob_rs": {"probabilistic": True, "planner": "random_shooting", "system_id": "max_variance"},
+}
+CONTROLLERS = ("rbc", *VARIANTS)
+STEPS_PER_HOUR = 6
 
 
 @dataclass(frozen=True)
 class BuildingRunConfig:
     controller: str = "rbc"
-    climate: str = "mediterranean"
+    building: str = "office_mediterranean"
+    """A name of :data:`thesislib.envs.buildings.BUILDING_NAMES`."""
     days: int = 14
     start: tuple[int, int] = (1, 1)
     seed: int = 0
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
 
 
+def _building(name: str, days: int, start, seed: int, ctx: RunContext | None, tag: str = "eplus"):
+    from ..envs.buildings import make_building
+
+    return make_building(name, days=days, start=start, seed=seed,
+                         workdir=None if ctx is None else ctx.dir / tag)
+
+
+def _agent(variant: dict, building, pearl: PEARLConfig, seed: int):
+    from ..envs.buildings.reward import torch_reward
+    from .pearl import PEARL
+
+    cfg = dataclasses.replace(pearl, **variant)
+    return PEARL(building.obs_dim, building.action_dim, torch_reward(building.layout), cfg,
+                 step_minutes=60 // STEPS_PER_HOUR, seed=seed)
+
+
+class RBC:
+    """The Appendix C rule on each thermostat; other controls (AHUs) at the model's values."""
+
+    def __init__(self, building):
+        self.b = building
+        self.setpoints = np.where(building.thermostats, 22.0, building.initial_setpoints).astype(float)
+
+    def act(self, info: dict) -> np.ndarray:
+        b, th = self.b, self.b.thermostats
+        T = b.thermostat_temperatures(info["zone_temperatures"])
+        self.setpoints[th] = np.clip(rbc_action(self.setpoints[th], T), np.broadcast_to(b.lo, th.shape)[th],
+                                     np.broadcast_to(b.hi, th.shape)[th])
+        return np.clip(2 * (self.setpoints - b.lo) / (b.hi - b.lo) - 1, -1, 1)
+
+
 def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
     import torch
 
-    from ..envs.buildings.office import STEPS_PER_HOUR, OfficeBuilding
-    from ..envs.buildings.reward import T_HIGH, T_LOW, torch_reward
-    from .pearl import PEARL
+    from ..envs.buildings.reward import T_HIGH, T_LOW
 
     if cfg.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {cfg.controller!r}; choose from {CONTROLLERS}")
     seed_everything(cfg.seed)
     torch.set_num_threads(1)
-    building = OfficeBuilding(cfg.climate, days=cfg.days, start=cfg.start, seed=cfg.seed,
-                              workdir=None if ctx is None else ctx.dir / "eplus")
+    building = _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx)
     obs, info = building.reset()
-    lo, hi = building.lo, building.hi
-    setpoints = np.full(building.action_dim, 22.0)
-    agent = None
-    if cfg.controller == "pearl":
-        agent = PEARL(building.obs_dim, building.action_dim, torch_reward(building.layout), cfg.pearl,
-                      step_minutes=60 // STEPS_PER_HOUR, seed=cfg.seed)
+    agent = rbc = None
+    if cfg.controller == "rbc":
+        rbc = RBC(building)
+    else:
+        agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed)
     temps, energy, emissions, rewards, latency = [], [], [], [], []
     done = False
     while not done:
         start = time.perf_counter()
-        if agent is None:
-            setpoints = np.clip(rbc_action(setpoints, info["zone_temperatures"]), lo, hi)
-            action = 2 * (setpoints - lo) / (hi - lo) - 1
-        else:
-            action = agent.act(obs)
+        action = rbc.act(info) if agent is None else agent.act(obs)
         latency.append(time.perf_counter() - start)
         next_obs, r, term, trunc, info = building.step(action)
         if agent is not None:
             agent.observe(obs, action, next_obs)
         obs, done = next_obs, term or trunc
         temps.append(float(info["zone_temperatures"].mean()))
-        energy.append(info["energy_kwh"])
+        energy.append(info["energy_kwh"] + info.get("gas_kwh", 0.0))
         emissions.append(info["emissions_g"])
         rewards.append(r)
         if ctx is not None:
@@ -75,15 +119,80 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
     daily_T = np.array(temps).reshape(-1, per_day).mean(1)
     # every controller is scored on the same period: after PEARL's commissioning
     evaluation = slice(cfg.pearl.system_id_minutes // (60 // STEPS_PER_HOUR), None)
+    T_eval = np.array(temps[evaluation])
     return {
         "emissions_t": float(np.sum(emissions[evaluation]) / 1e6),
         "cumulative_emissions_t": (np.cumsum(emissions) / 1e6)[per_day - 1::per_day].tolist(),
         "daily_mean_temperature": daily_T.tolist(),
         "infraction_days_pct": float(100 * np.mean((daily_T < T_LOW) | (daily_T > T_HIGH))),
-        "infraction_steps_pct": float(100 * np.mean(
-            (np.array(temps[evaluation]) < T_LOW) | (np.array(temps[evaluation]) > T_HIGH))),
+        "infraction_steps_pct": float(100 * np.mean((T_eval < T_LOW) | (T_eval > T_HIGH))),
         "reward": float(np.sum(rewards[evaluation])),
+        "daily_reward": np.array(rewards).reshape(-1, per_day).sum(1).tolist(),
         "power_kw": (np.array(energy) * STEPS_PER_HOUR).tolist(),
         "latency_s": float(np.mean(latency[evaluation])),
         "steps": len(rewards),
     }
+
+
+# ========================================================================== system ID
+@dataclass(frozen=True)
+class SystemIDConfig:
+    building: str = "office_mediterranean"
+    strategy: str = "max_variance"
+    """"max_variance" (PEARL) or "random_walk"."""
+    hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
+    """Commissioning durations at which the model is evaluated."""
+    holdout_days: int = 1
+    start: tuple[int, int] = (1, 1)
+    refit_every: int = 1
+    """Model updates every this many commissioning steps (1: after every step, as PEARL)."""
+    seed: int = 0
+    pearl: PEARLConfig = field(default_factory=PEARLConfig)
+
+
+def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
+    """Commission for ``max(hours)`` hours with ``strategy`` (model refit as in PEARL's
+    commissioning), keeping a copy of the model at each duration; then run the RBC for
+    ``holdout_days`` and report each copy's planning error (mean absolute error of zone
+    temperature over PEARL's planning horizon, open loop under the RBC's actions)."""
+    import torch
+
+    if cfg.strategy not in ("max_variance", "random_walk"):
+        raise ValueError(f"unknown system-ID strategy {cfg.strategy!r}")
+    seed_everything(cfg.seed)
+    torch.set_num_threads(1)
+    steps = max(cfg.hours) * STEPS_PER_HOUR
+    days = -(-(steps + cfg.holdout_days * 24 * STEPS_PER_HOUR) // (24 * STEPS_PER_HOUR))
+    building = _building(cfg.building, days, cfg.start, cfg.seed, ctx, tag="eplus-sysid")
+    pearl = dataclasses.replace(cfg.pearl, system_id_minutes=max(1, steps) * (60 // STEPS_PER_HOUR))
+    agent = _agent(VARIANTS["pearl"] | {"system_id": cfg.strategy}, building, pearl, cfg.seed)
+    obs, info = building.reset()
+    snapshots = {}
+    for t in range(steps + 1):
+        if t in {h * STEPS_PER_HOUR for h in cfg.hours}:
+            agent.fit()
+            snapshots[t // STEPS_PER_HOUR] = copy.deepcopy(agent.model.state_dict())
+        if t == steps:
+            break
+        action = agent.act(obs)
+        next_obs, *_, info = building.step(action)
+        agent.observe(obs, action, next_obs, refit=(t + 1) % cfg.refit_every == 0)
+        obs = next_obs
+    rbc = RBC(building)
+    hold_obs, hold_act = [obs], []
+    done = False
+    while not done:
+        a = rbc.act(info)
+        obs, _, term, trunc, info = building.step(a)
+        hold_obs.append(obs)
+        hold_act.append(a)
+        done = term or trunc
+    building.close()
+    horizon = agent.planner.cfg.horizon
+    errors = {}
+    for h, state in snapshots.items():
+        agent.model.load_state_dict(state)
+        errors[h] = agent.open_loop_error(np.array(hold_obs), np.array(hold_act), horizon=horizon,
+                                          dims=building.layout["zone_temperatures"])
+    return {"hours": list(errors), "planning_error_c": list(errors.values()), "horizon_steps": horizon,
+            "holdout_steps": len(hold_act)}

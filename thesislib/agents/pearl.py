@@ -85,11 +85,20 @@ class ProbabilisticEnsemble(nn.Module):
         mean, logvar = self.head(h).chunk(2, dim=-1)
         return mean, soft_clamp(logvar, self.min_logvar, self.max_logvar)
 
-    def sample(self, x: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
-        """A sample of the next state, in raw units, for each (member, row)."""
+    def sample(self, x: torch.Tensor, gen: torch.Generator | None = None, *, deterministic: bool = False
+               ) -> torch.Tensor:
+        """A sample of the next state (the mean if ``deterministic``), in raw units, for
+        each (member, row)."""
         mean, logvar = self(x)
+        if deterministic:
+            return mean * self.y_std + self.y_mean
         eps = torch.randn(mean.shape, generator=gen)
         return (mean + eps * (0.5 * logvar).exp()) * self.y_std + self.y_mean
+
+    def mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Mean squared error of the means per member (a deterministic network's loss)."""
+        mean, _ = self(x)
+        return ((mean - (y - self.y_mean) / self.y_std) ** 2).mean(dim=(1, 2))
 
     def nll(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Gaussian negative log-likelihood per member (constants dropped), plus the
@@ -102,9 +111,10 @@ class ProbabilisticEnsemble(nn.Module):
 
 def fit_ensemble(model: ProbabilisticEnsemble, x: np.ndarray, y: np.ndarray, *, epochs: int = 25,
                  batch_size: int = 32, lr: float = 3e-4, rng: np.random.Generator | None = None,
-                 optimizer: torch.optim.Optimizer | None = None) -> list[float]:
+                 optimizer: torch.optim.Optimizer | None = None, deterministic: bool = False) -> list[float]:
     """Train every member on its own bootstrap resample of (x, y); returns the mean NLL of
-    each epoch (Appendix C: Adam 3e-4, 25 epochs, batch 32)."""
+    each epoch (Appendix C: Adam 3e-4, 25 epochs, batch 32). ``deterministic``: MSE on the
+    means instead (MPC-DNN's network)."""
     rng = rng or np.random.default_rng(0)
     model.set_normaliser(x, y)
     X, Y = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
@@ -118,7 +128,7 @@ def fit_ensemble(model: ProbabilisticEnsemble, x: np.ndarray, y: np.ndarray, *, 
         losses = []
         for k in range(0, n, batch_size):
             idx = order[:, k:k + batch_size]  # K x b
-            loss = model.nll(X[idx], Y[idx]).sum()
+            loss = (model.mse if deterministic else model.nll)(X[idx], Y[idx]).sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -171,6 +181,16 @@ class MPPIPlanner:
         return total
 
     @torch.no_grad()
+    def random_shooting(self, step_fn, reward_fn: RewardFn, s0: np.ndarray) -> np.ndarray:
+        """MPC-DNN's planner: ``candidates x iterations`` sequences drawn uniformly from
+        [-1, 1], one evaluation, the first action of the best (same sample budget as MPPI)."""
+        cfg = self.cfg
+        s0 = torch.as_tensor(s0, dtype=torch.float32)
+        U = torch.rand(cfg.candidates * cfg.iterations, cfg.horizon, self.action_dim, generator=self.gen) * 2 - 1
+        G = self.rollout(step_fn, reward_fn, s0, U)
+        return U[G.mean(1).argmax(), 0].clone().numpy()
+
+    @torch.no_grad()
     def plan(self, step_fn, reward_fn: RewardFn, s0: np.ndarray, *, objective: str = "return") -> np.ndarray:
         """One planning step; returns the action to execute. ``objective="variance"`` is
         PEARL's max-variance system identification."""
@@ -195,7 +215,8 @@ class MPPIPlanner:
         return action.numpy()
 
 
-def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch.Generator):
+def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch.Generator, *,
+                  deterministic: bool = False):
     """A ``step_fn`` for :class:`MPPIPlanner`: particle m of every candidate is advanced by
     ensemble member ``m % K``, all members in one batched forward pass."""
 
@@ -206,7 +227,7 @@ def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch
             raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({K})")
         x = make_input(s, a)  # U x M x d_in
         xk = x.view(U, M // K, K, -1).permute(2, 0, 1, 3).reshape(K, U * (M // K), -1)
-        out = model.sample(xk, gen)  # K x (U M/K) x d
+        out = model.sample(xk, gen, deterministic=deterministic)  # K x (U M/K) x d
         return out.view(K, U, M // K, d).permute(1, 2, 0, 3).reshape(U, M, d)
 
     return step
@@ -235,13 +256,24 @@ class PEARL:
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
+        if cfg.planner not in ("mppi", "random_shooting"):
+            raise ValueError(f"unknown planner {cfg.planner!r}; choose 'mppi' or 'random_shooting'")
+        if cfg.system_id not in ("max_variance", "random_walk"):
+            raise ValueError(f"unknown system_id {cfg.system_id!r}; choose 'max_variance' or 'random_walk'")
+        if cfg.system_id == "max_variance" and not cfg.probabilistic:
+            raise ValueError("max-variance system identification needs the probabilistic ensemble's variance; "
+                             "use system_id='random_walk' with a deterministic network")
         d_state = obs_dim * (cfg.history + 1)
-        self.model = ProbabilisticEnsemble(d_state + action_dim, obs_dim, members=cfg.ensemble,
+        # a deterministic network (MPC-DNN) is an ensemble of one trained on MSE
+        self.deterministic = not cfg.probabilistic
+        self.model = ProbabilisticEnsemble(d_state + action_dim, obs_dim,
+                                           members=1 if self.deterministic else cfg.ensemble,
                                            layers=cfg.layers, width=cfg.width)
+        self.walk = np.zeros(action_dim)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
             horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
-            particles=cfg.particles, iterations=cfg.mppi_iterations), seed=seed)
+            particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations), seed=seed)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
         self.t = 0
@@ -262,7 +294,7 @@ class PEARL:
         def make_input(s, a):
             return torch.cat([s, a], -1)
 
-        advance = ensemble_step(self.model, make_input, self.gen)
+        advance = ensemble_step(self.model, make_input, self.gen, deterministic=self.deterministic)
 
         def step(s, a):
             nxt = advance(s, a)  # next observation
@@ -280,24 +312,68 @@ class PEARL:
     # ------------------------------------------------------------------- acting
     def act(self, obs: np.ndarray) -> np.ndarray:
         s = self.state(obs)
+        if self.commissioning and self.cfg.system_id == "random_walk":
+            from .baselines import random_walk
+
+            self.walk = random_walk(self.walk, -1.0, 1.0, self.cfg.random_walk_delta, self.rng)
+            return self.walk.astype(np.float32)
         if len(self.X) < 2:  # nothing to fit yet: explore at random
             return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
-        objective = "variance" if self.commissioning else "return"
-        return self.planner.plan(self._step_fn(), self._reward, s, objective=objective).astype(np.float32)
+        if self.commissioning:
+            return self.planner.plan(self._step_fn(), self._reward, s, objective="variance").astype(np.float32)
+        if self.cfg.planner == "random_shooting":
+            return self.planner.random_shooting(self._step_fn(), self._reward, s).astype(np.float32)
+        return self.planner.plan(self._step_fn(), self._reward, s, objective="return").astype(np.float32)
 
-    def observe(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> None:
-        """Add (s_t, a_t, s_{t+1}); refit after every commissioning step, then daily."""
+    def observe(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray, *,
+                refit: bool | None = None) -> None:
+        """Add (s_t, a_t, s_{t+1}); refit after every commissioning step, then daily
+        (``refit`` overrides that schedule)."""
         self.X.append(np.r_[self.state(obs), action])
         self.Y.append(np.asarray(next_obs, np.float32))
         self.history.append(np.asarray(obs, np.float32))
-        self.history = self.history[-self.cfg.history:]
+        self.history = self.history[-self.cfg.history:] if self.cfg.history else []
         self.t += 1
-        if self.commissioning or self.t == self.commissioning_steps or self.t % self.steps_per_day == 0:
+        if refit is None:
+            refit = self.commissioning or self.t == self.commissioning_steps or self.t % self.steps_per_day == 0
+        if refit:
             self.fit()
 
     def fit(self) -> None:
         if len(self.X) < 2:
             return
         hist = fit_ensemble(self.model, np.array(self.X), np.array(self.Y), epochs=self.cfg.epochs,
-                            batch_size=self.cfg.minibatch, rng=self.rng, optimizer=self.opt)
+                            batch_size=self.cfg.minibatch, rng=self.rng, optimizer=self.opt,
+                            deterministic=self.deterministic)
         self.model_losses.append(hist[-1])
+
+    # ------------------------------------------------------------- diagnostics
+    @torch.no_grad()
+    def open_loop_error(self, observations: np.ndarray, actions: np.ndarray, *, horizon: int,
+                        dims: slice | list[int], every: int = 6) -> float:
+        """The model's *planning error* on a held-out trajectory (Chapter 5, system ID):
+        from every ``every``-th step, roll the model forward ``horizon`` steps under the
+        trajectory's own actions (particles as in planning) and average the absolute error
+        of the particle-mean prediction of ``observations[:, dims]`` over the horizon.
+        ``observations`` has one more row than ``actions``."""
+        obs, act = np.asarray(observations, np.float32), np.asarray(actions, np.float32)
+        if len(obs) != len(act) + 1:
+            raise ValueError("observations must have one more row than actions")
+        step = self._step_fn()
+        M = 1 if self.deterministic else self.cfg.particles
+        h = self.cfg.history
+        starts = list(range(h, len(act) - horizon + 1, every))
+        if not starts:
+            raise ValueError(f"trajectory of {len(act)} steps is shorter than the horizon {horizon} + history {h}")
+        errors = []
+        for t0 in starts:
+            s0 = np.concatenate([obs[t0 - k] for k in range(h + 1)])
+            s = torch.as_tensor(s0).expand(1, M, -1)
+            err = []
+            for t in range(horizon):
+                a = torch.as_tensor(act[t0 + t]).expand(1, M, -1)
+                s = step(s, a)
+                pred = s[0, :, : self.obs_dim].mean(0).numpy()
+                err.append(np.abs(pred[dims] - obs[t0 + t + 1][dims]).mean())
+            errors.append(np.mean(err))
+        return float(np.mean(errors))

@@ -173,8 +173,11 @@ class EnergymBuilding:
         self.controls = [k for k in inputs if k not in fixed and k != self.spec.carbon_input]
         self.ranges = np.array([control_range(k) for k in self.controls])
         self.lo, self.hi = self.ranges[:, 0], self.ranges[:, 1]
-        self.zones = sorted({z for k in self.controls if "Thermostat" in k
-                             for z in thermostat_zones(objects, inputs[k]["schedule"])}, key=_natural)
+        self.thermostats = np.array(["Thermostat" in k for k in self.controls])
+        served = {k: thermostat_zones(objects, inputs[k]["schedule"]) for k in np.array(self.controls)[self.thermostats]}
+        self.zones = sorted({z for zs in served.values() for z in zs}, key=_natural)
+        self._served = [[self.zones.index(z) for z in zs] for zs in served.values()]
+        self.initial_setpoints = np.array([inputs[k]["initial"] for k in self.controls])
         if carbon is None:
             from .carbon import carbon_intensity
 
@@ -218,6 +221,10 @@ class EnergymBuilding:
         if not np.all(np.isfinite(action)) or np.any(np.abs(action) > 1 + 1e-6):
             raise ValueError(f"actions must lie in [-1, 1]; got min {action.min():.3f}, max {action.max():.3f}")
         return self.lo + (action + 1) / 2 * (self.hi - self.lo)
+
+    def thermostat_temperatures(self, zone_temperatures: np.ndarray) -> np.ndarray:
+        """Mean temperature of the zones each thermostat control serves."""
+        return np.array([np.mean(zone_temperatures[i]) for i in self._served])
 
     def _carbon_at(self, day_of_year: int, hour: int) -> float:
         return float(self.carbon[((day_of_year - 1) * 24 + hour) % len(self.carbon)])

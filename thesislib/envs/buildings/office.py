@@ -120,6 +120,8 @@ class OfficeBuilding:
         self.names = list(self._env.observation_variables)
         self.action_dim = len(ZONES)
         self.zones = ZONES
+        self.thermostats = np.ones(self.action_dim, bool)
+        self.initial_setpoints = np.full(self.action_dim, 22.0)
 
     # --------------------------------------------------------------------- helpers
     def setpoints(self, action: np.ndarray) -> np.ndarray:
@@ -130,6 +132,10 @@ class OfficeBuilding:
         if np.any(np.abs(action) > 1 + 1e-6) or not np.all(np.isfinite(action)):
             raise ValueError(f"actions must lie in [-1, 1]; got min {action.min():.3f}, max {action.max():.3f}")
         return self.lo + (action + 1) / 2 * (self.hi - self.lo)
+
+    def thermostat_temperatures(self, zone_temperatures: np.ndarray) -> np.ndarray:
+        """One setpoint per zone: the zone temperatures themselves."""
+        return np.asarray(zone_temperatures)
 
     def _carbon_at(self, day_of_year: int, hour: int) -> float:
         return float(self.carbon[((day_of_year - 1) * 24 + hour) % len(self.carbon)])
