@@ -18,9 +18,11 @@
 # factor in the emissions term (the thesis's reward counts only electricity; see
 # `thesislib.envs.buildings.reward`).
 #
-# **Controllers.** The RBC (Appendix C), PEARL, MPC-DNN (deterministic network + random
-# shooting) and the agent-decomposition variants. PPO, SAC and the Oracle are not
-# implemented yet; their rows show only the thesis's numbers.
+# **Controllers.** The RBC (Appendix C); PPO and SAC (stable-baselines3 with the
+# Appendix C hyperparameters, one policy update per simulated day); MPC-DNN
+# (deterministic network + random shooting); PEARL; the Oracle (SAC with the tuned
+# Appendix C hyperparameters, pre-trained for `oracle_periods` passes over the same
+# building and period, then frozen); and the agent-decomposition variants.
 
 # %% tags=["parameters"]
 PRESET = "default"
@@ -54,8 +56,8 @@ pool = make_executor(EXECUTOR)
 energym = bool(os.environ.get("THESISLIB_ENERGYM"))
 buildings = [f"office_{c}" for c in bcfg.climates] + (list(bcfg.buildings) if energym else [])
 decomposition_building = bcfg.decomposition_building if energym else buildings[0]
-NAMES = {"rbc": "RBC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "det_mppi": "PEARL[Deterministic,MPPI]",
-         "prob_rs": "PEARL[Probabilistic,RS]"}
+NAMES = {"rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
+         "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
 THESIS_BUILDING = {"mixed_use": "Mixed-Use", "offices": "Office", "seminar_centre": "Seminar Centre"}
 print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, {bcfg.runs} run(s); "
       f"buildings {buildings}" + ("" if energym else " (set THESISLIB_ENERGYM for the thesis's buildings)"))
@@ -68,9 +70,11 @@ print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.
 # controller. The decomposition variants run in one building.
 
 # %%
-base = BuildingRunConfig(days=bcfg.simulated_days, start=bcfg.start, pearl=bcfg.pearl)
+base = BuildingRunConfig(days=bcfg.simulated_days, start=bcfg.start, pearl=bcfg.pearl, ppo=bcfg.ppo, sac=bcfg.sac,
+                         oracle_periods=bcfg.oracle_periods)
 specs = grid(run_building, base, controller=list(bcfg.controllers), building=buildings,
              seed=list(range(bcfg.runs)))
+specs += grid(run_building, base, controller=["oracle"], building=buildings, seed=list(range(bcfg.oracle_runs)))
 specs += grid(run_building, base, controller=["det_mppi", "prob_rs"], building=[decomposition_building],
               seed=list(range(bcfg.decomposition_runs)))
 sysid_base = SystemIDConfig(building=decomposition_building, hours=bcfg.system_id_hours, start=bcfg.start,
@@ -81,7 +85,7 @@ results = run_grid(specs + sysid_specs, executor=pool, store=RESULTS_DIR, progre
 rows = [{"controller": NAMES[s.config.controller], "building": s.config.building, "seed": s.config.seed, **r}
         for s, r in zip(specs, results[:len(specs)])]
 runs = pd.DataFrame(rows)
-main = runs[runs.controller.isin([NAMES[c] for c in bcfg.controllers])]
+main = runs[runs.controller.isin([NAMES[c] for c in (*bcfg.controllers, "oracle")])]
 
 # %% [markdown]
 # ## Table: emissions, temperature infractions, latency, reward (mean ± std over runs)
@@ -100,7 +104,7 @@ for (building, ctrl), row in flat.iterrows():
         report.value(f"{building}.{ctrl}.{m}", row[m])
 thesis = thesis_reported(chapter=5, artefact="table:chapter5/results").pivot_table(
     index=["setting", "method"], columns="metric", values="value")
-print("The thesis's numbers (one year, 3 runs; PPO, SAC and Oracle are not reproduced here):")
+print("The thesis's numbers (its Energym buildings, one year, 3 runs):")
 display(thesis)
 
 # %% [markdown]
@@ -192,7 +196,11 @@ cells = {"MPC-DNN": ("Deterministic", "Random Shooting (RS)"), "PEARL[Probabilis
          "PEARL[Deterministic,MPPI]": ("Deterministic", "MPPI"), "PEARL": ("Probabilistic", "MPPI")}
 dec["network"], dec["planner"] = zip(*[cells[c] for c in dec.controller])
 decomposition = dec.pivot_table(index="planner", columns="network", values="mean_daily_reward")
+oracle = runs[(runs.building == decomposition_building) & (runs.controller == "Oracle")]
+oracle_daily = float(np.mean([np.mean(d[1:]) for d in oracle.daily_reward]))
+report.value("decomposition.Oracle", oracle_daily, thesis=-477000.0)
 display(decomposition)
+print(f"Oracle: {oracle_daily:.4g}")
 report.table(decomposition, "agent_decomposition", caption=f"Mean daily reward, {decomposition_building}")
 ref = thesis_reported(chapter=5, artefact="table:chapter5/agent-decomposition")
 for (planner, network), v in decomposition.stack().items():
@@ -244,10 +252,16 @@ for building in buildings:
                  "PEARL keeps the building comfortable (thesis: infractions comparable to the RBC)",
                  f"days outside [19, 24] C: PEARL {f.loc['PEARL', 'infraction_days_pct']:.0f}%, "
                  f"RBC {f.loc['RBC', 'infraction_days_pct']:.0f}%")
-    if "MPC-DNN" in f.index:
-        report.claim(f"{building}.pearl_beats_mpc_dnn", f.loc["PEARL", "reward"] > f.loc["MPC-DNN", "reward"],
-                     "PEARL earns more reward than MPC-DNN (thesis: in every building)",
-                     f"reward PEARL {f.loc['PEARL', 'reward']:.3g} vs MPC-DNN {f.loc['MPC-DNN', 'reward']:.3g}")
+    for other in ("PPO", "SAC", "MPC-DNN"):
+        if other in f.index:
+            report.claim(f"{building}.pearl_beats_{other.lower().replace('-', '_')}",
+                         f.loc["PEARL", "reward"] > f.loc[other, "reward"],
+                         f"PEARL earns more reward than {other} (thesis: in every building)",
+                         f"reward PEARL {f.loc['PEARL', 'reward']:.3g} vs {other} {f.loc[other, 'reward']:.3g}")
+    if "Oracle" in f.index:
+        report.claim(f"{building}.oracle_beats_pearl", f.loc["Oracle", "reward"] > f.loc["PEARL", "reward"],
+                     "The pre-trained Oracle earns more reward than PEARL (thesis: in every building)",
+                     f"reward Oracle {f.loc['Oracle', 'reward']:.3g} vs PEARL {f.loc['PEARL', 'reward']:.3g}")
 if decomposition.shape == (2, 2):
     planner_gap = (decomposition.loc["MPPI"] - decomposition.loc["Random Shooting (RS)"]).abs().mean()
     network_gap = (decomposition["Probabilistic"] - decomposition["Deterministic"]).abs().mean()

@@ -156,3 +156,87 @@ def test_pearl_with_history_commissions_then_plans_for_return():
     # refit after every commissioning step (the first, a single transition, cannot be fitted),
     # then only at the end of a simulated day (144 steps away)
     assert len(agent.model_losses) == 4
+
+
+def test_random_shooting_finds_a_known_quadratic_optimum_roughly():
+    """MPC-DNN's planner: the best of many uniform sequences lands near the optimum, and
+    MPPI (same sample budget) lands nearer."""
+    target = torch.tensor([0.4, -0.6])
+    cfg = P.PlannerConfig(horizon=1, candidates=100, particles=1, iterations=4)
+
+    def reward(s, a):
+        return -((a - target) ** 2).sum(-1)
+
+    rs = P.MPPIPlanner(2, cfg, seed=0).random_shooting(lambda s, a: a, reward, np.zeros(2))
+    assert np.all(np.abs(rs) <= 1) and np.linalg.norm(rs - target.numpy()) < 0.15
+    mppi = P.MPPIPlanner(2, cfg, seed=0)
+    for _ in range(3):
+        m = mppi.plan(lambda s, a: a, reward, np.zeros(2))
+    assert np.linalg.norm(m - target.numpy()) < np.linalg.norm(rs - target.numpy())
+
+
+def test_deterministic_network_fits_with_mse():
+    torch.manual_seed(0)
+    x, y = _toy_data()
+    model = P.ProbabilisticEnsemble(1, 1, members=1, layers=3, width=64)
+    hist = P.fit_ensemble(model, x, y, epochs=40, batch_size=32, lr=3e-3, deterministic=True)
+    assert hist[-1] < 0.1 * hist[0]
+    with torch.no_grad():
+        out = model.sample(torch.tensor([[[0.5]]]), deterministic=True)
+        again = model.sample(torch.tensor([[[0.5]]]), deterministic=True)
+    assert float(out) == float(again), "a deterministic prediction has no noise"
+    assert abs(float(out) - np.sin(1.5)) < 0.15
+
+
+def test_decomposition_variants_and_bad_options():
+    cfg = PEARLConfig(horizon_minutes=20, history=0, epochs=1, candidates=4, particles=2, mppi_iterations=2,
+                      layers=2, width=8, ensemble=2, system_id_minutes=20)
+    reward = lambda s, a: -(s ** 2).sum(-1)  # noqa: E731
+    with pytest.raises(ValueError, match="random_walk"):
+        P.PEARL(2, 2, reward, PEARLConfig(probabilistic=False), seed=0)
+    with pytest.raises(ValueError, match="unknown planner"):
+        P.PEARL(2, 2, reward, PEARLConfig(planner="cem"), seed=0)
+    import dataclasses
+
+    det = P.PEARL(2, 2, reward, dataclasses.replace(cfg, probabilistic=False, system_id="random_walk",
+                                                    planner="random_shooting"), seed=0)
+    assert det.model.members == 1 and det.planner.cfg.particles == 1
+    s, actions = np.zeros(2, np.float32), []
+    for _ in range(4):
+        a = det.act(s)
+        actions.append(a)
+        s2 = (0.7 * s + 0.3 * a).astype(np.float32)
+        det.observe(s, a, s2)
+        s = s2
+    steps = np.diff(np.array(actions[:2]), axis=0)
+    assert np.all(np.abs(steps) <= cfg.random_walk_delta + 1e-6), "commissioning is a random walk"
+    assert np.all(np.abs(actions[-1]) <= 1)
+
+
+def test_open_loop_error_falls_with_a_fitted_model():
+    """The system-ID experiment's planning error: a model fitted on a first-order system
+    predicts a held-out trajectory of it much better than an untrained one."""
+    torch.manual_seed(0)
+    cfg = PEARLConfig(horizon_minutes=50, history=0, epochs=30, lr=3e-3, layers=2, width=32, ensemble=2, particles=2)
+    agent = P.PEARL(2, 2, lambda s, a: s.sum(-1), cfg, seed=0)
+    rng = np.random.default_rng(0)
+
+    def trajectory(n):
+        s, obs, act = np.zeros(2, np.float32), [np.zeros(2, np.float32)], []
+        for _ in range(n):
+            a = rng.uniform(-1, 1, 2).astype(np.float32)
+            s = (0.7 * s + 0.3 * a).astype(np.float32)
+            obs.append(s)
+            act.append(a)
+        return np.array(obs), np.array(act)
+
+    hold_obs, hold_act = trajectory(60)
+    untrained = agent.open_loop_error(hold_obs, hold_act, horizon=5, dims=slice(0, 2), every=5)
+    train_obs, train_act = trajectory(300)
+    for t in range(300):
+        agent.observe(train_obs[t], train_act[t], train_obs[t + 1], refit=False)
+    agent.fit()
+    fitted = agent.open_loop_error(hold_obs, hold_act, horizon=5, dims=slice(0, 2), every=5)
+    assert fitted < 0.1 and fitted < 0.3 * untrained, (fitted, untrained)
+    with pytest.raises(ValueError, match="one more row"):
+        agent.open_loop_error(hold_obs[:-1], hold_act, horizon=5, dims=slice(0, 2))

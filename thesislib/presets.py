@@ -231,7 +231,13 @@ class BuildingsConfig:
     """The thesis's Energym buildings, run when ``$THESISLIB_ENERGYM`` points at Energym."""
     climates: tuple[str, ...] = ("mediterranean", "cold")
     """Climates of the default building (Sinergym's OfficeMedium), always run."""
-    controllers: tuple[str, ...] = ("rbc", "pearl", "mpc_dnn")
+    controllers: tuple[str, ...] = ("rbc", "ppo", "sac", "mpc_dnn", "pearl")
+    """Run ``runs`` times in every building (the Oracle is run ``oracle_runs`` times)."""
+    oracle_runs: int = 1
+    """The thesis's Oracle "has converged on a policy prior to deployment with multiple
+    runs showing the same performance"."""
+    oracle_periods: int = 10
+    """Passes over the simulated period the Oracle is pre-trained for (thesis: 10 years)."""
     decomposition_building: str = "mixed_use"
     """Where the agent-decomposition table is measured (the OfficeMedium's first climate
     stands in when the Energym files are absent)."""
@@ -312,6 +318,7 @@ def _smoke() -> Preset:
             buildings=("mixed_use",),
             climates=("mediterranean",),
             decomposition_runs=1,
+            oracle_periods=2,
             system_id_hours=(0, 1, 2),
             system_id_runs=1,
             system_id_refit_every=3,

@@ -4,7 +4,8 @@ Metrics (Chapter 5, "Results"): cumulative emissions (tCO2), the daily mean buil
 temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total and
 daily reward, and the controller's latency per action.
 
-Controllers: ``rbc`` (Appendix C), ``pearl`` and the agent-decomposition variants of
+Controllers: ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
+:mod:`.model_free`), ``pearl`` and the agent-decomposition variants of
 Table "agent decomposition" — {deterministic, probabilistic} network x {random shooting,
 MPPI} planner — where ``mpc_dnn`` is deterministic + random shooting (Ding et al.).
 Deterministic variants commission with the random walk (a single network has no
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..presets import PEARLConfig
+from ..presets import PEARLConfig, PPOConfig, SACConfig
 from ..results import RunContext
 from ..utils import seed_everything
 from .baselines import rbc_action
@@ -36,7 +37,20 @@ VARIANTS = {
     "det_mppi": {"probabilistic": False, "planner": "mppi", "system_id": "random_walk"},
     "prob_rs": {"probabilistic": True, "planner": "random_shooting", "system_id": "max_variance"},
 }
-CONTROLLERS = ("rbc", *VARIANTS)
+MODEL_FREE = ("sac", "ppo", "oracle")
+CONTROLLERS = ("rbc", *VARIANTS, *MODEL_FREE)
+
+#: Table "SAC Oracle hyperparameters" (Appendix C); the OfficeMedium uses the Mixed-Use column
+ORACLE_SAC = {
+    "mixed_use": SACConfig(batch_size=256, lr=3e-4, epochs=1, discount=0.9864, polyak=0.07815, reward_scale=2.0),
+    "offices": SACConfig(batch_size=256, lr=1.5e-3, epochs=1, discount=0.7539, polyak=0.2532, reward_scale=20.0),
+    "seminar_centre": SACConfig(batch_size=1024, lr=8e-3, epochs=1, discount=0.8533, polyak=0.2890,
+                                reward_scale=20.0),
+}
+
+
+def oracle_config(building: str) -> SACConfig:
+    return ORACLE_SAC.get(building, ORACLE_SAC["mixed_use"])
 STEPS_PER_HOUR = 6
 
 
@@ -49,6 +63,10 @@ class BuildingRunConfig:
     start: tuple[int, int] = (1, 1)
     seed: int = 0
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    oracle_periods: int = 10
+    """Passes over the building's period the Oracle is pre-trained for (thesis: 10 years)."""
 
 
 def _building(name: str, days: int, start, seed: int, ctx: RunContext | None, tag: str = "eplus"):
@@ -85,12 +103,12 @@ class RBC:
 def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
     import torch
 
-    from ..envs.buildings.reward import T_HIGH, T_LOW
-
     if cfg.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {cfg.controller!r}; choose from {CONTROLLERS}")
     seed_everything(cfg.seed)
     torch.set_num_threads(1)
+    if cfg.controller in MODEL_FREE:
+        return _run_model_free(cfg, ctx)
     building = _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx)
     obs, info = building.reset()
     agent = rbc = None
@@ -98,7 +116,7 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
         rbc = RBC(building)
     else:
         agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed)
-    temps, energy, emissions, rewards, latency = [], [], [], [], []
+    infos, latency = [], []
     done = False
     while not done:
         start = time.perf_counter()
@@ -108,30 +126,64 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
         if agent is not None:
             agent.observe(obs, action, next_obs)
         obs, done = next_obs, term or trunc
-        temps.append(float(info["zone_temperatures"].mean()))
-        energy.append(info["energy_kwh"] + info.get("gas_kwh", 0.0))
-        emissions.append(info["emissions_g"])
-        rewards.append(r)
+        infos.append(info | {"reward": r})
         if ctx is not None:
-            ctx.check_finite(r, "reward", len(rewards))
+            ctx.check_finite(r, "reward", len(infos))
     building.close()
+    evaluation = slice(_commissioning_steps(cfg), None)
+    return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
+
+
+def _commissioning_steps(cfg: BuildingRunConfig) -> int:
+    return cfg.pearl.system_id_minutes // (60 // STEPS_PER_HOUR)
+
+
+def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
+    """Chapter 5's metrics from each step's ``info``; every controller is scored on the
+    same period, after PEARL's commissioning."""
+    from ..envs.buildings.reward import T_HIGH, T_LOW
+
     per_day = 24 * STEPS_PER_HOUR
-    daily_T = np.array(temps).reshape(-1, per_day).mean(1)
-    # every controller is scored on the same period: after PEARL's commissioning
-    evaluation = slice(cfg.pearl.system_id_minutes // (60 // STEPS_PER_HOUR), None)
-    T_eval = np.array(temps[evaluation])
+    temps = np.array([float(i["zone_temperatures"].mean()) for i in infos])
+    energy = np.array([i["energy_kwh"] + i.get("gas_kwh", 0.0) for i in infos])
+    emissions = np.array([i["emissions_g"] for i in infos])
+    rewards = np.array([i["reward"] for i in infos])
+    if not np.all(np.isfinite(rewards)):
+        raise FloatingPointError(f"{cfg.controller} in {cfg.building}: non-finite reward")
+    daily_T = temps.reshape(-1, per_day).mean(1)
+    evaluation = slice(_commissioning_steps(cfg), None)
+    T_eval = temps[evaluation]
     return {
-        "emissions_t": float(np.sum(emissions[evaluation]) / 1e6),
+        "emissions_t": float(emissions[evaluation].sum() / 1e6),
         "cumulative_emissions_t": (np.cumsum(emissions) / 1e6)[per_day - 1::per_day].tolist(),
         "daily_mean_temperature": daily_T.tolist(),
         "infraction_days_pct": float(100 * np.mean((daily_T < T_LOW) | (daily_T > T_HIGH))),
         "infraction_steps_pct": float(100 * np.mean((T_eval < T_LOW) | (T_eval > T_HIGH))),
-        "reward": float(np.sum(rewards[evaluation])),
-        "daily_reward": np.array(rewards).reshape(-1, per_day).sum(1).tolist(),
-        "power_kw": (np.array(energy) * STEPS_PER_HOUR).tolist(),
-        "latency_s": float(np.mean(latency[evaluation])),
+        "reward": float(rewards[evaluation].sum()),
+        "daily_reward": rewards.reshape(-1, per_day).sum(1).tolist(),
+        "power_kw": (energy * STEPS_PER_HOUR).tolist(),
         "steps": len(rewards),
     }
+
+
+def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
+    from .model_free import run_online, run_oracle
+
+    episodes = iter(range(10**6))
+
+    def make():  # one EnergyPlus run per episode, each in its own folder
+        return _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx, tag=f"eplus-{next(episodes)}")
+
+    steps = cfg.days * 24 * STEPS_PER_HOUR
+    if cfg.controller == "oracle":
+        infos, latency = run_oracle(make, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
+                                    sac=oracle_config(cfg.building))
+    else:
+        infos, latency = run_online(cfg.controller, make, steps=steps, steps_per_day=24 * STEPS_PER_HOUR,
+                                    seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac)
+    if len(infos) != steps:
+        raise RuntimeError(f"{cfg.controller} logged {len(infos)} of {steps} steps")
+    return _metrics(infos, cfg) | {"latency_s": latency}
 
 
 # ========================================================================== system ID

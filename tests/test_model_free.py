@@ -1,0 +1,75 @@
+"""SAC, PPO and the Oracle (stable-baselines3) on a toy one-zone building with the
+Chapter 5 interface: the daily update schedule of the zero-shot setting, and that
+pre-training (the Oracle) learns to keep the zone comfortable."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from thesislib.agents import model_free as MF  # noqa: E402
+from thesislib.envs.buildings.reward import temperature_term  # noqa: E402
+from thesislib.presets import PPOConfig, SACConfig  # noqa: E402
+
+DAY = 144
+
+
+class ToyZone:
+    """T' = 0.7 T + 0.3 setpoint, setpoint in [14, 30] C; cold outside pulls T down."""
+
+    obs_dim, action_dim = 2, 1
+
+    def __init__(self, days=1):
+        self.steps = days * DAY
+
+    def reset(self):
+        self.t, self.T = 0, 15.0
+        return self._obs(), {}
+
+    def _obs(self):
+        return np.array([self.T, np.sin(2 * np.pi * self.t / DAY)], np.float32)
+
+    def step(self, action):
+        sp = 14 + (float(np.clip(action[0], -1, 1)) + 1) * 8
+        self.T = 0.7 * self.T + 0.3 * sp - 0.5
+        self.t += 1
+        energy = max(sp - 14, 0) / 10
+        r = -0.001 * energy * 500 + float(temperature_term(np.array([self.T])))
+        info = {"zone_temperatures": np.array([self.T]), "energy_kwh": energy, "emissions_g": energy * 500}
+        return self._obs(), r, False, self.t >= self.steps, info
+
+    def close(self):
+        pass
+
+
+def test_gym_env_stacks_history_and_logs_unscaled_rewards():
+    log = []
+    env = MF.gym_env(lambda: ToyZone(), history=2, reward_scale=2.0, log=log)
+    obs, _ = env.reset()
+    assert obs.shape == (6,) and np.allclose(obs[:2], obs[2:4]), "the first observation fills the history"
+    obs2, r, *_ = env.step(np.array([1.0]))
+    assert np.allclose(obs2[2:4], obs[:2]) and r == pytest.approx(2 * log[0]["reward"])
+
+
+def test_ppo_updates_once_a_day_and_sac_does_epochs_over_its_buffer():
+    ppo_cfg = PPOConfig(epochs=3, layers=2, width=16)
+    log, latency = MF.run_online("ppo", lambda: ToyZone(days=3), steps=3 * DAY, steps_per_day=DAY, seed=0,
+                                 ppo=ppo_cfg, sac=SACConfig())
+    assert len(log) == 3 * DAY and latency > 0
+    sac_cfg = SACConfig(epochs=2, batch_size=100, width=16)
+    env = MF.gym_env(lambda: ToyZone(days=2), history=2)
+    model = MF.make_sac(env, sac_cfg, seed=0, steps_per_day=DAY, buffer_size=2 * DAY)
+    model.learn(total_timesteps=2 * DAY, callback=MF._daily_sac_updates(sac_cfg.epochs, sac_cfg.batch_size))
+    # day 1: 2 epochs x ceil(144 / 100) = 4 steps; day 2: 2 x ceil(288 / 100) = 6
+    assert model._n_updates == 4 + 6
+    with pytest.raises(ValueError, match="unknown model-free agent"):
+        MF.run_online("a2c", lambda: ToyZone(), steps=DAY, steps_per_day=DAY, seed=0, ppo=ppo_cfg, sac=sac_cfg)
+
+
+def test_pretrained_oracle_keeps_the_zone_comfortable():
+    cfg = SACConfig(batch_size=64, lr=3e-3, discount=0.9, width=64, reward_scale=1.0)
+    log, latency = MF.run_oracle(lambda: ToyZone(), steps=DAY, periods=12, seed=0, sac=cfg)
+    T = np.array([i["zone_temperatures"][0] for i in log])
+    assert len(log) == DAY and latency > 0
+    # from 15 C (and a pull of -0.5 C per step) the frozen policy holds the zone in [19, 24]
+    assert np.mean((T[20:] >= 19) & (T[20:] <= 24)) > 0.9, T[::12]

@@ -1,0 +1,167 @@
+"""The model-free Chapter 5 baselines through stable-baselines3: SAC, PPO and the Oracle.
+
+The zero-shot setting (Chapter 5, "Problem setting") lets an agent update its policy once
+per simulated day from the transitions it has collected so far:
+
+* **PPO** (Table "PPO hyperparameters"): one rollout of a day (144 ten-minute steps), then
+  50 epochs of minibatch-32 updates, GAE(0.99, 0.95), clip 0.2, actor and critic of five
+  200-wide tanh layers — stable-baselines3's PPO with ``n_steps`` = one day does exactly
+  this.
+* **SAC** (Table "SAC hyperparameters"): after each day, 20 epochs over the replay
+  buffer in minibatches of 256 (the number of gradient steps grows with the buffer),
+  two 256-wide ReLU layers, tau 0.005, reward scale 2.
+* **Oracle** (Table "SAC Oracle hyperparameters"): SAC with the per-building tuned
+  hyperparameters, pre-trained for ``periods`` passes over the same building and period
+  (the thesis: 10 simulated years) with one gradient step per environment step, then
+  deployed frozen.
+
+All agents see the current and two previous observations (history 2) and are scored
+with the same reward as PEARL (phi = 0.001). The SAC table's "reward emissions parameter
+1" is not applied: in this package's units (kWh x gCO2/kWh) it would weight emissions
+1000 times more than the scored reward does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..presets import PPOConfig, SACConfig
+
+
+def gym_env(make, *, history: int, reward_scale: float = 1.0, log: list | None = None):
+    """A Gymnasium env over a building factory ``make()`` (a fresh EnergyPlus run per
+    episode), observing ``history + 1`` stacked observations; ``log`` collects each
+    step's ``info`` (with the unscaled reward as ``info["reward"]``)."""
+    import gymnasium as gym
+
+    class BuildingEnv(gym.Env):
+        def __init__(self):
+            self.building = make()
+            n, a = self.building.obs_dim, self.building.action_dim
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, ((history + 1) * n,), np.float32)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (a,), np.float32)
+            self.stack: list[np.ndarray] = []
+            self.episodes = 0
+            self.seen: list[np.ndarray] = []  # recent observations, to time the policy on
+
+        def _obs(self, o):
+            self.stack = (self.stack + [o])[-(history + 1):]
+            past = [self.stack[0]] * (history + 1 - len(self.stack)) + self.stack
+            out = np.concatenate(past[::-1]).astype(np.float32)
+            self.seen = (self.seen + [out])[-64:]
+            return out
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            if self.episodes:
+                self.building.close()
+                self.building = make()
+            self.episodes += 1
+            self.stack = []
+            o, info = self.building.reset()
+            return self._obs(o), info
+
+        def step(self, action):
+            o, r, term, trunc, info = self.building.step(np.clip(action, -1, 1))
+            if log is not None:
+                log.append(info | {"reward": r})
+            return self._obs(o), reward_scale * r, term, trunc, info
+
+        def close(self):
+            self.building.close()
+
+    return BuildingEnv()
+
+
+def _daily_sac_updates(epochs: int, batch_size: int):
+    """A callback that sets SAC's gradient steps before each daily update to ``epochs``
+    passes over the replay buffer."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class DailyEpochs(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            self.model.gradient_steps = epochs * math.ceil(self.model.replay_buffer.size() / batch_size)
+
+    return DailyEpochs()
+
+
+def make_sac(env, cfg: SACConfig, *, seed: int, steps_per_day: int, buffer_size: int, daily: bool = True):
+    import torch
+    from stable_baselines3 import SAC
+
+    return SAC("MlpPolicy", env, learning_rate=cfg.lr, batch_size=cfg.batch_size, gamma=cfg.discount,
+               buffer_size=max(buffer_size, cfg.batch_size),
+               tau=cfg.polyak, learning_starts=0 if daily else cfg.batch_size,
+               train_freq=(steps_per_day, "step") if daily else (1, "step"), gradient_steps=1,
+               policy_kwargs={"net_arch": [cfg.width] * cfg.layers, "activation_fn": torch.nn.ReLU},
+               seed=seed, device="cpu", verbose=0)
+
+
+def make_ppo(env, cfg: PPOConfig, *, seed: int, steps_per_day: int):
+    import torch
+    from stable_baselines3 import PPO
+
+    hidden = [cfg.width] * (cfg.layers - 1)
+    return PPO("MlpPolicy", env, learning_rate=cfg.lr, n_steps=steps_per_day, batch_size=cfg.batch_size,
+               n_epochs=cfg.epochs, gamma=cfg.discount, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip,
+               policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden}, "activation_fn": torch.nn.Tanh},
+               seed=seed, device="cpu", verbose=0)
+
+
+def policy_latency(model, obs: np.ndarray, repeats: int = 50) -> float:
+    """Seconds per action of the trained policy (deterministic), on stored observations."""
+    model.predict(obs[0], deterministic=True)
+    start = time.perf_counter()
+    for i in range(repeats):
+        model.predict(obs[i % len(obs)], deterministic=True)
+    return (time.perf_counter() - start) / repeats
+
+
+def run_online(kind: str, make, *, steps: int, steps_per_day: int, seed: int, ppo: PPOConfig, sac: SACConfig):
+    """SAC or PPO learning online for ``steps`` steps (one episode); returns the step
+    infos and the policy's latency per action."""
+    log: list[dict] = []
+    if kind == "sac":
+        env = gym_env(make, history=sac.history, reward_scale=sac.reward_scale, log=log)
+        model = make_sac(env, sac, seed=seed, steps_per_day=steps_per_day, buffer_size=steps)
+        model.learn(total_timesteps=steps, callback=_daily_sac_updates(sac.epochs, sac.batch_size))
+    elif kind == "ppo":
+        import warnings
+
+        env = gym_env(make, history=ppo.history, log=log)
+        with warnings.catch_warnings():  # batch 32 does not divide a day's 144 steps; sb3 warns
+            warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+            model = make_ppo(env, ppo, seed=seed, steps_per_day=steps_per_day)
+        model.learn(total_timesteps=steps)
+    else:
+        raise ValueError(f"unknown model-free agent {kind!r}; choose 'sac' or 'ppo'")
+    env.close()
+    return log[:steps], policy_latency(model, np.array(env.seen))
+
+
+def run_oracle(make, *, steps: int, periods: int, seed: int, sac: SACConfig):
+    """Pre-train SAC for ``periods`` passes over the building's period, then one frozen,
+    deterministic pass that is scored; returns its step infos and latency."""
+    pre: list[dict] = []
+    env = gym_env(make, history=sac.history, reward_scale=sac.reward_scale, log=pre)
+    model = make_sac(env, sac, seed=seed, steps_per_day=steps, buffer_size=periods * steps, daily=False)
+    model.learn(total_timesteps=periods * steps)
+    env.close()
+    log: list[dict] = []
+    env = gym_env(make, history=sac.history, log=log)
+    obs, _ = env.reset(seed=seed)
+    done, latency = False, []
+    while not done:
+        start = time.perf_counter()
+        action, _ = model.predict(obs, deterministic=True)
+        latency.append(time.perf_counter() - start)
+        obs, _, term, trunc, _ = env.step(action)
+        done = term or trunc
+    env.close()
+    return log, float(np.mean(latency))
