@@ -6,6 +6,12 @@
 10 minutes) through a 5-member ensemble of 200-wide tanh networks (5 layers), inputs the
 current and 2 previous observations plus the action. Reports the FLOPs of one planning
 step, the latency per action, and the floor that this machine's matmul rate implies.
+
+``--year`` adds the wall time of a full-year PEARL run, *estimated* from measured parts
+(a year of 52,560 steps is ~13 h here, too long to run as a benchmark): the planning
+latency per step, plus PEARL's model updates — one per commissioning step (18 steps)
+and one per simulated day on all data so far (25 epochs of minibatch 32), timed at
+several dataset sizes and interpolated linearly in the number of transitions.
 """
 
 from __future__ import annotations
@@ -16,7 +22,8 @@ import time
 import numpy as np
 import torch
 
-from thesislib.agents.pearl import MPPIPlanner, PlannerConfig, ProbabilisticEnsemble, ensemble_step, planner_flops
+from thesislib.agents.pearl import (MPPIPlanner, PlannerConfig, ProbabilisticEnsemble, ensemble_step, fit_ensemble,
+                                    planner_flops)
 
 
 def matmul_rate(n: int = 512, repeats: int = 20) -> float:
@@ -33,6 +40,7 @@ def main() -> None:
     ap.add_argument("--obs-dim", type=int, default=40)
     ap.add_argument("--action-dim", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--year", action="store_true", help="estimate a full-year run's wall time")
     args = ap.parse_args()
     d_in = 3 * args.obs_dim + args.action_dim
     model = ProbabilisticEnsemble(d_in, args.obs_dim, members=5, layers=5, width=200)
@@ -61,6 +69,26 @@ def main() -> None:
     print(f"measured fp32 matmul rate: {rate / 1e9:.1f} GFLOP/s -> floor {flops / rate * 1e3:.0f} ms per action")
     print(f"latency per action: median {1e3 * np.median(times):.0f} ms, min {1e3 * min(times):.0f} ms "
           f"(thesis: ~870 ms on a laptop GPU; target here <= 250 ms)")
+    if args.year:
+        year_estimate(model, d_in, args.obs_dim, float(np.median(times)))
+
+
+def year_estimate(model, d_in: int, obs_dim: int, plan_s: float, days: int = 365) -> None:
+    rng = np.random.default_rng(0)
+    sizes, per_epoch = [1_000, 4_000, 16_000], []
+    for n in sizes:
+        x, y = rng.standard_normal((n, d_in)).astype(np.float32), rng.standard_normal((n, obs_dim)).astype(np.float32)
+        start = time.perf_counter()
+        fit_ensemble(model, x, y, epochs=1, batch_size=32, rng=rng)
+        per_epoch.append(time.perf_counter() - start)
+        print(f"one epoch on {n:,} transitions: {per_epoch[-1]:.2f} s")
+    slope, intercept = np.polyfit(sizes, per_epoch, 1)
+    steps_per_day = 144
+    fits = sum(25 * (intercept + slope * n) for n in range(1, 19))  # commissioning: a refit per step
+    fits += sum(25 * (intercept + slope * d * steps_per_day) for d in range(1, days + 1))
+    planning = plan_s * days * steps_per_day
+    print(f"full-year PEARL run (estimate): planning {planning / 3600:.1f} h + model updates {fits / 3600:.1f} h "
+          f"= {(planning + fits) / 3600:.1f} h, plus EnergyPlus (~1-3 min a year)")
 
 
 if __name__ == "__main__":

@@ -174,6 +174,10 @@ class PEARLConfig:
     activation: str = "tanh"
     ensemble: int = 5
     system_id_minutes: int = 180
+    predict_delta: bool = True
+    """Networks predict o_{t+1} - o_t (Chua et al. 2018, whose trajectory sampling PEARL
+    follows) rather than o_{t+1}: one-step changes of zone temperatures are small next
+    to their spread, which absolute targets make the networks resolve."""
     probabilistic: bool = True
     """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
     planner: str = "mppi"
@@ -350,8 +354,8 @@ def _default() -> Preset:
         offline=OfflineBaselineConfig(
             critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512
         ),
-        buildings=BuildingsConfig(simulated_days=14, runs=2, buildings=("mixed_use",), decomposition_runs=1,
-                                  system_id_runs=1),
+        buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
+                                  system_id_runs=1, system_id_refit_every=6),
         seeds=(0, 1, 2),
     )
 

@@ -85,14 +85,15 @@ class ProbabilisticEnsemble(nn.Module):
         mean, logvar = self.head(h).chunk(2, dim=-1)
         return mean, soft_clamp(logvar, self.min_logvar, self.max_logvar)
 
-    def sample(self, x: torch.Tensor, gen: torch.Generator | None = None, *, deterministic: bool = False
-               ) -> torch.Tensor:
+    def sample(self, x: torch.Tensor, gen: torch.Generator | None = None, *, deterministic: bool = False,
+               eps: torch.Tensor | None = None) -> torch.Tensor:
         """A sample of the next state (the mean if ``deterministic``), in raw units, for
-        each (member, row)."""
+        each (member, row); ``eps`` gives the standard-normal noise (else it is drawn)."""
         mean, logvar = self(x)
         if deterministic:
             return mean * self.y_std + self.y_mean
-        eps = torch.randn(mean.shape, generator=gen)
+        if eps is None:
+            eps = torch.randn(mean.shape, generator=gen)
         return (mean + eps * (0.5 * logvar).exp()) * self.y_std + self.y_mean
 
     def mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -216,9 +217,15 @@ class MPPIPlanner:
 
 
 def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch.Generator, *,
-                  deterministic: bool = False):
+                  deterministic: bool = False, common_noise: bool = True):
     """A ``step_fn`` for :class:`MPPIPlanner`: particle m of every candidate is advanced by
-    ensemble member ``m % K``, all members in one batched forward pass."""
+    ensemble member ``m % K``, all members in one batched forward pass.
+
+    ``common_noise``: particle m draws the same Gaussian noise for every candidate (common
+    random numbers), so that candidates are compared on the same sampled futures and
+    their return differences come from their actions, not from sampling noise. Each
+    candidate's particles are still a trajectory-sampling estimate; only the comparison
+    between candidates is less noisy."""
 
     def step(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         U, M, _ = s.shape
@@ -227,7 +234,10 @@ def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch
             raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({K})")
         x = make_input(s, a)  # U x M x d_in
         xk = x.view(U, M // K, K, -1).permute(2, 0, 1, 3).reshape(K, U * (M // K), -1)
-        out = model.sample(xk, gen, deterministic=deterministic)  # K x (U M/K) x d
+        eps = None
+        if common_noise and not deterministic:
+            eps = torch.randn(K, 1, M // K, d, generator=gen).expand(K, U, M // K, d).reshape(K, U * (M // K), d)
+        out = model.sample(xk, gen, deterministic=deterministic, eps=eps)  # K x (U M/K) x d
         return out.view(K, U, M // K, d).permute(1, 2, 0, 3).reshape(U, M, d)
 
     return step
@@ -246,7 +256,8 @@ class PEARL:
     preset's :class:`~thesislib.presets.PEARLConfig` (Appendix C table).
 
     The model input is the current observation, the previous ``history`` observations and
-    the action; it predicts the next observation. ``reward_fn(next_obs, action)`` is the
+    the action; it predicts the change to the next observation (``predict_delta``, as in
+    Chua et al.'s trajectory sampling, which PEARL follows) or the next observation itself. ``reward_fn(next_obs, action)`` is the
     ground-truth reward on batches (the agent knows the reward function).
     """
 
@@ -297,7 +308,9 @@ class PEARL:
         advance = ensemble_step(self.model, make_input, self.gen, deterministic=self.deterministic)
 
         def step(s, a):
-            nxt = advance(s, a)  # next observation
+            nxt = advance(s, a)  # next observation, or its change from the current one
+            if self.cfg.predict_delta:
+                nxt = s[..., :obs_dim] + nxt
             return torch.cat([nxt, s[..., :-obs_dim]], -1)  # shift the history window
 
         return step
@@ -330,7 +343,8 @@ class PEARL:
         """Add (s_t, a_t, s_{t+1}); refit after every commissioning step, then daily
         (``refit`` overrides that schedule)."""
         self.X.append(np.r_[self.state(obs), action])
-        self.Y.append(np.asarray(next_obs, np.float32))
+        target = np.asarray(next_obs, np.float32)
+        self.Y.append(target - np.asarray(obs, np.float32) if self.cfg.predict_delta else target)
         self.history.append(np.asarray(obs, np.float32))
         self.history = self.history[-self.cfg.history:] if self.cfg.history else []
         self.t += 1
