@@ -30,8 +30,8 @@ def run(building, action) -> dict:
     while not done:
         _, _, term, trunc, info = building.step(action)
         temps.append(info["zone_temperatures"].mean())
-        elec += info["energy_kwh"]
-        gas += info.get("gas_kwh", 0.0)
+        elec += float(info["energy_kwh"])
+        gas += float(info.get("gas_kwh", 0.0))
         done = term or trunc
     wall = time.perf_counter() - start
     building.close()
@@ -49,10 +49,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--days", type=int, default=365)
     ap.add_argument("--out", default="benchmarks/results/buildings.json")
+    ap.add_argument("--only", nargs="*", help="a subset of the buildings (default: all, and the office)")
     args = ap.parse_args()
     work = Path("benchmarks/results/eplus")
     out = {}
-    for name in BUILDINGS:
+    for name in (n for n in BUILDINGS if not args.only or n in args.only):
         b = EnergymBuilding(name, days=args.days, workdir=work / name)
         thermostats = np.array(["Thermostat" in c for c in b.controls])
         res = run(b, np.zeros(b.action_dim))
@@ -64,9 +65,10 @@ def main() -> None:
             res[f"week_T_mean_at_{'low' if level < 0 else 'high'}"] = wk["T_mean"]
         out[name] = res
         print(name, json.dumps(res))
-    office = OfficeBuilding("mediterranean", days=args.days, workdir=work / "office")
-    out["office_mediterranean"] = run(office, np.zeros(office.action_dim))
-    print("office_mediterranean", json.dumps(out["office_mediterranean"]))
+    if not args.only or "office_mediterranean" in args.only:
+        office = OfficeBuilding("mediterranean", days=args.days, workdir=work / "office")
+        out["office_mediterranean"] = run(office, np.zeros(office.action_dim))
+        print("office_mediterranean", json.dumps(out["office_mediterranean"]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))
 

@@ -58,7 +58,6 @@ buildings = [f"office_{c}" for c in bcfg.climates] + (list(bcfg.buildings) if en
 decomposition_building = bcfg.decomposition_building if energym else buildings[0]
 NAMES = {"rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
          "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
-THESIS_BUILDING = {"mixed_use": "Mixed-Use", "offices": "Office", "seminar_centre": "Seminar Centre"}
 print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, {bcfg.runs} run(s); "
       f"buildings {buildings}" + ("" if energym else " (set THESISLIB_ENERGYM for the thesis's buildings)"))
 
@@ -242,7 +241,8 @@ def saving(building, a="RBC", b="PEARL"):
 for building in buildings:
     f = flat.loc[building]
     m, lo, hi = saving(building)
-    where = THESIS_BUILDING.get(building, "the thesis: in the Mixed-Use building")
+    where = ("thesis: 31% less in Mixed-Use" if building == "mixed_use"
+             else "thesis: only in Mixed-Use; the RBC emits least in Offices and the Seminar Centre")
     report.claim(f"{building}.pearl_emits_less", f.loc["PEARL", "emissions_t"] < f.loc["RBC", "emissions_t"],
                  f"PEARL emits less than the RBC ({where})",
                  f"PEARL {f.loc['PEARL', 'emissions_t']:.2f} t vs RBC {f.loc['RBC', 'emissions_t']:.2f} t "

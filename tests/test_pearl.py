@@ -240,3 +240,21 @@ def test_open_loop_error_falls_with_a_fitted_model():
     assert fitted < 0.1 and fitted < 0.3 * untrained, (fitted, untrained)
     with pytest.raises(ValueError, match="one more row"):
         agent.open_loop_error(hold_obs[:-1], hold_act, horizon=5, dims=slice(0, 2))
+
+
+def test_rbc_nudges_thermostats_and_holds_other_controls():
+    from thesislib.agents.building_runs import RBC
+
+    class TwoZonesOneAHU:  # 2 thermostats in [16, 26] C, one AHU temperature in [10, 40] C
+        thermostats = np.array([True, True, False])
+        lo, hi = np.array([16.0, 16.0, 10.0]), np.array([26.0, 26.0, 40.0])
+        initial_setpoints = np.array([20.0, 20.0, 38.4])
+
+        def thermostat_temperatures(self, T):
+            return np.array([T[0], T[1:].mean()])  # the second thermostat serves two zones
+
+    rbc = RBC(TwoZonesOneAHU())
+    a = rbc.act({"zone_temperatures": np.array([20.0, 23.0, 23.0])})
+    sp = 16 + (a[:2] + 1) / 2 * 10
+    np.testing.assert_allclose(sp, [22.5, 21.5])
+    assert 10 + (a[2] + 1) / 2 * 30 == pytest.approx(38.4), "the AHU keeps the model's own setpoint"

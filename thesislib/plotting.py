@@ -17,6 +17,9 @@ PALETTE = dict(zip(
      "HILP", "PEARL", "RBC", "SAC", "PPO", "MPC-DNN", "Oracle"],
     sns.color_palette("tab20", 17),
 ))
+# Chapter 5's controllers share figures; tab20's neighbouring shades are too alike for them
+PALETTE.update(zip(["PEARL", "RBC", "SAC", "PPO", "MPC-DNN", "Oracle"],
+                   [*sns.color_palette("tab10", 5)[:1], (0.15, 0.15, 0.15), *sns.color_palette("tab10", 5)[1:]]))
 
 
 def set_style() -> None:
