@@ -76,6 +76,8 @@ def main() -> None:
 def year_estimate(model, d_in: int, obs_dim: int, plan_s: float, days: int = 365) -> None:
     rng = np.random.default_rng(0)
     sizes, per_epoch = [1_000, 4_000, 16_000], []
+    warm = rng.standard_normal((256, d_in)).astype(np.float32)
+    fit_ensemble(model, warm, warm[:, :obs_dim], epochs=1, batch_size=32, rng=rng)  # first-call overheads
     for n in sizes:
         x, y = rng.standard_normal((n, d_in)).astype(np.float32), rng.standard_normal((n, obs_dim)).astype(np.float32)
         start = time.perf_counter()

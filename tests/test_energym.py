@@ -135,7 +135,7 @@ def test_unknown_building_and_missing_files(tmp_path, monkeypatch):
 
 def _run(b, action):
     obs, info = b.reset()
-    temps, energy, rewards, n, done = [], [], [], 0, False
+    temps, energy, rewards, done = [], [], [], False
     while not done:
         obs, r, term, trunc, info = b.step(action)
         done = term or trunc

@@ -79,7 +79,7 @@ def control_range(fmu_name: str) -> tuple[float, float]:
     raise ValueError(f"no range known for the Energym input {fmu_name!r}")
 
 
-def energym_dir(path: str | os.PathLike | None = None) -> Path:
+def find_energym_dir(path: str | os.PathLike | None = None) -> Path:
     found = path or os.environ.get(ENERGYM_ENV)
     if not found:
         raise FileNotFoundError(f"the Energym buildings are not shipped with thesislib: clone "
@@ -161,7 +161,7 @@ class EnergymBuilding:
 
         os.environ.setdefault("EPLUS_PATH", eplus_path())
         self.name, self.spec, self.days, self.phi = name, BUILDINGS[name], days, phi
-        root = globals()["energym_dir"](energym_dir)
+        root = find_energym_dir(energym_dir)
         src, self.weather = _find(root, self.spec.idf), _find(root, self.spec.weather)
         self.workdir = Path(workdir or tempfile.mkdtemp(prefix=f"thesislib-{name}-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
