@@ -18,6 +18,15 @@
 # factor in the emissions term (the thesis's reward counts only electricity; see
 # `thesislib.envs.buildings.reward`).
 #
+# **How faithful the buildings are.** All three Energym buildings run a full year on
+# EnergyPlus 25.2 without fatal errors and respond to their setpoints
+# (`benchmarks/bench_buildings.py`). Two caveats: EnergyPlus 25.2 rejects the Mixed-Use
+# VRF's `Scheduled` master-thermostat priority (EnergyPlus issue #11610), so it runs with
+# `LoadPriority`; and the Seminar Centre uses about five times the electricity that the
+# thesis's emissions imply (its heat-pump water heaters report outlet air below the dew
+# point and probably fall back on resistance heating) — its numbers (at `full` only) are
+# not comparable with the thesis's until that is understood.
+#
 # **Controllers.** The RBC (Appendix C); PPO and SAC (stable-baselines3 with the
 # Appendix C hyperparameters, one policy update per simulated day); MPC-DNN
 # (deterministic network + random shooting); PEARL; the Oracle (SAC with the tuned
