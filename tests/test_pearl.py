@@ -258,3 +258,34 @@ def test_rbc_nudges_thermostats_and_holds_other_controls():
     sp = 16 + (a[:2] + 1) / 2 * 10
     np.testing.assert_allclose(sp, [22.5, 21.5])
     assert 10 + (a[2] + 1) / 2 * 30 == pytest.approx(38.4), "the AHU keeps the model's own setpoint"
+
+
+def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch):
+    """A PEARL run killed after its first daily checkpoint resumes (EnergyPlus replays the
+    stored actions) and ends with the same numbers as an uninterrupted run."""
+    pytest.importorskip("sinergym")
+    from thesislib.agents import building_runs as BR
+    from thesislib.presets import get_preset
+    from thesislib.results import RunContext
+
+    monkeypatch.setattr(BR, "CHECKPOINT_DAYS", 1)
+    cfg = BR.BuildingRunConfig(controller="pearl", building="office_mediterranean", days=2, start=(10, 1),
+                               pearl=get_preset("smoke").buildings.pearl)
+    whole = BR.run_building(cfg, RunContext(tmp_path / "whole", "run", "a"))
+
+    ctx = RunContext(tmp_path / "killed", "run", "b")
+    (tmp_path / "killed").mkdir()
+    real = ctx.checkpoint
+
+    def checkpoint_then_die(state, step):
+        real(state, step)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ctx, "checkpoint", checkpoint_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        BR.run_building(cfg, ctx)
+    monkeypatch.setattr(ctx, "checkpoint", real)
+    assert ctx.resume()[1] == 144
+    resumed = BR.run_building(cfg, ctx)
+    for key in ("emissions_t", "reward", "daily_reward", "daily_mean_temperature", "steps"):
+        assert resumed[key] == whole[key], key

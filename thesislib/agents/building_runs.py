@@ -39,6 +39,9 @@ VARIANTS = {
 }
 MODEL_FREE = ("sac", "ppo", "oracle")
 CONTROLLERS = ("rbc", *VARIANTS, *MODEL_FREE)
+#: RBC and model-based runs checkpoint every this many simulated days (a year of PEARL is
+#: hours of CPU); a resumed run replays the stored actions in EnergyPlus, then continues
+CHECKPOINT_DAYS = 7
 
 #: Table "SAC Oracle hyperparameters" (Appendix C); the OfficeMedium uses the Mixed-Use column
 ORACLE_SAC = {
@@ -116,8 +119,16 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
         rbc = RBC(building)
     else:
         agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed)
-    infos, latency = [], []
+    infos, latency, actions = [], [], []
+    resumed = ctx.resume() if ctx is not None else None
+    if resumed is not None:
+        obs, info, infos, latency, actions = _replay(building, resumed[0], cfg)
+        if agent is not None:
+            agent.load_state_dict(resumed[0]["agent"])
+        else:
+            rbc.setpoints = resumed[0]["rbc"].copy()
     done = False
+    per_day = 24 * STEPS_PER_HOUR
     while not done:
         start = time.perf_counter()
         action = rbc.act(info) if agent is None else agent.act(obs)
@@ -126,12 +137,37 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
         if agent is not None:
             agent.observe(obs, action, next_obs)
         obs, done = next_obs, term or trunc
-        infos.append(info | {"reward": r})
+        infos.append(_record(info, r))
+        actions.append(np.asarray(action, np.float32))
         if ctx is not None:
             ctx.check_finite(r, "reward", len(infos))
+            if not done and len(infos) % (CHECKPOINT_DAYS * per_day) == 0:
+                ctx.checkpoint({"actions": np.array(actions), "infos": infos, "latency": latency,
+                                "agent": agent.state_dict() if agent is not None else None,
+                                "rbc": rbc.setpoints.copy() if rbc is not None else None}, len(infos))
     building.close()
     evaluation = slice(_commissioning_steps(cfg), None)
     return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
+
+
+def _replay(building, state: dict, cfg: BuildingRunConfig):
+    """Resume: EnergyPlus cannot restore a simulation's state, but it is deterministic, so
+    the checkpointed actions are replayed (hundreds of steps per second) and each replayed
+    reward is checked against the stored one before the controller takes over."""
+    obs = info = None
+    for k, (action, stored) in enumerate(zip(state["actions"], state["infos"])):
+        obs, r, _, _, info = building.step(action)
+        if not np.isclose(r, stored["reward"], rtol=1e-6, atol=1e-9):
+            raise RuntimeError(f"{cfg.controller} in {cfg.building}: the EnergyPlus replay diverged from the "
+                               f"checkpoint at step {k} (reward {r} vs {stored['reward']}); delete the run's "
+                               "checkpoint to start afresh")
+    return obs, info, list(state["infos"]), list(state["latency"]), list(state["actions"])
+
+
+def _record(info: dict, reward: float) -> dict:
+    """What the metrics need from one step (kept small: it is checkpointed)."""
+    return {"zone_temperatures": np.asarray(info["zone_temperatures"]), "energy_kwh": info["energy_kwh"],
+            "gas_kwh": info.get("gas_kwh", 0.0), "emissions_g": info["emissions_g"], "reward": reward}
 
 
 def _commissioning_steps(cfg: BuildingRunConfig) -> int:

@@ -361,6 +361,26 @@ class PEARL:
                             deterministic=self.deterministic)
         self.model_losses.append(hist[-1])
 
+    # ------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly where the agent is (networks, optimiser,
+        data, history, random generators)."""
+        return {"model": self.model.state_dict(), "opt": self.opt.state_dict(), "rng": self.rng,
+                "gen": self.gen.get_state(), "planner_gen": self.planner.gen.get_state(),
+                "planner_mean": self.planner.mean.clone(), "t": self.t, "X": list(self.X), "Y": list(self.Y),
+                "history": list(self.history), "model_losses": list(self.model_losses), "walk": self.walk.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])
+        self.rng = state["rng"]
+        self.gen.set_state(state["gen"])
+        self.planner.gen.set_state(state["planner_gen"])
+        self.planner.mean = state["planner_mean"].clone()
+        self.t, self.X, self.Y = state["t"], list(state["X"]), list(state["Y"])
+        self.history, self.model_losses = list(state["history"]), list(state["model_losses"])
+        self.walk = state["walk"].copy()
+
     # ------------------------------------------------------------- diagnostics
     @torch.no_grad()
     def open_loop_error(self, observations: np.ndarray, actions: np.ndarray, *, horizon: int,
