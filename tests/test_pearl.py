@@ -160,9 +160,9 @@ def test_pearl_with_history_commissions_then_plans_for_return():
 
 def test_random_shooting_finds_a_known_quadratic_optimum_roughly():
     """MPC-DNN's planner: the best of many uniform sequences lands near the optimum, and
-    MPPI (same sample budget) lands nearer."""
+    MPPI (the same candidates, refined over iterations) lands nearer."""
     target = torch.tensor([0.4, -0.6])
-    cfg = P.PlannerConfig(horizon=1, candidates=100, particles=1, iterations=4)
+    cfg = P.PlannerConfig(horizon=1, candidates=400, particles=1, iterations=3)
 
     def reward(s, a):
         return -((a - target) ** 2).sum(-1)

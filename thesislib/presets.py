@@ -181,8 +181,9 @@ class PEARLConfig:
     probabilistic: bool = True
     """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
     planner: str = "mppi"
-    """"mppi" (PEARL) or "random_shooting" (MPC-DNN: candidates x iterations uniform
-    sequences, the best one's first action)."""
+    """"mppi" (PEARL) or "random_shooting" (MPC-DNN: ``candidates`` uniform sequences,
+    the best one's first action; the thesis's agents plan with the same number of
+    candidates)."""
     system_id: str = "max_variance"
     """Commissioning policy: "max_variance" (PEARL) or "random_walk" (Appendix C)."""
     random_walk_delta: float = 0.1

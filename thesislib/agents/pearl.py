@@ -183,11 +183,12 @@ class MPPIPlanner:
 
     @torch.no_grad()
     def random_shooting(self, step_fn, reward_fn: RewardFn, s0: np.ndarray) -> np.ndarray:
-        """MPC-DNN's planner: ``candidates x iterations`` sequences drawn uniformly from
-        [-1, 1], one evaluation, the first action of the best (same sample budget as MPPI)."""
+        """MPC-DNN's planner (Nagabandi et al.): ``candidates`` sequences drawn uniformly
+        from [-1, 1], one evaluation, the first action of the best. "Both model-based agents
+        plan with the same number of candidate actions" (Chapter 5, Baselines): U = 25."""
         cfg = self.cfg
         s0 = torch.as_tensor(s0, dtype=torch.float32)
-        U = torch.rand(cfg.candidates * cfg.iterations, cfg.horizon, self.action_dim, generator=self.gen) * 2 - 1
+        U = torch.rand(cfg.candidates, cfg.horizon, self.action_dim, generator=self.gen) * 2 - 1
         G = self.rollout(step_fn, reward_fn, s0, U)
         return U[G.mean(1).argmax(), 0].clone().numpy()
 
