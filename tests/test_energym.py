@@ -104,6 +104,8 @@ def test_transition_maps_fields_by_name(tmp_path, idd):
     assert inputs == {"Z01_T_Thermostat_sp": {"schedule": "TZ1_Tsp", "initial": 20.0}}
     assert _by_type(out, "Version")[0].values == ["25.2"]
     assert not report.dropped
+    summary = report.summary()
+    assert summary.startswith("0 dropped values") and "edit: FMU input Z01_T_Thermostat_sp" in summary
 
 
 def test_transition_rejects_bad_files(tmp_path, idd):

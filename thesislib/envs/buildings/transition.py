@@ -52,13 +52,6 @@ class IddObject:
     first_extensible: int = -1
     """Index of the first field of the repeating group."""
 
-    def key(self, i: int) -> str:
-        """Normalised name of field ``i`` (extensible fields past the listed ones wrap)."""
-        if i < len(self.fields) or not self.extensible:
-            return _norm(self.fields[i]) if i < len(self.fields) else ""
-        j = self.first_extensible + (i - self.first_extensible) % self.extensible
-        return _norm(self.fields[j])
-
 
 def _norm(name: str, digits: bool = True) -> str:
     name = re.sub(r"\{.*?\}", "", name).lower()
