@@ -38,8 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from .eplus import EnergyPlusSimulation
-from .reward import PHI, emissions_g, emissions_term, temperature_term
-from .transition import IdfObject, TransitionReport, parse_idf, transition_idf, write_idf
+from . import interface
+from .reward import PHI
+from .transition import IdfObject, TransitionReport, transition, write_idf
 
 ENERGYM_ENV = "THESISLIB_ENERGYM"
 STEPS_PER_HOUR = 6
@@ -166,9 +167,8 @@ class EnergymBuilding:
         self.workdir = Path(workdir or tempfile.mkdtemp(prefix=f"thesislib-{name}-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.idf = self.workdir / f"{name}-25.2.idf"
-        self.report, inputs = transition_idf(src, self.idf)
-        objects = prepare(parse_idf(self.idf.read_text()), start=start, days=days, report=self.report)
-        write_idf(objects, self.idf)
+        objects, self.report, inputs = transition(src)
+        write_idf(prepare(objects, start=start, days=days, report=self.report), self.idf)
         fixed = dict(self.spec.fixed_inputs)
         self.controls = [k for k in inputs if k not in fixed and k != self.spec.carbon_input]
         self.ranges = np.array([control_range(k) for k in self.controls])
@@ -205,42 +205,31 @@ class EnergymBuilding:
     # ------------------------------------------------------------------ interface
     @property
     def obs_dim(self) -> int:
-        return 2 * len(self.zones) + 3 + 4 + 3
+        return interface.obs_dim(len(self.zones))
 
     @property
     def layout(self) -> dict:
-        n = len(self.zones)
-        return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8,
-                "gas_kwh": 2 * n + 9}
+        return interface.layout(len(self.zones))
 
     def setpoints(self, action: np.ndarray) -> np.ndarray:
-        action = np.asarray(action, float)
-        if action.shape != (self.action_dim,):
-            raise ValueError(f"action has shape {action.shape}; {self.name} takes ({self.action_dim},): "
-                             f"{', '.join(self.controls)}, each scaled to [-1, 1]")
-        if not np.all(np.isfinite(action)) or np.any(np.abs(action) > 1 + 1e-6):
-            raise ValueError(f"actions must lie in [-1, 1]; got min {action.min():.3f}, max {action.max():.3f}")
-        return self.lo + (action + 1) / 2 * (self.hi - self.lo)
+        return interface.scale_action(action, self.lo, self.hi, self.action_dim,
+                                      f"{self.name} takes ({self.action_dim},): {', '.join(self.controls)}, "
+                                      "each scaled to [-1, 1]")
 
     def thermostat_temperatures(self, zone_temperatures: np.ndarray) -> np.ndarray:
         """Mean temperature of the zones each thermostat control serves."""
         return np.array([np.mean(zone_temperatures[i]) for i in self._served])
-
-    def _carbon_at(self, day_of_year: int, hour: int) -> float:
-        return float(self.carbon[((day_of_year - 1) * 24 + hour) % len(self.carbon)])
 
     def _observe(self, v: dict) -> tuple[np.ndarray, dict]:
         temps = np.array([v[f"T_{z}"] for z in self.zones])
         hums = np.array([v[f"RH_{z}"] for z in self.zones])
         doy, hour = int(v["day_of_year"]), int(v["hour"])
         t_hour = hour + v["minutes"] / 60
-        carbon = self._carbon_at(doy, hour)
+        carbon = interface.carbon_at(self.carbon, doy, hour)
         district = (v["district_heating"] + v["district_cooling"]) / DISTRICT_COP
         elec, gas = (v["electricity"] + v["plant"] + district) / 3.6e6, v["gas"] / 3.6e6  # J per step -> kWh
-        obs = np.r_[temps, hums, v["T_out"], v["RH_out"], v["solar"],
-                    np.sin(2 * np.pi * t_hour / 24), np.cos(2 * np.pi * t_hour / 24),
-                    np.sin(2 * np.pi * doy / 365), np.cos(2 * np.pi * doy / 365), carbon, elec, gas]
-        return obs.astype(np.float32), {"zone_temperatures": temps, "energy_kwh": elec, "gas_kwh": gas,
+        obs = interface.observation(temps, hums, v["T_out"], v["RH_out"], v["solar"], t_hour, doy, carbon, elec, gas)
+        return obs, {"zone_temperatures": temps, "energy_kwh": elec, "gas_kwh": gas,
                                         "carbon": carbon, "day_of_year": doy, "hour": hour}
 
     def _inputs(self, setpoints: np.ndarray, carbon: float) -> dict:
@@ -263,14 +252,11 @@ class EnergymBuilding:
         self._t += 1
         obs, info = self._observe(raw)
         self._carbon_now = info["carbon"]
-        grams = float(emissions_g(info["energy_kwh"], info["carbon"], info["gas_kwh"]))
-        e = float(emissions_term(info["energy_kwh"], info["carbon"], self.phi, info["gas_kwh"]))
-        comfort = float(temperature_term(info["zone_temperatures"]))
-        info |= {"emissions_g": grams, "comfort_term": comfort, "emissions_term": e, "setpoints": sp}
+        r, info = interface.score(info, self.phi, sp)
         truncated = self._t >= self.steps
         if truncated:
             self.sim.close()
-        return obs, e + comfort, False, truncated, info
+        return obs, r, False, truncated, info
 
     def close(self) -> None:
         self.sim.close()

@@ -1,7 +1,8 @@
 """The default building for a fresh machine: Sinergym's ASHRAE 90.1 OfficeMedium (real
 EnergyPlus 25.2 from PyPI) with one thermostat setpoint per conditioned zone.
 
-Interface shared by every Chapter 5 building (the Energym buildings of :mod:`.energym` too):
+Interface shared by every Chapter 5 building (:mod:`.interface`; the Energym buildings of
+:mod:`.energym` share it):
 
 * observation: zone air temperatures, zone relative humidities, outdoor temperature,
   humidity and solar radiation, time features (sin/cos of hour and day of year), grid
@@ -27,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .reward import PHI, T_HIGH, T_LOW, emissions_g, emissions_term, temperature_term
+from . import interface
+from .reward import PHI, T_HIGH, T_LOW
 
 ZONES = ("Core_bottom", "Core_mid", "Core_top",
          *(f"Perimeter_{lvl}_ZN_{k}" for lvl in ("bot", "mid", "top") for k in range(1, 5)))
@@ -125,46 +127,34 @@ class OfficeBuilding:
 
     # --------------------------------------------------------------------- helpers
     def setpoints(self, action: np.ndarray) -> np.ndarray:
-        action = np.asarray(action, float)
-        if action.shape != (self.action_dim,):
-            raise ValueError(f"action has shape {action.shape}; this building takes ({self.action_dim},), "
-                             "one setpoint per conditioned zone, scaled to [-1, 1]")
-        if np.any(np.abs(action) > 1 + 1e-6) or not np.all(np.isfinite(action)):
-            raise ValueError(f"actions must lie in [-1, 1]; got min {action.min():.3f}, max {action.max():.3f}")
-        return self.lo + (action + 1) / 2 * (self.hi - self.lo)
+        return interface.scale_action(action, self.lo, self.hi, self.action_dim,
+                                      f"this building takes ({self.action_dim},), one setpoint per conditioned "
+                                      "zone, scaled to [-1, 1]")
 
     def thermostat_temperatures(self, zone_temperatures: np.ndarray) -> np.ndarray:
         """One setpoint per zone: the zone temperatures themselves."""
         return np.asarray(zone_temperatures)
-
-    def _carbon_at(self, day_of_year: int, hour: int) -> float:
-        return float(self.carbon[((day_of_year - 1) * 24 + hour) % len(self.carbon)])
 
     def _observe(self, raw: np.ndarray) -> tuple[np.ndarray, dict]:
         v = dict(zip(self.names, raw))
         temps = np.array([v[f"T_{z}"] for z in ZONES])
         hums = np.array([v[f"RH_{z}"] for z in ZONES])
         month, day, hour, doy = v["month"], v["day_of_month"], int(v["hour"]), int(v["day_of_year"])
-        carbon = self._carbon_at(doy, hour)
+        carbon = interface.carbon_at(self.carbon, doy, hour)
         energy_kwh, gas_kwh = v["hvac_electricity"] / 3.6e6, v["gas"] / 3.6e6  # meters are J per step
-        obs = np.r_[temps, hums, v["T_out"], v["RH_out"], v["solar"],
-                    np.sin(2 * np.pi * hour / 24), np.cos(2 * np.pi * hour / 24),
-                    np.sin(2 * np.pi * doy / 365), np.cos(2 * np.pi * doy / 365), carbon,
-                    energy_kwh, gas_kwh].astype(np.float32)
+        obs = interface.observation(temps, hums, v["T_out"], v["RH_out"], v["solar"], hour, doy, carbon,
+                                    energy_kwh, gas_kwh)
         return obs, {"zone_temperatures": temps, "energy_kwh": energy_kwh, "gas_kwh": gas_kwh, "carbon": carbon,
                      "month": month, "day": day, "hour": hour, "day_of_year": doy}
 
     # ------------------------------------------------------------------ interface
     @property
     def obs_dim(self) -> int:
-        return 2 * len(ZONES) + 3 + 4 + 3
+        return interface.obs_dim(len(ZONES))
 
     @property
     def layout(self) -> dict:
-        """Where the reward's inputs sit in the observation (for model-based planners)."""
-        n = len(ZONES)
-        return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8,
-                "gas_kwh": 2 * n + 9}
+        return interface.layout(len(ZONES))
 
     def reset(self):
         raw, _ = self._env.reset()
@@ -176,12 +166,8 @@ class OfficeBuilding:
         raw_action[0::2], raw_action[1::2] = sp - self.deadband / 2, sp + self.deadband / 2
         raw, _, terminated, truncated, _ = self._env.step(raw_action)
         obs, info = self._observe(raw)
-        e = float(emissions_term(info["energy_kwh"], info["carbon"], self.phi, info["gas_kwh"]))
-        comfort = float(temperature_term(info["zone_temperatures"]))
-        grams = float(emissions_g(info["energy_kwh"], info["carbon"], info["gas_kwh"]))
-        info |= {"emissions_g": grams, "comfort_term": comfort,
-                 "emissions_term": e, "setpoints": sp}
-        return obs, e + comfort, bool(terminated), bool(truncated), info
+        r, info = interface.score(info, self.phi, sp)
+        return obs, r, bool(terminated), bool(truncated), info
 
     def close(self) -> None:
         self._env.close()

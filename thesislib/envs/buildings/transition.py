@@ -302,9 +302,10 @@ def replace_fmu_interface(objects: list[IdfObject], report: TransitionReport) ->
     return out, inputs
 
 
-def transition_idf(src: str | Path, dst: str | Path, *, idd: dict[str, IddObject] | None = None
-                   ) -> tuple[TransitionReport, dict]:
-    """Transition one Energym 9.5 IDF to 25.2; returns the report and the FMU inputs."""
+def transition(src: str | Path, *, idd: dict[str, IddObject] | None = None
+               ) -> tuple[list[IdfObject], TransitionReport, dict]:
+    """Read one Energym 9.5 IDF and transition it to 25.2; returns the 25.2 objects, the
+    report and the FMU inputs (FMU variable name -> its schedule and initial value)."""
     src = Path(src)
     if not src.exists():
         raise FileNotFoundError(f"building file {src} not found: point THESISLIB_ENERGYM (or energym_dir=) "
@@ -328,5 +329,12 @@ def transition_idf(src: str | Path, dst: str | Path, *, idd: dict[str, IddObject
             if obj.type.lower() == "heatexchanger:airtoair:sensibleandlatent":
                 out += [transition_object(c, idd, report) for c in heat_recovery_curves(obj, report)]
             out.append(transition_object(obj, idd, report))
-    write_idf(out, dst)
+    return out, report, inputs
+
+
+def transition_idf(src: str | Path, dst: str | Path, *, idd: dict[str, IddObject] | None = None
+                   ) -> tuple[TransitionReport, dict]:
+    """:func:`transition` written to ``dst``; returns the report and the FMU inputs."""
+    objects, report, inputs = transition(src, idd=idd)
+    write_idf(objects, dst)
     return report, inputs
