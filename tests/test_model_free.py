@@ -44,7 +44,7 @@ class ToyZone:
 
 def test_gym_env_stacks_history_and_logs_unscaled_rewards():
     log = []
-    env = MF.gym_env(lambda: ToyZone(), history=2, reward_scale=2.0, log=log)
+    env = MF.gym_env(ToyZone(), history=2, reward_scale=2.0, log=log)
     obs, _ = env.reset()
     assert obs.shape == (6,) and np.allclose(obs[:2], obs[2:4]), "the first observation fills the history"
     obs2, r, *_ = env.step(np.array([1.0]))
@@ -53,22 +53,22 @@ def test_gym_env_stacks_history_and_logs_unscaled_rewards():
 
 def test_ppo_updates_once_a_day_and_sac_does_epochs_over_its_buffer():
     ppo_cfg = PPOConfig(epochs=3, layers=2, width=16)
-    log, latency = MF.run_online("ppo", lambda: ToyZone(days=3), steps=3 * DAY, steps_per_day=DAY, seed=0,
+    log, latency = MF.run_online("ppo", ToyZone(days=3), steps=3 * DAY, steps_per_day=DAY, seed=0,
                                  ppo=ppo_cfg, sac=SACConfig())
     assert len(log) == 3 * DAY and latency > 0
     sac_cfg = SACConfig(epochs=2, batch_size=100, width=16)
-    env = MF.gym_env(lambda: ToyZone(days=2), history=2)
+    env = MF.gym_env(ToyZone(days=2), history=2)
     model = MF.make_sac(env, sac_cfg, seed=0, steps_per_day=DAY, buffer_size=2 * DAY)
     model.learn(total_timesteps=2 * DAY, callback=MF._daily_sac_updates(sac_cfg.epochs, sac_cfg.batch_size))
     # day 1: 2 epochs x ceil(144 / 100) = 4 steps; day 2: 2 x ceil(288 / 100) = 6
     assert model._n_updates == 4 + 6
     with pytest.raises(ValueError, match="unknown model-free agent"):
-        MF.run_online("a2c", lambda: ToyZone(), steps=DAY, steps_per_day=DAY, seed=0, ppo=ppo_cfg, sac=sac_cfg)
+        MF.run_online("a2c", ToyZone(), steps=DAY, steps_per_day=DAY, seed=0, ppo=ppo_cfg, sac=sac_cfg)
 
 
 def test_pretrained_oracle_keeps_the_zone_comfortable():
     cfg = SACConfig(batch_size=64, lr=3e-3, discount=0.9, width=64, reward_scale=1.0)
-    log, latency = MF.run_oracle(lambda: ToyZone(), steps=DAY, periods=12, seed=0, sac=cfg)
+    log, latency = MF.run_oracle(ToyZone(), steps=DAY, periods=12, seed=0, sac=cfg)
     T = np.array([i["zone_temperatures"][0] for i in log])
     assert len(log) == DAY and latency > 0
     # from 15 C (and a pull of -0.5 C per step) the frozen policy holds the zone in [19, 24]

@@ -205,17 +205,13 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
 def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
     from .model_free import run_online, run_oracle
 
-    episodes = iter(range(10**6))
-
-    def make():  # one EnergyPlus run per episode, each in its own folder
-        return _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx, tag=f"eplus-{next(episodes)}")
-
+    building = _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx)
     steps = cfg.days * 24 * STEPS_PER_HOUR
     if cfg.controller == "oracle":
-        infos, latency = run_oracle(make, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
+        infos, latency = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
                                     sac=oracle_config(cfg.building))
     else:
-        infos, latency = run_online(cfg.controller, make, steps=steps, steps_per_day=24 * STEPS_PER_HOUR,
+        infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=24 * STEPS_PER_HOUR,
                                     seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac)
     if len(infos) != steps:
         raise RuntimeError(f"{cfg.controller} logged {len(infos)} of {steps} steps")

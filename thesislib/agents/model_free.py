@@ -31,20 +31,20 @@ import numpy as np
 from ..presets import PPOConfig, SACConfig
 
 
-def gym_env(make, *, history: int, reward_scale: float = 1.0, log: list | None = None):
-    """A Gymnasium env over a building factory ``make()`` (a fresh EnergyPlus run per
-    episode), observing ``history + 1`` stacked observations; ``log`` collects each
-    step's ``info`` (with the unscaled reward as ``info["reward"]``)."""
+def gym_env(building, *, history: int, reward_scale: float = 1.0, log: list | None = None):
+    """A Gymnasium env over a Chapter 5 building (each reset starts a fresh EnergyPlus run
+    of its period), observing ``history + 1`` stacked observations; ``log`` (also the
+    env's ``log`` attribute) collects each step's ``info`` with the unscaled reward as
+    ``info["reward"]``."""
     import gymnasium as gym
 
     class BuildingEnv(gym.Env):
         def __init__(self):
-            self.building = make()
+            self.building, self.log = building, log
             n, a = self.building.obs_dim, self.building.action_dim
             self.observation_space = gym.spaces.Box(-np.inf, np.inf, ((history + 1) * n,), np.float32)
             self.action_space = gym.spaces.Box(-1.0, 1.0, (a,), np.float32)
             self.stack: list[np.ndarray] = []
-            self.episodes = 0
             self.seen: list[np.ndarray] = []  # recent observations, to time the policy on
 
         def _obs(self, o):
@@ -56,18 +56,14 @@ def gym_env(make, *, history: int, reward_scale: float = 1.0, log: list | None =
 
         def reset(self, *, seed=None, options=None):
             super().reset(seed=seed)
-            if self.episodes:
-                self.building.close()
-                self.building = make()
-            self.episodes += 1
             self.stack = []
             o, info = self.building.reset()
             return self._obs(o), info
 
         def step(self, action):
             o, r, term, trunc, info = self.building.step(np.clip(action, -1, 1))
-            if log is not None:
-                log.append(info | {"reward": r})
+            if self.log is not None:
+                self.log.append(info | {"reward": r})
             return self._obs(o), reward_scale * r, term, trunc, info
 
         def close(self):
@@ -123,18 +119,18 @@ def policy_latency(model, obs: np.ndarray, repeats: int = 50) -> float:
     return (time.perf_counter() - start) / repeats
 
 
-def run_online(kind: str, make, *, steps: int, steps_per_day: int, seed: int, ppo: PPOConfig, sac: SACConfig):
+def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int, ppo: PPOConfig, sac: SACConfig):
     """SAC or PPO learning online for ``steps`` steps (one episode); returns the step
     infos and the policy's latency per action."""
     log: list[dict] = []
     if kind == "sac":
-        env = gym_env(make, history=sac.history, reward_scale=sac.reward_scale, log=log)
+        env = gym_env(building, history=sac.history, reward_scale=sac.reward_scale, log=log)
         model = make_sac(env, sac, seed=seed, steps_per_day=steps_per_day, buffer_size=steps)
         model.learn(total_timesteps=steps, callback=_daily_sac_updates(sac.epochs, sac.batch_size))
     elif kind == "ppo":
         import warnings
 
-        env = gym_env(make, history=ppo.history, log=log)
+        env = gym_env(building, history=ppo.history, log=log)
         with warnings.catch_warnings():  # batch 32 does not divide a day's 144 steps; sb3 warns
             warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
             model = make_ppo(env, ppo, seed=seed, steps_per_day=steps_per_day)
@@ -145,16 +141,14 @@ def run_online(kind: str, make, *, steps: int, steps_per_day: int, seed: int, pp
     return log[:steps], policy_latency(model, np.array(env.seen))
 
 
-def run_oracle(make, *, steps: int, periods: int, seed: int, sac: SACConfig):
+def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig):
     """Pre-train SAC for ``periods`` passes over the building's period, then one frozen,
     deterministic pass that is scored; returns its step infos and latency."""
-    pre: list[dict] = []
-    env = gym_env(make, history=sac.history, reward_scale=sac.reward_scale, log=pre)
+    env = gym_env(building, history=sac.history, reward_scale=sac.reward_scale)
     model = make_sac(env, sac, seed=seed, steps_per_day=steps, buffer_size=periods * steps, daily=False)
     model.learn(total_timesteps=periods * steps)
-    env.close()
     log: list[dict] = []
-    env = gym_env(make, history=sac.history, log=log)
+    env.log = log  # only the deployment pass is scored
     obs, _ = env.reset(seed=seed)
     done, latency = False, []
     while not done:
