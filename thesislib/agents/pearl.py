@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from ..presets import PEARLConfig
+from .baselines import random_walk
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, actions) -> rewards
 
@@ -327,8 +328,6 @@ class PEARL:
     def act(self, obs: np.ndarray) -> np.ndarray:
         s = self.state(obs)
         if self.commissioning and self.cfg.system_id == "random_walk":
-            from .baselines import random_walk
-
             self.walk = random_walk(self.walk, -1.0, 1.0, self.cfg.random_walk_delta, self.rng)
             return self.walk.astype(np.float32)
         if len(self.X) < 2:  # nothing to fit yet: explore at random
