@@ -251,10 +251,11 @@ def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
     pearl = dataclasses.replace(cfg.pearl, system_id_minutes=max(1, steps) * (60 // STEPS_PER_HOUR))
     agent = _agent(VARIANTS["pearl"] | {"system_id": cfg.strategy}, building, pearl, cfg.seed)
     obs, info = building.reset()
-    snapshots = {}
+    snapshots, snapshot_steps = {}, {h * STEPS_PER_HOUR for h in cfg.hours}
     for t in range(steps + 1):
-        if t in {h * STEPS_PER_HOUR for h in cfg.hours}:
-            agent.fit()
+        if t in snapshot_steps:
+            if t % cfg.refit_every:  # the model has not seen the latest transitions yet
+                agent.fit()
             snapshots[t // STEPS_PER_HOUR] = copy.deepcopy(agent.model.state_dict())
         if t == steps:
             break
