@@ -90,6 +90,8 @@ class FBConfig:
     backward_hidden: tuple[int, ...] = (256, 256, 256)
     preprocessor_hidden: tuple[int, ...] = (1024, 1024)
     preprocessor_out: int = 512
+    actor_hidden: tuple[int, ...] = (1024,)
+    """Hidden layers of the actor's head after its two preprocessors (reference code: one)."""
     policy_noise_std: float = 0.2
     policy_noise_clip: float = 0.3
     learning_steps: int = 1_000_000
@@ -107,7 +109,17 @@ class FBConfig:
     conservative_budget: float = 50.0
     conservative_budget_d4rl: float = 45.0
     ood_action_samples: int = 3
-    """N per source of Eq. (logsumexp); the reference code uses 12 in total (SPEC)."""
+    """N per source of Eq. (logsumexp): N uniform, N policy actions at s, N at s' (the
+    thesis's N = 3, 9 samples per state; the reference code uses 12 in total, SPEC)."""
+    penalty_samples: str = "thesis"
+    """"thesis": the samples of Eq. (logsumexp), all evaluated at s; "reference": the
+    zero-shot-rl code's (3N uniform, N at s, N at s' evaluated at s', N copies of the data action)."""
+    alpha_lr: float = 1e-4
+    """Adam learning rate of log α (Lagrangian dual descent, Appendix C; SPEC)."""
+    grad_clip: float | None = 1.0
+    """Element-wise clamp of F's and B's gradients (Appendix G); None disables it."""
+    amp: bool = False
+    """bf16 autocast of the matmuls (CPU and CUDA); the losses stay in fp32."""
     gru_hidden: tuple[int, ...] = (512, 512)
     context_length: int = 32
     context_length_backward: int = 8

@@ -1,0 +1,143 @@
+"""The thesis's equations as pure functions of tensors.
+
+Each function takes tensors and returns the loss; leading dimensions (the training-seed
+dimension of :mod:`thesislib.agents.networks`) are kept, so a stacked model gets one
+value per seed, and the agent sums them before ``backward`` (seeds never mix). The
+docstrings name the equation of ``../shared/thesis.tex`` each one implements.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as nnf
+
+
+def _offdiag_mean(x: torch.Tensor) -> torch.Tensor:
+    """Mean over the off-diagonal entries of the last two (square) dimensions."""
+    n = x.shape[-1]
+    eye = torch.eye(n, dtype=torch.bool, device=x.device)
+    return x.masked_fill(eye, 0.0).sum(dim=(-2, -1)) / (n * (n - 1))
+
+
+def _diag_mean(x: torch.Tensor) -> torch.Tensor:
+    return torch.diagonal(x, dim1=-2, dim2=-1).mean(-1)
+
+
+# --------------------------------------------------------------------------------------
+# Forward-backward representations (Chapter 3 preliminaries, Appendix C)
+# --------------------------------------------------------------------------------------
+def fb_measure_loss(M: torch.Tensor, M_target: torch.Tensor, discount: torch.Tensor) -> torch.Tensor:
+    """The FB TD loss, Eq. (FB loss), in its batch-matrix form.
+
+    ``M[i, j] = F(s_i, a_i, z_i)^T B(s'_j)``, ``M_target[i, j] = F̄(s'_i, π(s'_i, z_i), z_i)^T B̄(s'_j)``
+    (already the minimum over the two target heads), ``discount[i]`` = γ times the
+    dataset's discount of transition i. The next states ``s'_j`` of the other batch
+    entries play ``s_+`` (sampled independently of transition i), so the squared term
+    is averaged over the off-diagonal entries and the ``-2 F^T B(s_{t+1})`` term over the
+    diagonal::
+
+        1/2 mean_{i != j} (M_ij - γ_i M̄_ij)^2  -  mean_i M_ii
+
+    (Eq. FB loss divided by 2, the scaling of the reference code).
+    """
+    target = discount.unsqueeze(-1) * M_target if discount.dim() == M.dim() - 1 else discount * M_target
+    return 0.5 * _offdiag_mean((M - target.detach()) ** 2) - _diag_mean(M)
+
+
+def orthonormality_loss(B: torch.Tensor) -> torch.Tensor:
+    """Regulariser pushing ``E[B(s) B(s)^T]`` towards the identity (Appendix C)::
+
+        -2 mean_i B_i^T B_i  +  mean_{i != j} (B_i^T B_j)^2
+
+    the unbiased form of ``||E[B B^T] - I||^2`` up to a constant; ``B`` is ``n x d``.
+    """
+    cov = B @ B.transpose(-2, -1)
+    return -2.0 * _diag_mean(cov) + _offdiag_mean(cov ** 2)
+
+
+def actor_loss(Q1: torch.Tensor, Q2: torch.Tensor) -> torch.Tensor:
+    """Deterministic actor-critic loss with clipped double-Q (Eq. policy from z):
+    maximise ``min(F_1^T z, F_2^T z)`` at the policy's actions."""
+    return -torch.minimum(Q1, Q2).mean(-1)
+
+
+# --------------------------------------------------------------------------------------
+# Conservatism (Chapter 3, Appendix C "Maximum value approximator", Appendix G)
+# --------------------------------------------------------------------------------------
+def conservative_penalty(q_samples: torch.Tensor, q_data: torch.Tensor) -> torch.Tensor:
+    """CQL(H)'s penalty, Eq. (CQL logsumexp) -- also VC-FB's, MC-FB's, DVC-FB's and VC-SF's::
+
+        mean_i logsumexp_k q_samples[k, i]  -  mean_i q_data[i]
+
+    ``q_samples`` is ``... x K x n`` (K action samples of the maximum-value
+    approximator μ for each of n items), ``q_data`` ``... x n`` (the dataset actions).
+    For VC-FB the items are states and ``q = F(s, a, z)^T z``; for MC-FB they are the
+    ``n x n`` (state, future state) pairs, flattened, with ``q = F(s, a, z)^T B(s_+)``.
+    Without importance weights, as in the code that calibrated the budget τ (SPEC).
+    """
+    return torch.logsumexp(q_samples, dim=-2).mean(-1) - q_data.mean(-1)
+
+
+ALPHA_MAX = 1e6
+
+
+def alpha(log_alpha: torch.Tensor) -> torch.Tensor:
+    """α = exp(log α) clamped to [0, 1e6] (Appendix G, α tuning)."""
+    return torch.clamp(log_alpha.exp(), min=0.0, max=ALPHA_MAX)
+
+
+def alpha_loss(log_alpha: torch.Tensor, penalty: torch.Tensor, budget: float) -> torch.Tensor:
+    """Lagrangian dual descent on α, Eq. (α Lagrangian): ``-1/2 α (penalty - τ)``.
+
+    Minimising it raises α while the penalty exceeds the budget τ and lowers it
+    otherwise; the penalty is a constant here (only α learns from this loss).
+    """
+    return -0.5 * alpha(log_alpha) * (penalty.detach() - budget)
+
+
+# --------------------------------------------------------------------------------------
+# Successor features and their features (Appendix C, USF)
+# --------------------------------------------------------------------------------------
+def laplacian_loss(phi: torch.Tensor, phi_next: torch.Tensor) -> torch.Tensor:
+    """The smoothness term of the Laplacian-eigenfunction loss (Appendix C, Laplacian
+    eigenfunctions): ``mean ||φ(s_t) - φ(s_{t+1})||^2``; the orthogonality term is
+    :func:`orthonormality_loss`."""
+    return ((phi - phi_next) ** 2).sum(-1).mean(-1)
+
+
+def td_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean squared TD error against a fixed target (Eq. USF loss with ``Q = ψ^T z``,
+    and the critics of CQL and TD3)."""
+    return ((q - target.detach()) ** 2).mean(-1)
+
+
+def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
+    """Asymmetric squared loss of IQL / HILP: ``mean |τ - 1(u < 0)| u^2`` with ``u = target - v``.
+
+    ``expectile = 0.5`` is half the squared error; above 0.5 it fits an upper expectile.
+    """
+    weight = torch.where(diff < 0, 1.0 - expectile, expectile)
+    return (weight * diff ** 2).mean(-1)
+
+
+# --------------------------------------------------------------------------------------
+# Zero-shot task inference
+# --------------------------------------------------------------------------------------
+def fb_task(B: torch.Tensor, reward: torch.Tensor, *, normalise: bool = True) -> torch.Tensor:
+    """``z = E[r(s) B(s)]`` from reward-labelled states (Eq. Q from FB), scaled to norm
+    sqrt(d) as in the reference code (the policies were trained on that sphere).
+    ``B`` is ``... x n x d``, ``reward`` ``... x n``."""
+    z = (reward.unsqueeze(-1) * B).mean(-2)
+    return math.sqrt(B.shape[-1]) * nnf.normalize(z, dim=-1) if normalise else z
+
+
+def sf_task(phi: torch.Tensor, reward: torch.Tensor, ridge: float = 1e-6) -> torch.Tensor:
+    """``z = argmin_z E[(r(s) - φ(s)^T z)^2]`` (Eq. USF task inference) by least squares,
+    with a tiny ridge so a rank-deficient φ still gives an answer."""
+    d = phi.shape[-1]
+    gram = phi.transpose(-2, -1) @ phi / phi.shape[-2]
+    rhs = (phi.transpose(-2, -1) @ reward.unsqueeze(-1)).squeeze(-1) / phi.shape[-2]
+    eye = torch.eye(d, dtype=phi.dtype, device=phi.device)
+    return torch.linalg.solve(gram + ridge * eye, rhs.unsqueeze(-1)).squeeze(-1)
