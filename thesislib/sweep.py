@@ -5,9 +5,15 @@ computed:
 
 ``serial``    in this process (debugging; what ``local`` falls back to for one run)
 ``local``     a process pool on this machine, one worker per core (the default)
-``submitit``  Slurm through `submitit <https://github.com/facebookincubator/submitit>`_;
-              ``cluster="local"``/``"debug"`` run submitit's own local executors
+``submitit``  Slurm through `submitit <https://github.com/facebookincubator/submitit>`_
+              (an error where there is no Slurm); ``cluster="local"``/``"debug"`` run
+              submitit's own local executors, only when asked for
 ``ray``       a Ray cluster (``RAY_ADDRESS``), or a local Ray instance if none is set
+
+Workers of the ``local`` pool start with one BLAS/OpenMP thread each (the variables are
+in their environment before they import numpy or torch: the workers use every core
+between them) and exit by themselves when the process that made the pool dies, so a
+killed notebook or ``regenerate`` leaves no workers behind.
 
 Every worker computes through :func:`thesislib.results.cached_run`, so finished runs are
 stored in the shared results root and a re-run of the sweep only computes what is missing.
@@ -18,11 +24,16 @@ cluster).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
 import dataclasses
 import itertools
 import multiprocessing
+import multiprocessing.context
 import os
+import shutil
+import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -70,16 +81,59 @@ def grid(fn: Callable, base: Any, *, name: str | None = None, **axes: Iterable) 
     return specs
 
 
-def _limit_threads() -> None:
-    """One BLAS/torch thread per worker: workers already use every core between them."""
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
-    try:
-        import torch
+#: Variables that fix the thread count of OpenMP, MKL, OpenBLAS, Accelerate and numexpr;
+#: read once, when each library loads.
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+               "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+#: How often (seconds) a local-pool worker checks that the process that started it lives.
+PARENT_POLL_S = 0.5
 
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
+_OPENBLAS_GET = ("scipy_openblas_get_num_threads64_", "openblas_get_num_threads64_", "openblas_get_num_threads")
+_OPENBLAS_SET = ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_", "openblas_set_num_threads")
+
+
+def _openblas_libraries() -> list[ctypes.CDLL]:
+    """The OpenBLAS builds loaded in this process (numpy's, scipy's, ...); Linux only."""
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.lower() and "/" in line})
+    except OSError:
+        return []
+    libs = []
+    for path in paths:
+        try:
+            libs.append(ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY))
+        except OSError:
+            continue
+    return libs
+
+
+def blas_threads() -> int | None:
+    """The largest thread count of the OpenBLAS libraries loaded here (None: none found)."""
+    counts = []
+    for lib in _openblas_libraries():
+        for sym in _OPENBLAS_GET:
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                counts.append(int(fn()))
+                break
+    return max(counts) if counts else None
+
+
+def _limit_threads() -> None:
+    """One BLAS/torch thread in this (already running) worker: for executors whose workers
+    are started by someone else (submitit, Ray), where the variables come too late for
+    libraries already loaded, the loaded OpenBLAS and torch are told directly."""
+    for var in THREAD_VARS:
+        os.environ[var] = "1"
+    for lib in _openblas_libraries():
+        for sym in _OPENBLAS_SET:
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(1)
+                break
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 def execute(spec: RunSpec, root: str, limit_threads: bool = False) -> dict:
@@ -87,6 +141,61 @@ def execute(spec: RunSpec, root: str, limit_threads: bool = False) -> dict:
     if limit_threads:
         _limit_threads()
     return cached_run(spec.fn, spec.config, store=root, name=spec.name)
+
+
+# --------------------------------------------------------------------------------------
+# The local pool: one thread per worker from the start, no orphans
+# --------------------------------------------------------------------------------------
+_spawn_lock = threading.Lock()
+
+
+class _OneThreadProcess(multiprocessing.context.SpawnProcess):
+    """A spawned worker whose environment has :data:`THREAD_VARS` = 1 from its first
+    instruction, so numpy and torch load with one thread. (A spawned process inherits
+    the parent's environment at start; it is set for the moment of the start only.)"""
+
+    def start(self) -> None:
+        with _spawn_lock:
+            saved = {var: os.environ.get(var) for var in THREAD_VARS}
+            os.environ.update({var: "1" for var in THREAD_VARS})
+            try:
+                super().start()
+            finally:
+                for var, value in saved.items():
+                    if value is None:
+                        os.environ.pop(var, None)
+                    else:
+                        os.environ[var] = value
+
+
+class _OneThreadContext(multiprocessing.context.SpawnContext):
+    Process = _OneThreadProcess
+
+
+def _exit_with_parent(parent_pid: int, poll_s: float) -> None:
+    while True:
+        if os.getppid() != parent_pid:  # re-parented: the process that made the pool died
+            os._exit(1)
+        time.sleep(poll_s)
+
+
+def _init_worker(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """Local-pool worker start-up: a watchdog thread that ends the worker as soon as its
+    parent is gone (a SIGKILLed notebook kernel cannot shut its pool down), and torch
+    held to one thread."""
+    threading.Thread(target=_exit_with_parent, args=(parent_pid, poll_s), daemon=True,
+                     name="thesislib-parent-watchdog").start()
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def local_pool(max_workers: int | None = None) -> cf.ProcessPoolExecutor:
+    """A process pool of one-thread workers that exit when this process dies."""
+    pool = cf.ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
+                                  mp_context=_OneThreadContext(), initializer=_init_worker,
+                                  initargs=(os.getpid(),))
+    pool._thesislib_one_thread = True  # run_grid: nothing to limit in its workers
+    return pool
 
 
 # --------------------------------------------------------------------------------------
@@ -104,19 +213,72 @@ class SerialExecutor(cf.Executor):
         return fut
 
 
+class SlurmUnavailableError(RuntimeError):
+    """``--executor submitit`` was asked for Slurm on a machine without it."""
+
+
+#: submitit options that ``regenerate`` and the notebooks pass through, with their types.
+SUBMITIT_OPTIONS: dict[str, type | tuple[type, ...]] = {
+    "cluster": str, "slurm_partition": str, "slurm_account": str, "slurm_qos": str,
+    "slurm_constraint": str, "timeout_min": int, "gpus_per_node": int, "mem_gb": (int, float),
+    "cpus_per_task": int, "folder": str,
+}
+SUBMITIT_CLUSTERS = ("slurm", "local", "debug")
+
+
+def check_submitit_options(options: dict) -> dict:
+    """``options`` if every key is a known submitit option of the right type, else a
+    ValueError naming what is wrong and what is allowed."""
+    if not isinstance(options, dict):
+        raise ValueError(f"executor options must be a JSON object (a dict), not {type(options).__name__}")
+    for key, value in options.items():
+        if key not in SUBMITIT_OPTIONS:
+            raise ValueError(f"unknown submitit option {key!r}; valid options are: {', '.join(SUBMITIT_OPTIONS)}")
+        want = SUBMITIT_OPTIONS[key]
+        if isinstance(value, bool) or not isinstance(value, want):
+            names = " or ".join(t.__name__ for t in (want if isinstance(want, tuple) else (want,)))
+            raise ValueError(f"submitit option {key!r} must be {names}, got {value!r}")
+        if key in ("timeout_min", "mem_gb", "cpus_per_task") and value <= 0:
+            raise ValueError(f"submitit option {key!r} must be positive, got {value!r}")
+        if key == "gpus_per_node" and value < 0:
+            raise ValueError(f"submitit option 'gpus_per_node' must be 0 or more, got {value!r}")
+    if options.get("cluster", "slurm") not in SUBMITIT_CLUSTERS:
+        raise ValueError(f"unknown submitit cluster {options['cluster']!r}; valid clusters are: "
+                         f"{', '.join(SUBMITIT_CLUSTERS)}")
+    return options
+
+
 class SubmititExecutor(cf.Executor):
     """concurrent.futures facade over ``submitit.AutoExecutor``.
 
-    ``cluster=None`` lets submitit pick Slurm when available; ``"local"`` runs jobs as
-    local subprocesses and ``"debug"`` runs them in this process (both for testing).
+    ``cluster="slurm"`` (or None) submits to Slurm and is an error where there is no
+    Slurm (no ``sbatch`` on ``PATH``); it needs ``timeout_min``, because Slurm's default
+    time limit would kill long runs part-way. ``"local"`` runs the jobs as local
+    subprocesses and ``"debug"`` in this process, only when asked for (tests, trials).
     Extra keyword arguments go to ``update_parameters`` (e.g. ``slurm_partition``,
-    ``timeout_min``, ``gpus_per_node``).
+    ``timeout_min``, ``gpus_per_node``, ``mem_gb``, ``cpus_per_task``).
     """
 
     def __init__(self, folder: str | os.PathLike, cluster: str | None = None, **parameters):
         import submitit
 
+        cluster = cluster or "slurm"
+        if cluster not in SUBMITIT_CLUSTERS:
+            raise ValueError(f"unknown submitit cluster {cluster!r}; valid clusters are: "
+                             f"{', '.join(SUBMITIT_CLUSTERS)}")
+        if cluster == "slurm":
+            if shutil.which("sbatch") is None:
+                raise SlurmUnavailableError(
+                    "--executor submitit submits to Slurm, but this machine has no Slurm (sbatch "
+                    "is not on PATH). Run where Slurm is, use --executor local, or ask for "
+                    "submitit's local executor explicitly with --slurm-cluster local "
+                    "(cluster='local' from Python).")
+            if parameters.get("timeout_min") is None:
+                raise ValueError(
+                    "Slurm jobs need a time limit: pass --slurm-time MINUTES (timeout_min= from "
+                    "Python), longer than the longest run; Slurm's default limit would kill them")
         self._executor = submitit.AutoExecutor(folder=str(folder), cluster=cluster)
+        parameters = {k: v for k, v in parameters.items() if v is not None}
         if parameters:
             self._executor.update_parameters(**parameters)
         self._waiters = cf.ThreadPoolExecutor(max_workers=32)
@@ -161,16 +323,23 @@ class RayExecutor(cf.Executor):
 
 def make_executor(kind: str = "local", *, max_workers: int | None = None,
                   folder: str | os.PathLike | None = None, **kwargs) -> cf.Executor:
-    """Build the executor called ``kind`` (one of :data:`EXECUTORS`)."""
+    """Build the executor called ``kind`` (one of :data:`EXECUTORS`).
+
+    ``folder`` is where submitit keeps its job files (default ``results/submitit``);
+    other keyword arguments are submitit options (:data:`SUBMITIT_OPTIONS`) or, for
+    ``ray``, Ray's. ``serial`` and ``local`` take none.
+    """
+    if kind in ("serial", "local") and kwargs:
+        raise ValueError(f"executor {kind!r} takes no options, got {sorted(kwargs)}; "
+                         "the Slurm options are for --executor submitit")
     if kind == "serial":
         return SerialExecutor()
     if kind == "local":
-        return cf.ProcessPoolExecutor(
-            max_workers=max_workers or os.cpu_count() or 1,
-            mp_context=multiprocessing.get_context("spawn"),
-        )
+        return local_pool(max_workers)
     if kind == "submitit":
-        return SubmititExecutor(folder or Path("results") / "submitit", **kwargs)
+        check_submitit_options(kwargs)
+        folder = kwargs.pop("folder", None) or folder or Path("results") / "submitit"
+        return SubmititExecutor(folder, **kwargs)
     if kind == "ray":
         return RayExecutor(**kwargs)
     raise UnknownExecutorError(f"unknown executor {kind!r}; valid executors are: {', '.join(EXECUTORS)}")
@@ -188,7 +357,7 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
         raise UnknownExecutorError(
             f"unknown executor {executor!r}; valid executors are: {', '.join(EXECUTORS)}")
     store = store if isinstance(store, RunStore) else RunStore(store)
-    results: list[dict | None] = [store.load(s.name or run_name(s.fn), s.config) for s in specs]
+    results: list[dict | None] = [store.load(s.fn, s.config, name=s.name) for s in specs]
     todo = [i for i, r in enumerate(results) if r is None]
     if not todo:
         return results  # type: ignore[return-value]
@@ -197,7 +366,8 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
     if owned and executor == "local" and (len(todo) == 1 or (max_workers or os.cpu_count() or 1) == 1):
         executor = "serial"  # no point paying for a process pool
     pool = make_executor(executor, max_workers=max_workers) if owned else executor
-    limit = not isinstance(pool, SerialExecutor)
+    # local-pool workers start with one thread (their environment); others are told so
+    limit = not (isinstance(pool, SerialExecutor) or getattr(pool, "_thesislib_one_thread", False))
     failures: list[tuple[RunSpec, BaseException]] = []
     try:
         futures = {pool.submit(execute, specs[i], str(store.root), limit): i for i in todo}
