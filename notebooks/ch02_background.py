@@ -22,8 +22,9 @@
 PRESET = "default"
 DEVICE = "auto"
 EXECUTOR = "local"
-OUT_DIR = "figures/ch02"
-RESULTS_DIR = "results"
+EXECUTOR_OPTIONS = {}  # submitit options (--slurm-* of regenerate), with EXECUTOR = "submitit"
+OUT_DIR = None  # None: _build/direct/<preset>/chNN/; regenerate --preset default: figures/chNN/
+RESULTS_DIR = None  # None: $THESISLIB_RESULTS, else results/ (relative paths: from the repo root)
 PROGRESS = True
 
 # %%
@@ -34,17 +35,21 @@ from thesislib.background import experiments as X
 from thesislib.background import figures as FIG
 from thesislib.plotting import set_style
 from thesislib.presets import get_preset
+from thesislib.regenerate import notebook_paths
 from thesislib.report import Report
 from thesislib.stats import interval_estimate
 from thesislib.sweep import make_executor
 
 preset = get_preset(PRESET)
 bg = preset.background
-pool = make_executor(EXECUTOR)  # one pool for the whole notebook: workers start once
+OUT_DIR, RESULTS_DIR = notebook_paths(2, PRESET, OUT_DIR, RESULTS_DIR)  # absolute, from the repo root
+# one pool for the whole notebook: workers start once
+pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", **EXECUTOR_OPTIONS)
 sweep = dict(executor=pool, store=RESULTS_DIR, progress=PROGRESS)
 report = Report(OUT_DIR, chapter=2, preset=PRESET)
 set_style()
 print(f"preset {preset.name!r}: {preset.description}; seeds {bg.seeds}")
+print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
 
 
 def mean_ci(values, seed=0):

@@ -37,8 +37,9 @@
 PRESET = "default"
 DEVICE = "auto"
 EXECUTOR = "local"
-OUT_DIR = "figures/ch05"
-RESULTS_DIR = "results"
+EXECUTOR_OPTIONS = {}  # submitit options (--slurm-* of regenerate), with EXECUTOR = "submitit"
+OUT_DIR = None  # None: _build/direct/<preset>/chNN/; regenerate --preset default: figures/chNN/
+RESULTS_DIR = None  # None: $THESISLIB_RESULTS, else results/ (relative paths: from the repo root)
 PROGRESS = True
 
 # %%
@@ -53,15 +54,18 @@ from thesislib.agents.building_runs import BuildingRunConfig, SystemIDConfig, ru
 from thesislib.plotting import PALETTE, set_style
 from thesislib.presets import get_preset
 from thesislib.reference import thesis_reported
+from thesislib.regenerate import notebook_paths
 from thesislib.report import Report
 from thesislib.stats import interval_estimate
 from thesislib.sweep import grid, make_executor, run_grid
 
 preset = get_preset(PRESET)
 bcfg = preset.buildings
+OUT_DIR, RESULTS_DIR = notebook_paths(5, PRESET, OUT_DIR, RESULTS_DIR)  # absolute, from the repo root
+print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
 report = Report(OUT_DIR, chapter=5, preset=PRESET)
 set_style()
-pool = make_executor(EXECUTOR)
+pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", **EXECUTOR_OPTIONS)
 energym = bool(os.environ.get("THESISLIB_ENERGYM"))
 buildings = [f"office_{c}" for c in bcfg.climates] + (list(bcfg.buildings) if energym else [])
 decomposition_building = bcfg.decomposition_building if energym else buildings[0]

@@ -3,12 +3,65 @@
 from __future__ import annotations
 
 import argparse
+import json
+import signal
 import sys
+import threading
 
 from .presets import PRESET_NAMES
 from .regenerate import NOTEBOOKS, regenerate
-from .sweep import EXECUTORS
+from .sweep import EXECUTORS, SUBMITIT_CLUSTERS, SlurmUnavailableError, check_submitit_options
 from .utils import DEVICES
+
+# CLI flag -> submitit option
+SLURM_FLAGS = {"slurm_cluster": "cluster", "slurm_partition": "slurm_partition", "slurm_time": "timeout_min",
+               "gpus_per_node": "gpus_per_node", "mem_gb": "mem_gb", "cpus_per_task": "cpus_per_task"}
+
+
+def _positive(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a positive {kind.__name__}, got {text!r}") from None
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"expected a positive {kind.__name__}, got {text!r}")
+        return value
+    return parse
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected 0 or more, got {text!r}")
+    return value
+
+
+def executor_options(args, parser: argparse.ArgumentParser) -> dict:
+    """submitit options from ``--executor-config`` and the Slurm flags (flags win)."""
+    options: dict = {}
+    if args.executor_config:
+        try:
+            with open(args.executor_config) as fh:
+                options = json.load(fh)
+        except OSError as err:
+            parser.error(f"--executor-config: cannot read {args.executor_config}: {err.strerror}")
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            parser.error(f"--executor-config: {args.executor_config} is not valid JSON ({err})")
+        if not isinstance(options, dict):
+            parser.error(f"--executor-config: {args.executor_config} must hold a JSON object, "
+                         'e.g. {"slurm_partition": "gpu", "timeout_min": 600}')
+    options.update({opt: getattr(args, flag) for flag, opt in SLURM_FLAGS.items()
+                    if getattr(args, flag) is not None})
+    if options and args.executor != "submitit":
+        parser.error(f"the Slurm options ({', '.join(sorted(options))}) need --executor submitit")
+    try:
+        return check_submitit_options(options)
+    except ValueError as err:
+        parser.error(f"--executor-config: {err}" if args.executor_config else str(err))
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,6 +86,20 @@ def _parser() -> argparse.ArgumentParser:
                    help="results cache (default: $THESISLIB_RESULTS or ./results)")
     r.add_argument("--build", default=None, help="executed notebooks (default: _build/<preset>/)")
     r.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
+    g = r.add_argument_group("submitit / Slurm", "with --executor submitit; a Slurm job per run")
+    g.add_argument("--slurm-cluster", choices=SUBMITIT_CLUSTERS, default=None,
+                   help="'slurm' (default; an error where there is no Slurm), or submitit's "
+                        "'local' (subprocesses) / 'debug' (in the kernel) executors")
+    g.add_argument("--slurm-partition", default=None, metavar="NAME", help="Slurm partition")
+    g.add_argument("--slurm-time", type=_positive(int), default=None, metavar="MINUTES",
+                   help="time limit per run (required on Slurm: its default limit kills long runs)")
+    g.add_argument("--gpus-per-node", type=_non_negative_int, default=None, metavar="N")
+    g.add_argument("--mem-gb", type=_positive(float), default=None, metavar="GB")
+    g.add_argument("--cpus-per-task", type=_positive(int), default=None, metavar="N")
+    g.add_argument("--executor-config", default=None, metavar="FILE.json",
+                   help="submitit options as a JSON object (keys: cluster, slurm_partition, "
+                        "slurm_account, slurm_qos, slurm_constraint, timeout_min, gpus_per_node, "
+                        "mem_gb, cpus_per_task, folder); the flags above override it")
     c = sub.add_parser("collect", help="collect a preset's offline datasets (ExORL format)",
                        description="Collect RANDOM/DIAYN/RND datasets for the preset's domains into "
                                    "<root>/<domain>/<agent>/buffer (resumable).")
@@ -43,12 +110,34 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     if args.command == "regenerate":
-        outcomes = regenerate(preset=args.preset, chapters=args.chapters, device=args.device,
-                              executor=args.executor, out=args.out, build=args.build,
-                              results=args.results, progress=not args.no_progress)
+        options = executor_options(args, parser)
+        # a SIGTERM (kill, scancel) stops the kernel and its workers as Ctrl-C does
+        main_thread = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
+        try:
+            outcomes = regenerate(preset=args.preset, chapters=args.chapters, device=args.device,
+                                  executor=args.executor, out=args.out, build=args.build,
+                                  results=args.results, progress=not args.no_progress,
+                                  executor_options=options)
+        except KeyboardInterrupt:
+            print("\n[thesislib] interrupted: the notebook's kernel and its workers were stopped; "
+                  "finished runs are cached and the interrupted chapter's figures are unchanged",
+                  file=sys.stderr, flush=True)
+            return 130
+        except (SlurmUnavailableError, ValueError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        finally:
+            if main_thread:
+                signal.signal(signal.SIGTERM, previous)
         if not outcomes:
             print("no chapter notebooks found", file=sys.stderr)
             return 2

@@ -6,20 +6,34 @@ after its ``parameters`` cell. A notebook writes its figures, tables and ``value
 into a staging folder; only when it finishes are they moved into ``<out>/chNN/``, so a
 failing notebook never erases the figures of an earlier good run, and never stops the
 other chapters.
+
+Where a notebook writes is decided by :func:`notebook_paths`, which every notebook calls
+in the cell after its parameters: run directly (Jupyter, papermill or ``nbconvert``
+without ``OUT_DIR``) it writes under ``_build/direct/<preset>/chNN/``, never into the
+committed ``figures/``; relative paths are taken from the repository root whatever the
+working directory. Only ``regenerate --preset default`` (or an explicit ``OUT_DIR``)
+writes ``figures/``.
+
+Warnings that a notebook's code prints (a corrupt cache file moved aside, a checkpoint
+that could not be read) are echoed on ``regenerate``'s terminal after the notebook, with
+their cell. Ctrl-C stops the notebook's kernel and everything it started (its process
+pool, EnergyPlus in the workers) before ``regenerate`` exits.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import shutil
+import signal
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from .presets import get_preset
-from .sweep import EXECUTORS
+from .sweep import EXECUTORS, check_slurm, check_submitit_options
 from .utils import DEVICES
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -35,6 +49,39 @@ class UnknownChapterError(ValueError):
     pass
 
 
+def _base() -> Path:
+    """The repository root (a source checkout), else the working directory."""
+    return REPO_ROOT if (REPO_ROOT / "pyproject.toml").exists() else Path.cwd()
+
+
+def notebook_paths(chapter: int, preset: str, out_dir: str | os.PathLike | None = None,
+                   results_dir: str | os.PathLike | None = None) -> tuple[Path, Path]:
+    """``(out_dir, results_dir)`` for a chapter notebook, as absolute paths.
+
+    ``out_dir`` None (a direct run): ``<repo>/_build/direct/<preset>/chNN``, so running a
+    notebook yourself never replaces the committed figures; ``regenerate`` passes its
+    staging folder. ``results_dir`` None: ``$THESISLIB_RESULTS``, else ``<repo>/results``.
+    A relative path is taken from the repository root, not the working directory (Jupyter
+    and ``nbconvert`` run in ``notebooks/``).
+    """
+    if not isinstance(chapter, int) or isinstance(chapter, bool) or chapter not in NOTEBOOKS:
+        raise UnknownChapterError(f"unknown chapter {chapter!r}; chapters are {sorted(NOTEBOOKS)}")
+    get_preset(preset)  # raises with the valid names
+    base = _base()
+
+    def resolve(path: str | os.PathLike) -> Path:
+        path = Path(path).expanduser()
+        return (path if path.is_absolute() else base / path).resolve()
+
+    if out_dir is None or str(out_dir) == "":
+        out = base / "_build" / "direct" / preset / f"ch{chapter:02d}"
+    else:
+        out = resolve(out_dir)
+    if results_dir is None or str(results_dir) == "":
+        results_dir = os.environ.get("THESISLIB_RESULTS") or base / "results"
+    return out, resolve(results_dir)
+
+
 @dataclasses.dataclass
 class NotebookOutcome:
     chapter: int
@@ -44,6 +91,86 @@ class NotebookOutcome:
     message: str = ""
     executed: Path | None = None
     out_dir: Path | None = None
+    warnings: list[str] = dataclasses.field(default_factory=list)
+
+
+_WARNING = re.compile(r"(?::\d+: |^)(\w*Warning): (.+)$")
+
+
+def notebook_warnings(executed: str | os.PathLike) -> list[str]:
+    """Python warnings printed in an executed notebook's cells (its stderr, which also
+    receives the output of its pool workers), as ``cell N: Category: message``."""
+    import nbformat
+
+    try:
+        nb = nbformat.read(str(executed), as_version=4)
+    except (OSError, ValueError):
+        return []
+    found: list[str] = []
+    for index, cell in enumerate(nb.cells):
+        for out in cell.get("outputs", []):
+            if out.get("output_type") != "stream" or out.get("name") != "stderr":
+                continue
+            for line in str(out.get("text", "")).splitlines():
+                match = _WARNING.search(line.strip())
+                if match:
+                    text = f"cell {index}: {match.group(1)}: {match.group(2)}"
+                    if text not in found:
+                        found.append(text)
+    return found
+
+
+# Kernels started by this process, by process id: each is a process-group leader, and its
+# pool workers are in its group, so Ctrl-C can end them all together.
+_KERNELS: set[int] = set()
+
+
+def _tracked_kernel_manager():
+    from jupyter_client.manager import AsyncKernelManager
+
+    class TrackedKernelManager(AsyncKernelManager):
+        async def _async_post_start_kernel(self, **kw):
+            await super()._async_post_start_kernel(**kw)
+            pid = getattr(self.provisioner, "pid", None)
+            if pid:
+                _KERNELS.add(int(pid))
+
+    return TrackedKernelManager
+
+
+def _gone(pid: int) -> bool:
+    try:
+        done, _ = os.waitpid(pid, os.WNOHANG)  # our child: reap it if it has exited
+        if done:
+            return True
+    except ChildProcessError:
+        pass
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def stop_kernels(grace_s: float = 3.0) -> None:
+    """End every kernel this process started and its process group (its pool workers):
+    SIGTERM, then SIGKILL after ``grace_s``."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in list(_KERNELS):
+            try:
+                os.killpg(pid, sig)
+            except ProcessLookupError:
+                _KERNELS.discard(pid)
+            except PermissionError:  # pragma: no cover - not ours any more
+                _KERNELS.discard(pid)
+        deadline = time.monotonic() + grace_s
+        while _KERNELS and time.monotonic() < deadline:
+            for pid in list(_KERNELS):
+                if _gone(pid):
+                    _KERNELS.discard(pid)
+            time.sleep(0.05)
+        if not _KERNELS:
+            return
 
 
 def default_out(preset: str) -> Path:
@@ -77,8 +204,12 @@ def _replace_dir(staging: Path, target: Path) -> None:
 
 def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: str = "local",
                  out: Path, build: Path, results: Path, notebooks_dir: Path | None = None,
-                 progress: bool = True, extra_parameters: dict | None = None) -> NotebookOutcome:
-    """Execute one chapter notebook; never raises for a failure inside the notebook."""
+                 progress: bool = True, extra_parameters: dict | None = None,
+                 executor_options: dict | None = None) -> NotebookOutcome:
+    """Execute one chapter notebook; never raises for a failure inside the notebook.
+
+    On KeyboardInterrupt the kernel and its process group are ended before it propagates.
+    """
     import jupytext
     import papermill as pm
 
@@ -103,38 +234,58 @@ def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: s
         shutil.rmtree(staging)
     staging.mkdir(parents=True)
     parameters = {"PRESET": preset, "DEVICE": device, "EXECUTOR": executor,
+                  "EXECUTOR_OPTIONS": dict(executor_options or {}),
                   "OUT_DIR": str(staging), "RESULTS_DIR": str(results), "PROGRESS": False}
     parameters.update(extra_parameters or {})
     start = time.perf_counter()
     try:
         pm.execute_notebook(str(input_nb), str(executed), parameters=parameters,
                             kernel_name="python3", cwd=str(REPO_ROOT), progress_bar=progress,
-                            log_output=False)
+                            log_output=False, kernel_manager_class=_tracked_kernel_manager())
+    except KeyboardInterrupt:
+        stop_kernels()
+        raise
     except pm.PapermillExecutionError as err:
         where = f"cell {err.exec_count} (index {err.cell_index})"
         msg = f"{where}: {err.ename}: {err.evalue}"
         return NotebookOutcome(chapter, stem, "failed", time.perf_counter() - start,
-                               msg + f" -- executed notebook kept at {executed}", executed)
+                               msg + f" -- executed notebook kept at {executed}", executed,
+                               warnings=notebook_warnings(executed))
     except Exception as err:  # kernel died, bad notebook, ...  # noqa: BLE001
         return NotebookOutcome(chapter, stem, "failed", time.perf_counter() - start,
-                               f"{type(err).__name__}: {err}", executed)
+                               f"{type(err).__name__}: {err}", executed,
+                               warnings=notebook_warnings(executed) if executed.exists() else [])
+    finally:
+        _KERNELS.clear()  # shut down by papermill by now (or just ended above)
     target = out / f"ch{chapter:02d}"
     _replace_dir(staging, target)
-    return NotebookOutcome(chapter, stem, "ok", time.perf_counter() - start, "", executed, target)
+    return NotebookOutcome(chapter, stem, "ok", time.perf_counter() - start, "", executed, target,
+                           warnings=notebook_warnings(executed))
 
 
 def regenerate(*, preset: str = "default", chapters: Sequence[int] | None = None,
                device: str = "auto", executor: str = "local", out: str | os.PathLike | None = None,
                build: str | os.PathLike | None = None, results: str | os.PathLike | None = None,
                notebooks_dir: str | os.PathLike | None = None, progress: bool = True,
-               stream=None) -> list[NotebookOutcome]:
-    """Execute the chapter notebooks and print a summary; see ``python -m thesislib regenerate -h``."""
+               stream=None, executor_options: dict | None = None) -> list[NotebookOutcome]:
+    """Execute the chapter notebooks and print a summary; see ``python -m thesislib regenerate -h``.
+
+    ``executor_options`` are submitit's (partition, time limit, GPUs, memory, CPUs, cluster;
+    :data:`thesislib.sweep.SUBMITIT_OPTIONS`), for ``executor="submitit"`` only.
+    """
     stream = stream or sys.stdout
     get_preset(preset)  # raises with the list of valid presets
     if device not in DEVICES:
         raise ValueError(f"unknown device {device!r}; valid devices are: {', '.join(DEVICES)}")
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; valid executors are: {', '.join(EXECUTORS)}")
+    executor_options = dict(executor_options or {})
+    if executor_options and executor != "submitit":
+        raise ValueError(f"executor options {sorted(executor_options)} are for --executor submitit, "
+                         f"not {executor!r}")
+    check_submitit_options(executor_options)
+    if executor == "submitit" and executor_options.get("cluster", "slurm") == "slurm":
+        check_slurm(executor_options)  # before any notebook starts
     if chapters is None:
         chapters = available_chapters(notebooks_dir)
     bad = [c for c in chapters if c not in NOTEBOOKS]
@@ -151,9 +302,12 @@ def regenerate(*, preset: str = "default", chapters: Sequence[int] | None = None
         outcome = run_notebook(chapter, preset=preset, device=device, executor=executor,
                                out=out, build=build, results=results,
                                notebooks_dir=Path(notebooks_dir) if notebooks_dir else None,
-                               progress=progress)
+                               progress=progress, executor_options=executor_options)
         outcomes.append(outcome)
+        for warning in outcome.warnings:
+            print(f"[thesislib]   warning: {warning}", file=stream, flush=True)
         print(f"[thesislib]   -> {outcome.status} in {outcome.wall_time_s:.1f} s"
+              + (f" ({len(outcome.warnings)} warning(s) above)" if outcome.warnings else "")
               + (f": {outcome.message}" if outcome.message else ""), file=stream, flush=True)
     print(summary_table(outcomes), file=stream, flush=True)
     return outcomes

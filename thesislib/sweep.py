@@ -226,6 +226,21 @@ SUBMITIT_OPTIONS: dict[str, type | tuple[type, ...]] = {
 SUBMITIT_CLUSTERS = ("slurm", "local", "debug")
 
 
+def check_slurm(options: dict) -> None:
+    """Raise unless Slurm jobs can be submitted with ``options`` from this machine: Slurm
+    must be here (``sbatch`` on ``PATH``) and a time limit must be given."""
+    if shutil.which("sbatch") is None:
+        raise SlurmUnavailableError(
+            "--executor submitit submits to Slurm, but this machine has no Slurm (sbatch "
+            "is not on PATH). Run where Slurm is, use --executor local, or ask for "
+            "submitit's local executor explicitly with --slurm-cluster local "
+            "(cluster='local' from Python).")
+    if options.get("timeout_min") is None:
+        raise ValueError(
+            "Slurm jobs need a time limit: pass --slurm-time MINUTES (timeout_min= from "
+            "Python), longer than the longest run; Slurm's default limit would kill them")
+
+
 def check_submitit_options(options: dict) -> dict:
     """``options`` if every key is a known submitit option of the right type, else a
     ValueError naming what is wrong and what is allowed."""
@@ -267,16 +282,7 @@ class SubmititExecutor(cf.Executor):
             raise ValueError(f"unknown submitit cluster {cluster!r}; valid clusters are: "
                              f"{', '.join(SUBMITIT_CLUSTERS)}")
         if cluster == "slurm":
-            if shutil.which("sbatch") is None:
-                raise SlurmUnavailableError(
-                    "--executor submitit submits to Slurm, but this machine has no Slurm (sbatch "
-                    "is not on PATH). Run where Slurm is, use --executor local, or ask for "
-                    "submitit's local executor explicitly with --slurm-cluster local "
-                    "(cluster='local' from Python).")
-            if parameters.get("timeout_min") is None:
-                raise ValueError(
-                    "Slurm jobs need a time limit: pass --slurm-time MINUTES (timeout_min= from "
-                    "Python), longer than the longest run; Slurm's default limit would kill them")
+            check_slurm(parameters)
         self._executor = submitit.AutoExecutor(folder=str(folder), cluster=cluster)
         parameters = {k: v for k, v in parameters.items() if v is not None}
         if parameters:
@@ -389,6 +395,8 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
 
 
 def _progress(total: int, desc: str, enabled: bool):
-    from tqdm.auto import tqdm
-
+    if enabled:
+        from tqdm.auto import tqdm
+    else:  # tqdm.auto warns in a kernel without ipywidgets, even for a bar never shown
+        from tqdm import tqdm
     return tqdm(total=total, desc=desc, disable=not enabled, leave=False)
