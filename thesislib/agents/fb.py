@@ -146,7 +146,7 @@ class FB(StackedAgent):
         self.B_target.load_state_dict(self.B.state_dict())
         for p in [*self.F_target.parameters(), *self.B_target.parameters()]:
             p.requires_grad_(False)
-        fused = dict(foreach=True)
+        fused = dict(fused=True)  # one kernel per step for all parameters (CPU and CUDA)
         self.fb_opt = torch.optim.Adam(self.parameters_of("F", "B"), lr=cfg.lr, **fused)
         actor_lr = cfg.lr if conservative == "none" else cfg.actor_lr_conservative
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, **fused)

@@ -1,0 +1,153 @@
+"""The thesis's evaluation protocol for zero-shot agents (Chapter 3, "Evaluation Protocol").
+
+Every ``eval_every`` learning steps each task is rolled out ``R`` times; a task's score
+at that step is the interquartile mean (IQM) of its ``R`` returns; the learning curve is
+the all-task IQM averaged over seeds; the reported task scores are those at the step
+where that curve is highest; aggregation over tasks, domains and datasets is by IQM with
+95% stratified-bootstrap confidence intervals (:mod:`thesislib.stats`).
+
+Rollouts step many environments in lock-step and query the policy once per step on
+the whole batch of observations (every seed x every rollout of a task).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.stats
+import torch
+
+from .envs.wrappers import flatten
+
+
+# --------------------------------------------------------------------------------------
+# The protocol as pure functions of a returns array
+# --------------------------------------------------------------------------------------
+def task_scores(returns: np.ndarray) -> np.ndarray:
+    """IQM over the last axis (rollouts): ``... x R`` -> ``...`` (25% trimmed mean)."""
+    r = np.asarray(returns, dtype=float)
+    return scipy.stats.trim_mean(r, 0.25, axis=-1)
+
+
+def learning_curve(scores: np.ndarray) -> np.ndarray:
+    """All-task IQM per evaluation step averaged over seeds: ``steps x seeds x tasks`` -> ``steps``."""
+    s = np.asarray(scores, dtype=float)
+    if s.ndim != 3:
+        raise ValueError(f"scores must be steps x seeds x tasks, got shape {s.shape}")
+    return scipy.stats.trim_mean(s, 0.25, axis=-1).mean(-1)
+
+
+def best_step(scores: np.ndarray) -> int:
+    """Index of the evaluation step whose seed-averaged all-task IQM is maximal (the first
+    one on ties)."""
+    return int(np.argmax(learning_curve(scores)))
+
+
+def select(scores: np.ndarray) -> tuple[int, np.ndarray]:
+    """``(best step index, seeds x tasks scores at that step)``: what the thesis reports."""
+    k = best_step(scores)
+    return k, np.asarray(scores, dtype=float)[k]
+
+
+# --------------------------------------------------------------------------------------
+# Lock-step rollouts
+# --------------------------------------------------------------------------------------
+class EnvBatch:
+    """``n`` dm_control environments of one task stepped in lock-step.
+
+    The environments are built once and reset for every evaluation; environment ``i`` is
+    seeded with ``seed + i``, so an evaluation is repeatable.
+    """
+
+    def __init__(self, task: str, n: int, seed: int = 0, **make_kwargs):
+        from . import envs
+
+        self.task = task
+        self.envs = [envs.make(task, seed=seed + i, **make_kwargs) for i in range(n)]
+
+    def rollout(self, policy: Callable[[np.ndarray], np.ndarray], max_steps: int | None = None) -> np.ndarray:
+        """Returns of one episode per environment: ``policy`` maps ``n x obs_dim`` to ``n x action_dim``."""
+        steps = [e.reset() for e in self.envs]
+        returns = np.zeros(len(self.envs))
+        t = 0
+        while not steps[0].last() and (max_steps is None or t < max_steps):
+            obs = np.stack([flatten(s.observation) for s in steps]).astype(np.float32)
+            actions = np.asarray(policy(obs), dtype=np.float64)
+            steps = [e.step(a) for e, a in zip(self.envs, actions)]
+            returns += [s.reward or 0.0 for s in steps]
+            t += 1
+        return returns
+
+    def close(self) -> None:
+        for e in self.envs:
+            close = getattr(e, "close", None)
+            if close is not None:
+                close()
+
+
+def rollout_returns(agent, tasks_z: torch.Tensor, env_batch: EnvBatch, episodes: int,
+                    max_steps: int | None = None) -> np.ndarray:
+    """``S x episodes`` returns of ``agent`` for one task: all seeds and rollouts at once.
+
+    ``tasks_z`` is the ``S x d`` task vector (or per-seed task ids) from the agent's
+    task inference; ``env_batch`` holds ``S * episodes`` environments (seed-major).
+    """
+    S = agent.S
+    if len(env_batch.envs) != S * episodes:
+        raise ValueError(f"env_batch has {len(env_batch.envs)} environments, need seeds x episodes = {S * episodes}")
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        o = torch.as_tensor(obs, device=agent.device).reshape(S, episodes, -1)
+        return agent.act(o, tasks_z, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
+
+    return env_batch.rollout(policy, max_steps).reshape(S, episodes)
+
+
+@dataclass
+class TaskLabels:
+    """What a zero-shot agent is told about a task: reward-labelled states, or a goal."""
+
+    obs: np.ndarray | None = None  # k x obs_dim
+    rewards: np.ndarray | None = None  # k
+    goal: np.ndarray | None = None  # obs_dim
+
+    def infer(self, agent) -> torch.Tensor:
+        if self.goal is not None:
+            return agent.infer_task_from_goal(self.goal)
+        if self.obs is None or self.rewards is None:
+            raise ValueError("a task needs reward-labelled states or a goal")
+        return agent.infer_task(self.obs, self.rewards)
+
+
+class Evaluator:
+    """Scores an agent on several tasks of one domain with the thesis's protocol.
+
+    ``labels[task]`` says how the task is revealed (:class:`TaskLabels`); ``episodes`` is
+    R, the rollouts per task and seed. Call it at every evaluation step; it returns
+    ``{task: S x R returns}``.
+    """
+
+    def __init__(self, labels: dict[str, TaskLabels], seeds: int, episodes: int, *, seed: int = 0,
+                 max_steps: int | None = None, **make_kwargs):
+        self.labels, self.episodes, self.max_steps = labels, int(episodes), max_steps
+        self.tasks = tuple(labels)
+        self._batches = {t: EnvBatch(t, seeds * self.episodes, seed=seed + 1000 * k, **make_kwargs)
+                         for k, t in enumerate(self.tasks)}
+
+    def __call__(self, agent) -> dict[str, np.ndarray]:
+        out = {}
+        for task in self.tasks:
+            z = self.labels[task].infer(agent)
+            out[task] = rollout_returns(agent, z, self._batches[task], self.episodes, self.max_steps)
+        return out
+
+    def close(self) -> None:
+        for b in self._batches.values():
+            b.close()
+
+
+def scores_array(history: Sequence[dict[str, np.ndarray]], tasks: Sequence[str]) -> np.ndarray:
+    """Evaluation history ``[{task: S x R}]`` -> ``steps x seeds x tasks`` task scores."""
+    return np.stack([np.stack([task_scores(np.asarray(h[t])) for t in tasks], -1) for h in history])

@@ -1,0 +1,225 @@
+"""The offline training loop of every Chapter 3-4 agent.
+
+:func:`train` trains one agent -- which may hold several stacked seeds
+(:mod:`thesislib.agents.networks`) -- for ``steps`` gradient steps on an
+:class:`~thesislib.data.dataset.OfflineDataset`, evaluating every ``eval_every`` steps
+with the thesis's protocol (:mod:`thesislib.evaluation`). Seed ``k`` draws its batches
+from its own generator (``numpy.random.default_rng([seed, 0])``), so a stacked run's
+seed ``k`` sees exactly the batches a separate run of seed ``k`` would.
+
+Inside a cached run (:class:`thesislib.results.RunContext`) the loop checkpoints after
+every evaluation -- agent, batch generators, history -- and a killed run resumes from its
+last checkpoint to the same numbers as an uninterrupted one. A NaN or infinite loss stops
+training with :class:`~thesislib.results.NonFiniteError` naming the method, the step and
+the loss term; the last good checkpoint is kept.
+
+:func:`train_run` is the cached run of the Chapter 3-4 notebooks: one (method, domain,
+dataset, seeds) configuration from the data on disk to per-task scores.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .results import NonFiniteError, RunContext
+
+
+def _batch_rngs(seeds: Sequence[int]) -> list[np.random.Generator]:
+    return [np.random.default_rng([int(s), 0]) for s in seeds]
+
+
+def sample_stacked(dataset, rngs: Sequence[np.random.Generator], batch_size: int,
+                   future_gamma: float | None = None) -> dict[str, np.ndarray]:
+    """One batch per seed, stacked along a leading seed dimension."""
+    parts = [dataset.sample(batch_size, rng, future_gamma=future_gamma) for rng in rngs]
+    out = {}
+    for key in ("obs", "action", "next_obs", "discount", "reward", "future_obs"):
+        values = [getattr(p, key) for p in parts]
+        if values[0] is not None:
+            out[key] = np.stack(values)
+    return out
+
+
+def _check(metrics: dict[str, float], method: str, step: int, ctx: RunContext | None) -> None:
+    for term, value in metrics.items():
+        if not math.isfinite(value):
+            where = f" of run {ctx.name} [{ctx.key}]" if ctx is not None else ""
+            kept = " (its last checkpoint is kept)" if ctx is not None and ctx.checkpoint_path.exists() else ""
+            raise NonFiniteError(
+                f"{method}: loss term {term!r} became {value} at step {step}{where}{kept}; nothing was "
+                "stored as a result. Lower the learning rate or check the dataset for NaNs, then run again.")
+
+
+def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
+          eval_every: int | None = None, evaluate: Callable[[Any], dict] | None = None,
+          ctx: RunContext | None = None, progress: bool = False, log_every: int = 100,
+          on_step: Callable[[int, dict], None] | None = None) -> dict:
+    """Train ``agent`` for ``steps`` updates; evaluate every ``eval_every`` steps and at the end.
+
+    Returns ``{"eval_steps": [...], "evaluations": [evaluate(agent), ...], "log": {...}}``
+    where ``log`` holds the metrics every ``log_every`` steps (means over seeds).
+    """
+    if steps <= 0 or batch_size <= 0:
+        raise ValueError(f"steps and batch_size must be positive, got {steps} and {batch_size}")
+    if dataset.obs_dim != agent.obs_dim or dataset.action_dim != agent.action_dim:
+        raise ValueError(f"{method}: the agent was built for obs_dim={agent.obs_dim}, action_dim="
+                         f"{agent.action_dim} but dataset {dataset.name!r} has {dataset.obs_dim} and "
+                         f"{dataset.action_dim}")
+    needs_reward = getattr(agent, "needs_reward", False)
+    if needs_reward and dataset.reward is None:
+        raise ValueError(f"{method} trains on reward-labelled data, but dataset {dataset.name!r} has no rewards")
+    rngs = _batch_rngs(agent.seeds)
+    state = {"eval_steps": [], "evaluations": [], "log": {"step": []}}
+    start = 0
+    if ctx is not None and (resumed := ctx.resume()) is not None:
+        saved, start = resumed
+        agent.load_state_dict(saved["agent"])
+        for rng, s in zip(rngs, saved["rngs"]):
+            rng.bit_generator.state = s
+        state = saved["history"]
+    future_gamma = getattr(agent, "future_gamma", None)
+    eval_at = set(range(eval_every, steps + 1, eval_every)) if eval_every else set()
+    eval_at.add(steps)
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=steps, initial=start, desc=method, disable=not progress, leave=False, mininterval=1.0)
+    t0 = time.perf_counter()
+    for step in range(start + 1, steps + 1):
+        batch = sample_stacked(dataset, rngs, batch_size, future_gamma)
+        metrics = agent.update(batch, step)
+        _check(metrics, method, step, ctx)
+        if on_step is not None:
+            on_step(step, metrics)
+        if step % log_every == 0 or step == steps:
+            state["log"]["step"].append(step)
+            for k, v in metrics.items():
+                state["log"].setdefault(k, []).append(v)
+            bar.set_postfix({k: f"{v:.3g}" for k, v in list(metrics.items())[:4]}, refresh=False)
+        bar.update(1)
+        if step in eval_at:
+            if evaluate is not None:
+                state["eval_steps"].append(step)
+                # plain lists: checkpoints load with torch.load(weights_only=True)
+                state["evaluations"].append({t: np.asarray(v).tolist() for t, v in evaluate(agent).items()})
+            if ctx is not None:
+                ctx.checkpoint({"agent": agent.state_dict(),
+                                "rngs": [r.bit_generator.state for r in rngs],
+                                "history": state}, step)
+    bar.close()
+    state["train_seconds"] = time.perf_counter() - t0
+    return state
+
+
+# --------------------------------------------------------------------------------------
+# The cached run of the Chapter 3-4 notebooks
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrainRun:
+    """One (method, domain, dataset, seeds) training run, scored with the thesis's protocol.
+
+    The dataset is read from ``$THESISLIB_EXORL_ROOT`` (or ``./datasets``) in the ExORL
+    layout, which is also what the package's collector writes; ``transitions`` sub-samples
+    it uniformly with ``subsample_seed`` (the thesis's 100k sets, SPEC: seed 42).
+    """
+
+    method: str
+    domain: str
+    algo: str
+    config: Any
+    """The preset's FBConfig (FB family, USF) or OfflineBaselineConfig (CQL, TD3, GC-IQL)."""
+    seeds: tuple[int, ...] = (0,)
+    tasks: tuple[str, ...] = ()
+    """Tasks to evaluate (``domain_task`` names); empty: every task of the domain. CQL and
+    TD3 must name exactly one (they are trained on that task's rewards)."""
+    transitions: int | None = None
+    subsample_seed: int = 42
+    steps: int = 1_000
+    eval_every: int = 500
+    eval_episodes: int = 10
+    labels: int = 10_000
+    """Reward-labelled states used for zero-shot task inference."""
+    dataset_tag: str = ""
+    """Names the data source (e.g. "exorl" or "collected:<preset>") so different data never share a key."""
+    max_episode_steps: int | None = None
+    device: str = "cpu"
+    """Where the agent trains (part of the key: CPU and CUDA numbers differ in the last digits)."""
+
+
+def domain_tasks(domain: str) -> tuple[str, ...]:
+    from .envs import registry
+
+    return tuple(f"{domain}_{t}" for t in registry()[domain])
+
+
+def task_labels(dataset, task: str, k: int, seed: int = 0):
+    """How ``task`` is revealed: a goal state on the point-mass maze (``z = B(g)`` with
+    ``g = (x, y, 0, 0)``, the reference protocol), else ``k`` reward-labelled dataset states."""
+    from .evaluation import TaskLabels
+
+    domain, name = task.split("_", 1) if not task.startswith("point_mass_maze_") else ("point_mass_maze", task[16:])
+    if domain == "point_mass_maze":
+        from .envs.tasks import MAZE_GOALS
+
+        return TaskLabels(goal=np.array([*MAZE_GOALS[name], 0.0, 0.0], np.float32))
+    from .data.relabel import relabel
+
+    rows = np.sort(np.random.default_rng(seed).choice(dataset.transitions, min(k, len(dataset)), replace=False))
+    sub = dataclasses.replace(dataset, transitions=rows)
+    rewards = relabel(sub, task)[rows]
+    return TaskLabels(obs=dataset.observation[rows], rewards=rewards)
+
+
+def load_run_dataset(run: TrainRun):
+    from .data import exorl
+
+    data = exorl.load(run.domain, run.algo)
+    if run.transitions is not None and run.transitions < len(data):
+        data = data.subsample(run.transitions, seed=run.subsample_seed)
+    return data
+
+
+def train_run(run: TrainRun, ctx: RunContext) -> dict:
+    """Train ``run.method`` on the run's dataset and score every task (cached run).
+
+    Returns the evaluation steps, per-step returns ``{task: steps x seeds x R}``, task
+    scores ``steps x seeds x tasks``, the best step and the scores there, the training
+    metrics log and the mean predicted Q of the dataset batches (FB family).
+    """
+    from . import agents
+    from .evaluation import Evaluator, scores_array, select
+
+    tasks = run.tasks or domain_tasks(run.domain)
+    single = run.method in agents.SINGLE_TASK
+    if single and len(tasks) != 1:
+        raise ValueError(f"{run.method} is a single-task baseline: give exactly one task, not {tasks}")
+    data = load_run_dataset(run)
+    if single:
+        from .data.relabel import relabel
+
+        data = data.with_reward(relabel(data, tasks[0]))
+    cfg = agents.for_domain(run.config, run.domain)
+    agent = agents.make(run.method, data.obs_dim, data.action_dim, cfg, seeds=run.seeds, device=run.device)
+    labels = {t: task_labels(data, t, run.labels) for t in tasks}
+    evaluator = Evaluator(labels, agent.S, run.eval_episodes, max_steps=run.max_episode_steps)
+    try:
+        hist = train(agent, data, steps=run.steps, batch_size=cfg.batch_size, method=run.method,
+                     eval_every=run.eval_every, evaluate=evaluator, ctx=ctx, progress=ctx.progress)
+    finally:
+        evaluator.close()
+    scores = scores_array(hist["evaluations"], tasks)
+    k, best = select(scores)
+    return {
+        "method": run.method, "domain": run.domain, "algo": run.algo, "tasks": list(tasks),
+        "seeds": list(run.seeds), "eval_steps": hist["eval_steps"],
+        "returns": {t: np.asarray([h[t] for h in hist["evaluations"]]) for t in tasks},
+        "scores": scores, "best_step": hist["eval_steps"][k], "best_scores": best,
+        "log": hist["log"], "train_seconds": hist["train_seconds"],
+    }
