@@ -16,37 +16,12 @@ from thesislib.data.dataset import OfflineDataset
 from thesislib.evaluation import best_step, learning_curve, select, task_scores
 from thesislib.presets import FBConfig, get_preset
 from thesislib.results import NonFiniteError, RunStore
+from thesislib.ring import N_STATES, fb_q_check, ring_dataset
 from thesislib.training import train
 
-N_STATES = 6
 TINY = FBConfig(d=8, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),
                 preprocessor_out=64, actor_hidden=(64,), batch_size=128, lr=1e-3, discount=0.6,
                 polyak=0.05)
-
-
-# --------------------------------------------------------------------------------------
-# A ring MDP with one-hot states and a 1-D continuous action: a < -1/3 moves left,
-# a > 1/3 right, otherwise the agent stays.
-# --------------------------------------------------------------------------------------
-def ring_step(s: int, a: float) -> int:
-    return (s + (1 if a > 1 / 3 else (-1 if a < -1 / 3 else 0))) % N_STATES
-
-
-def ring_dataset(episodes: int = 20, T: int = 200, seed: int = 0, low: float = -1.0) -> OfflineDataset:
-    """Uniform-random actions in [low, 1]; ``low = 0`` leaves every 'left' action out."""
-    rng = np.random.default_rng(seed)
-    eps = []
-    for _ in range(episodes):
-        s = int(rng.integers(N_STATES))
-        obs, act = [np.eye(N_STATES)[s]], [np.zeros(1)]
-        for _ in range(T):
-            a = rng.uniform(low, 1)
-            s = ring_step(s, a)
-            obs.append(np.eye(N_STATES)[s])
-            act.append([a])
-        eps.append(dict(observation=np.array(obs), action=np.array(act), physics=np.zeros((T + 1, 1)),
-                        discount=np.ones(T + 1)))
-    return OfflineDataset.from_episodes(eps, name="ring")
 
 
 def fixed_batch(S=1, n=32, obs_dim=5, act_dim=2, seed=0):
@@ -118,29 +93,9 @@ def test_fb_q_matches_dynamic_programming_of_its_own_policy(trained_fb, ring):
     Tolerance: correlation > 0.95 over a 6 x 9 state-action grid and mean absolute error
     below 20% of the Q range (d = 8 > 6 states, so the measure is representable; what
     is left is the finite training of 1,000 steps)."""
-    agent, goal, gamma = trained_fb, 3, TINY.discount
-    nxt = ring.observation[ring.transitions]
-    r = (nxt.argmax(1) == goal).astype(np.float32)
-    z = agent.infer_task(nxt, r)
-    with torch.no_grad():
-        z_raw = fb_task(agent.B(torch.as_tensor(nxt)[None]), torch.as_tensor(r)[None], normalise=False)
-    states = np.eye(N_STATES, dtype=np.float32)
-    pi = [ring_step(s, a) for s, a in enumerate(agent.act(states, z)[0, :, 0].numpy())]
-    A, b = np.eye(N_STATES), np.zeros(N_STATES)
-    for s in range(N_STATES):
-        A[s, pi[s]] -= gamma
-        b[s] = float(pi[s] == goal)
-    V = np.linalg.solve(A, b)
-    grid = np.linspace(-1, 1, 9)
-    q_dp = np.array([[float(ring_step(s, a) == goal) + gamma * V[ring_step(s, a)] for a in grid]
-                     for s in range(N_STATES)])
-    with torch.no_grad():
-        o = torch.as_tensor(np.repeat(states, len(grid), 0))[None]
-        a = torch.as_tensor(np.tile(grid, N_STATES)[:, None], dtype=torch.float32)[None]
-        F = agent.F(o, a, z.unsqueeze(1).expand(1, o.shape[1], -1))
-        q_fb = (F * z_raw[:, None, None, :]).sum(-1).min(1).values[0].reshape(N_STATES, len(grid)).numpy()
-    assert np.corrcoef(q_dp.ravel(), q_fb.ravel())[0, 1] > 0.95
-    assert np.abs(q_dp - q_fb).mean() < 0.2 * (q_dp.max() - q_dp.min())
+    check = fb_q_check(trained_fb, ring, goal=3, gamma=TINY.discount)
+    assert check["corr"] > 0.95
+    assert check["mae"] < 0.2 * check["range"]
 
 
 def test_fb_task_inference_recovers_the_reward(trained_fb, ring):

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .results import NonFiniteError, RunContext
+from .results import NonFiniteError, RunContext, depends_on
 
 
 def _batch_rngs(seeds: Sequence[int]) -> list[np.random.Generator]:
@@ -186,6 +186,8 @@ def load_run_dataset(run: TrainRun):
     return data
 
 
+# make() imports the agent modules by name, which the code fingerprint cannot see
+@depends_on("thesislib.agents.fb", "thesislib.agents.sf", "thesislib.agents.offline")
 def train_run(run: TrainRun, ctx: RunContext) -> dict:
     """Train ``run.method`` on the run's dataset and score every task (cached run).
 
