@@ -74,9 +74,11 @@ vi = X.value_iteration_demo(bg)
 report.value("vi.iterations", vi["iterations"], note="sweeps to a change < 1e-10")
 report.value("vi.bellman_residual", vi["bellman_residual"], note="max |Q - T*Q| at the fixed point")
 report.value("vi.optimal_return", vi["optimal_return"], note="J(pi*) from the start state")
-report.claim("vi.fixed_point", vi["bellman_residual"] < 1e-8,
+report.check("vi.fixed_point", vi["bellman_residual"] < 1e-8,
              "value iteration converges to a Q that satisfies the Bellman optimality equation",
-             f"residual {vi['bellman_residual']:.1e} after {vi['iterations']} sweeps")
+             f"residual {vi['bellman_residual']:.1e} after {vi['iterations']} sweeps",
+             rule="iteration stops once a sweep changes Q by < 1e-10, so the residual |Q - T*Q| is "
+                  "at most gamma * 1e-10; 1e-8 leaves two orders of magnitude for float rounding")
 report.figure(FIG.value_iteration_figure(vi), "value_iteration")
 
 # %% [markdown]
@@ -148,8 +150,11 @@ for reward, row in succ["table"].iterrows():
     report.value(f"successor.sr_error.{reward}", row["SR max error"], note="closed-form SR vs policy evaluation")
     report.value(f"successor.sf_error.{reward}", row["SF max error"],
                  note=f"SFs by TD from {bg.sr_transitions} transitions")
-report.claim("successor.sr_exact", succ["table"]["SR max error"].max() < 1e-9,
-             "Q^pi_R = M^pi R holds exactly for every reward", f"max relative error {succ['table']['SR max error'].max():.1e}")
+report.check("successor.sr_exact", succ["table"]["SR max error"].max() < 1e-9,
+             "Q^pi_R = M^pi R holds exactly for every reward", f"max relative error {succ['table']['SR max error'].max():.1e}",
+             rule="both sides solve a linear system in float64 (relative rounding ~1e-16 times the "
+                  "condition number of I - gamma P_pi, at most (1 + gamma)/(1 - gamma) = 39); 1e-9 "
+                  "is far above rounding and far below any modelling error")
 
 # %% [markdown]
 # **Forward-backward representations** learn $M^{\pi_z}(s_0, a_0, \mathrm{d}s) \approx
@@ -170,7 +175,9 @@ report.value("fb.q_correlation", fb["q_correlation"].mean(),
 display(fb.groupby("goal")[["return_fb", "return_optimal", "return_random", "normalised"]].mean())
 report.claim("fb.zero_shot", lo > 0.25,
              "FB trained without rewards solves unseen goal-reaching tasks zero-shot far better than chance",
-             f"normalised return {m:.2f} (95% CI [{lo:.2f}, {hi:.2f}])")
+             f"normalised return {m:.2f} (95% CI [{lo:.2f}, {hi:.2f}])",
+             rule="0 is the uniform random policy and 1 the optimal one; 'far better than chance' is "
+                  "read as the lower end of the 95% CI over seeds at least a quarter of the way to optimal")
 report.figure(FIG.successor_figure(succ, fb), "successor_fb")
 
 # %% [markdown]
@@ -261,15 +268,23 @@ for policy, g in fin.groupby("policy"):
     report.value(f"memory.success.{policy}", m, note=f"95% CI [{lo:.2f}, {hi:.2f}]")
 report.claim("memory.gru_solves", rates["GRU (memory)"] > 0.9 and rates["MLP (memoryless)"] < 0.6,
              "a memory model solves the POMDP; a memoryless policy stays at chance",
-             f"success: GRU {rates['GRU (memory)']:.2f}, MLP {rates['MLP (memoryless)']:.2f}")
+             f"success: GRU {rates['GRU (memory)']:.2f}, MLP {rates['MLP (memoryless)']:.2f}",
+             rule="two equally likely cues, so chance is 0.5 and no memoryless policy beats it in "
+                  "expectation; each rate is a mean over 1024 evaluation episodes per seed (standard "
+                  "error <= 0.5/sqrt(1024) = 0.016 for one seed), so 0.6 is > 6 standard errors above "
+                  "chance and 'solves' is read as at most 1 wrong choice in 10 (> 0.9)")
 report.figure(FIG.memory_figure(mem), "memory")
 
 # %% [markdown]
 # ## Verdicts
 #
-# Each row is one qualitative claim of Chapter 2, checked on this run. At the `smoke`
-# preset the experiments are far too small for the effects to show, so "NO" there is
-# expected; at `default` every claim should hold.
+# Each `claim` row is one qualitative claim of Chapter 2, tested on this run. At the
+# `smoke` preset the experiments are far too small for the effects to show, so "NO" there
+# is expected; at `default` every claim should hold. The `check` rows come after: they
+# verify identities of the implementation (a fixed point reached, a closed form matching
+# exact evaluation), which must hold at any size and say nothing about the thesis. The
+# `rule` column says why a threshold is where it is; claims without one compare two
+# measured numbers directly.
 
 # %%
 verdicts = report.claims_frame()

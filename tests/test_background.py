@@ -20,7 +20,9 @@ def grid():
 def test_value_iteration_satisfies_bellman_optimality(grid):
     V, Q, res = M.value_iteration(grid)
     assert M.bellman_optimality_residual(grid, Q) < 1e-8
-    assert np.all(np.diff(np.log(res[:-1] + 1e-300)) <= 1e-9 + np.log(grid.gamma) * 0), "residuals shrink"
+    # the Bellman optimality operator is a gamma-contraction in the sup norm, so each sweep
+    # shrinks the change by at least gamma; 1e-12 absorbs float rounding (values <= 1)
+    assert len(res) > 10 and np.all(res[1:] <= grid.gamma * res[:-1] + 1e-12), "a gamma-contraction"
     V_pi, _ = M.evaluate_policy(grid, M.greedy(Q))
     np.testing.assert_allclose(V_pi, V, atol=1e-8)
     # no policy beats the optimal one

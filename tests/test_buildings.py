@@ -1,11 +1,18 @@
 """The default building: real EnergyPlus 25.2 through Sinergym, 2-day simulations."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 
-office = pytest.importorskip("thesislib.envs.buildings.office")
+# the package's own modules are imported plainly: an ImportError in them is a failure
+from thesislib.envs.buildings import office
+from thesislib.envs.buildings.reward import reward
 
-from thesislib.envs.buildings.reward import reward  # noqa: E402
+# what may be missing is the optional third-party simulator stack (pip extra "buildings")
+needs_sinergym = pytest.mark.skipif(importlib.util.find_spec("sinergym") is None,
+                                    reason="the default building runs EnergyPlus through Sinergym "
+                                           "(pip install 'thesislib[buildings]')")
 
 
 def _run(b, action):
@@ -34,6 +41,7 @@ def summer_runs(tmp_path_factory):
     return out
 
 
+@needs_sinergym
 def test_two_days_run_with_plausible_values(summer_runs):
     temps, energy, rewards, infos, obs = summer_runs["cool"]
     assert len(temps) == 2 * 24 * 6, "10-minute steps"
@@ -44,6 +52,7 @@ def test_two_days_run_with_plausible_values(summer_runs):
     assert [i["day_of_year"] for i in infos[::144]] == [196, 197], "15 and 16 July"
 
 
+@needs_sinergym
 def test_setpoints_move_zone_temperatures(summer_runs):
     cool, warm = summer_runs["cool"], summer_runs["warm"]
     # setpoints 19 C vs 25 C (deadband 1 C): cooling to the lower setpoint costs more energy
@@ -51,6 +60,7 @@ def test_setpoints_move_zone_temperatures(summer_runs):
     assert cool[1].sum() > warm[1].sum()
 
 
+@needs_sinergym
 def test_reward_is_the_thesis_formula(summer_runs):
     import torch
 
@@ -74,6 +84,7 @@ def test_reward_is_the_thesis_formula(summer_runs):
     assert float(reward(0.0, 500.0, np.array([21.0]), gas=10.0)) == pytest.approx(-PHI * 10 * GAS_G_PER_KWH)
 
 
+@needs_sinergym
 def test_bad_inputs_raise_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="unknown climate"):
         office.OfficeBuilding("tropical")
@@ -102,6 +113,7 @@ def test_shipped_carbon_series():
         carbon_intensity("FR")
 
 
+@needs_sinergym
 def test_default_carbon_follows_the_climate(tmp_path):
     b = office.OfficeBuilding("mediterranean", days=1, start=(10, 1), workdir=tmp_path)
     obs, info = b.reset()

@@ -9,7 +9,9 @@ from pathlib import Path
 import jupytext
 import pytest
 
+from latexcheck import latex_problems
 from thesislib import regenerate as RG
+from thesislib.reference import thesis_reported
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,9 +26,10 @@ CH02_VALUES = ["vi.iterations", "vi.bellman_residual", "vi.optimal_return",
                "continuum.return.BC", "continuum.overestimation.Offline TD3 (naive)",
                "continuum.return.CQL", "planning.model_mse", "memory.success.GRU (memory)",
                "memory.success.MLP (memoryless)"]
-CH02_CLAIMS = ["vi.fixed_point", "control.value_based_more_efficient", "overestimation.td3_reduces_bias",
-               "successor.sr_exact", "fb.zero_shot", "stitching.q_stitches", "continuum.naive_overestimates",
+CH02_CLAIMS = ["control.value_based_more_efficient", "overestimation.td3_reduces_bias",
+               "fb.zero_shot", "stitching.q_stitches", "continuum.naive_overestimates",
                "continuum.middle_best", "planning.iterative_beats_rs", "memory.gru_solves"]
+CH02_CHECKS = ["vi.fixed_point", "successor.sr_exact"]  # identities of the implementation
 
 
 @pytest.fixture(scope="module")
@@ -65,11 +68,29 @@ def test_ch02_writes_every_figure_table_and_value(ch02):
         v = values["values"][key]["value"]
         assert v is None or (isinstance(v, (int, float)) and math.isfinite(v)), (key, v)
     assert sorted(values["claims"]) == sorted(CH02_CLAIMS)
-    # claims that hold at any size (exact computations) must hold at smoke too
-    for key in ("vi.fixed_point", "successor.sr_exact", "stitching.q_stitches"):
-        assert values["claims"][key]["holds"], key
+    assert sorted(values["checks"]) == sorted(CH02_CHECKS)
+    # checks (exact computations) and the exact stitching demo hold at any size, smoke too
+    for key in CH02_CHECKS:
+        assert values["checks"][key]["holds"], key
+    assert values["claims"]["stitching.q_stitches"]["holds"]
+    # verdicts.csv lists the claims, then the checks, each thresholded one with its rule
+    import pandas as pd
+
+    verdicts = pd.read_csv(out / "verdicts.csv", index_col=0)
+    assert list(verdicts["kind"]) == ["claim"] * len(CH02_CLAIMS) + ["check"] * len(CH02_CHECKS)
+    for key in ("vi.fixed_point", "successor.sr_exact", "fb.zero_shot", "memory.gru_solves"):
+        assert isinstance(verdicts.loc[key, "rule"], str) and len(verdicts.loc[key, "rule"]) > 40, key
     assert values["values"]["stitching.q_learning_steps"]["value"] == 4
     assert values["values"]["successor.sr_error.goal (G)"]["value"] < 1e-9
+
+
+def test_ch02_tex_tables_are_latex_safe(ch02):
+    """Every .tex the notebook writes (offline_continuum has 'λ' and '_' in it) is
+    escaped text: ASCII, one cell per column, no raw special character."""
+    tables = sorted((ch02[0] / "figures" / "ch02").glob("*.tex"))
+    assert len(tables) == 3
+    for tex in tables:
+        assert latex_problems(tex.read_text()) == [], tex.name
 
 
 def test_ch02_second_run_is_cached(ch02):
@@ -113,7 +134,14 @@ def test_ch05_runs_at_smoke(tmp_path):
                 v = values["values"][f"{building}.{ctrl}.{metric}"]["value"]
                 assert isinstance(v, (int, float)) and math.isfinite(v)
         assert values["values"][f"{building}.RBC.emissions_t"]["value"] > 0
-    assert values["values"]["pearl.latency_s"]["thesis"] == 0.87
-    assert values["values"]["decomposition.Probabilistic.MPPI"]["thesis"] == -565000.0
+    # the thesis's numbers beside ours are the ones in the reference table (not the literal)
+    ref = thesis_reported(chapter=5)
+    latency = ref[(ref.artefact == "table:chapter5/results") & (ref.setting == "Mixed-Use")
+                  & (ref.method == "PEARL") & (ref.metric == "latency_s_per_action")]["value"]
+    assert values["values"]["pearl.latency_s"]["thesis"] == pytest.approx(float(latency.iloc[0]))
+    dec = ref[(ref.artefact == "table:chapter5/agent-decomposition") & (ref.method == "PEARL[Probabilistic,MPPI]")]
+    assert values["values"]["decomposition.Probabilistic.MPPI"]["thesis"] == pytest.approx(float(dec["value"].iloc[0]))
+    for tex in sorted(folder.glob("*.tex")):
+        assert latex_problems(tex.read_text()) == [], tex.name
     assert {"office_mediterranean.pearl_emits_less", "office_mediterranean.pearl_comfort", "pearl.latency",
             "system_id.mv_beats_rw", "decomposition.mppi_matters_more"} <= set(values["claims"])

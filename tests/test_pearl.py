@@ -181,10 +181,15 @@ def test_deterministic_network_fits_with_mse():
     model = P.ProbabilisticEnsemble(1, 1, members=1, layers=3, width=64)
     hist = P.fit_ensemble(model, x, y, epochs=40, batch_size=32, lr=3e-3, deterministic=True)
     assert hist[-1] < 0.1 * hist[0]
+    x = torch.tensor([[[0.5]]])
     with torch.no_grad():
-        out = model.sample(torch.tensor([[[0.5]]]), deterministic=True)
-        again = model.sample(torch.tensor([[[0.5]]]), deterministic=True)
-    assert float(out) == float(again), "a deterministic prediction has no noise"
+        out = model.sample(x, deterministic=True)
+        mean, logvar = model(x)
+        zero_noise = model.sample(x, eps=torch.zeros_like(mean))
+        noisy = model.sample(x, torch.Generator().manual_seed(1))
+    assert float(out) == pytest.approx(float(mean * model.y_std + model.y_mean)), "the mean, in raw units"
+    assert float(out) == float(zero_noise), "a deterministic prediction is the sample without noise"
+    assert float(noisy) != float(out), "a stochastic sample adds noise (its std is exp(logvar / 2) > 0)"
     assert abs(float(out) - np.sin(1.5)) < 0.15
 
 
