@@ -129,6 +129,26 @@ class FBConfig:
     eval_episodes: int = 10
     dataset_transitions: int | None = None
     """None: the whole dataset; an int sub-samples uniformly (the thesis's 100k sets)."""
+    # ---- USF baselines (SF-LAP, HILP, VC-SF; Appendix C "Universal Successor Features")
+    sf_feature_lr: float = 5e-4
+    """Adam learning rate of the feature map φ (SF-LAP and HILP): 5 x lr in the reference code (SPEC)."""
+    sf_z_whiten: bool = False
+    """False: z of the task-sampling mixture is √d-normalised φ(s') of a shuffled batch
+    state, as FB's B(s) (the thesis: "identical to FB's"); True: φ(s')Σ⁻¹ with Σ the
+    batch covariance of φ, as the reference SF code does."""
+    hilp_hidden: tuple[int, ...] = (512, 512)
+    """HILP's φ networks: obs -> 512 (LayerNorm + Tanh) -> 512 ReLU -> d (SPEC)."""
+    hilp_discount: float = 0.98
+    """Discount of HILP's goal-conditioned value V(s, g) = -||φ(s) - φ(g)|| (reference: 0.98; 0.96 on walker)."""
+    hilp_expectile: float = 0.5
+    hilp_polyak: float = 0.005
+    """EMA coefficient of HILP's target φ networks (SPEC)."""
+    hilp_goal_future: float = 0.99
+    """HILP's goals: a Geometric(1 - 0.99) future state of the same episode ..."""
+    hilp_random_goal: float = 0.375
+    """... replaced by a random dataset state with this probability (SPEC)."""
+    hilp_mean_momentum: float = 0.005
+    """Momentum of the running mean subtracted from φ ("centred" features, SPEC)."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +169,22 @@ class OfflineBaselineConfig:
     td3_policy_noise_std: float = 0.2
     td3_policy_noise_clip: float = 0.3
     iql_temperature: float = 1.0
+    """β of GC-IQL's advantage weight exp(β A) (HIQL multiplies by it; 1 in the thesis)."""
     iql_expectile: float = 0.7
+    iql_weight_clip: float = 100.0
+    """GC-IQL's advantage weights are clipped at 100 (SPEC)."""
+    gciql_goal_probs: tuple[float, float, float] = (0.2, 0.5, 0.3)
+    """GC-IQL goal prior (Appendix C): P(current state), P(future state), P(random state)."""
+    gciql_goal_future: float = 0.99
+    """Future goals are Geometric(1 - 0.99) steps ahead in the same episode (HIQL, SPEC)."""
+    cql_lagrange_budget: float = 5.0
+    """Budget of CQL's Lagrangian α (only used when ``cql_lagrange``; no preset does)."""
+    td3_actor_delay: int = 1
+    """Actor (and target-actor) update every k critic steps: 1 as in ExORL's TD3, which the
+    thesis adopts (Appendix C); Fujimoto et al.'s TD3 uses 2."""
+    td3_target_actor: bool = False
+    """False: the target action comes from the online actor (ExORL); True: from a Polyak
+    target actor (Fujimoto et al. 2018)."""
 
 
 @dataclass(frozen=True)
@@ -324,6 +359,7 @@ def _smoke() -> Preset:
             eval_every=25,
             eval_episodes=1,
             dataset_transitions=5_000,
+            hilp_hidden=(32, 32),
         ),
         offline=OfflineBaselineConfig(
             critic_hidden=(32, 32), actor_hidden=(32, 32), learning_steps=50, batch_size=64
@@ -363,6 +399,7 @@ def _default() -> Preset:
             eval_every=5_000,
             eval_episodes=5,
             dataset_transitions=100_000,
+            hilp_hidden=(256, 256),
         ),
         offline=OfflineBaselineConfig(
             critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512

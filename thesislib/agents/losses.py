@@ -141,3 +141,78 @@ def sf_task(phi: torch.Tensor, reward: torch.Tensor, ridge: float = 1e-6) -> tor
     rhs = (phi.transpose(-2, -1) @ reward.unsqueeze(-1)).squeeze(-1) / phi.shape[-2]
     eye = torch.eye(d, dtype=phi.dtype, device=phi.device)
     return torch.linalg.solve(gram + ridge * eye, rhs.unsqueeze(-1)).squeeze(-1)
+
+
+# --------------------------------------------------------------------------------------
+# Baselines (Appendix C: USF with HILP features, GC-IQL, CQL, offline TD3)
+# --------------------------------------------------------------------------------------
+def clipped_double_q_target(reward: torch.Tensor, gamma: torch.Tensor, q1: torch.Tensor,
+                            q2: torch.Tensor) -> torch.Tensor:
+    """The TD3 / SAC / CQL critic target ``r + γ min(Q̄_1, Q̄_2)(s', a')`` (Fujimoto et al.
+    2018; Appendix C "TD3" and "CQL": double Q networks, no entropy bonus in the backup as
+    in the ExORL code the thesis adopts). ``gamma`` already holds γ times the dataset's
+    discount; the result carries no gradient."""
+    return (reward + gamma * torch.minimum(q1, q2)).detach()
+
+
+def expectile_loss_by_advantage(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> torch.Tensor:
+    """IQL's expectile regression as HIQL/HILP write it (the GC-IQL and HILP value losses,
+    Appendix C): ``mean |τ - 1(adv < 0)| diff^2``, where the weight's sign comes from the
+    advantage ``adv`` of the *target* networks (``r + γ min V̄(s', g) - mean V̄(s, g)``)
+    and ``diff = r + γ V̄_k(s', g) - V_k(s, g)`` is head k's own residual. With
+    ``adv = diff`` this is :func:`expectile_loss`."""
+    weight = torch.where(adv >= 0, expectile, 1.0 - expectile)
+    return (weight * diff ** 2).mean(-1)
+
+
+def goal_reward(obs: torch.Tensor, goal: torch.Tensor, tol: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    """The goal-reaching reward of GC-IQL and HILP (Park et al. 2023, 2024; SPEC
+    "Baselines"): ``r = 0`` and the episode ends (mask 0) when ``s = g``, else ``r = -1``
+    and mask 1. ``s = g`` means ``||s - g|| < tol``. Returns ``(reward, mask)``."""
+    success = (torch.linalg.vector_norm(obs - goal, dim=-1) < tol).to(obs.dtype)
+    return success - 1.0, 1.0 - success
+
+
+def hilbert_value(phi_s: torch.Tensor, phi_g: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """HILP's goal-conditioned value ``V(s, g) = -||φ(s) - φ(g)||`` (Park et al. 2024,
+    Hilbert representations; SPEC), with the squared distance clamped at ``eps`` so the
+    square root's gradient stays finite at ``s = g``."""
+    return -torch.sqrt(torch.clamp(((phi_s - phi_g) ** 2).sum(-1), min=eps))
+
+
+def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """``log N(x; mean, diag(exp(log_std))^2)`` summed over the last (action) dimension:
+    the likelihood of GC-IQL's Gaussian actor (Appendix C, GC-IQL "Actor")."""
+    z = (x - mean) * torch.exp(-log_std)
+    return (-0.5 * z ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def tanh_gaussian_log_prob(u: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Log-likelihood of ``a = tanh(u)``, ``u ~ N(mean, std^2)`` (SAC's squashed Gaussian,
+    Haarnoja et al. 2018, Appendix C; CQL's actor): the Gaussian term minus
+    ``sum log(1 - tanh(u)^2)``, written ``2 (log 2 - u - softplus(-2u))`` for stability."""
+    correction = 2.0 * (math.log(2.0) - u - nnf.softplus(-2.0 * u))
+    return gaussian_log_prob(u, mean, log_std) - correction.sum(-1)
+
+
+def sac_actor_loss(q: torch.Tensor, log_pi: torch.Tensor, temperature: torch.Tensor) -> torch.Tensor:
+    """SAC's policy loss ``mean(α log π(a|s) - Q(s, a))`` at reparameterised actions
+    (Haarnoja et al. 2018; the thesis's CQL "inherits all functionality from a base soft
+    actor-critic agent", Appendix C). ``temperature`` is α, one per seed (no gradient)."""
+    return (temperature.detach().unsqueeze(-1) * log_pi - q).mean(-1)
+
+
+def temperature_loss(log_temperature: torch.Tensor, log_pi: torch.Tensor, target_entropy: float) -> torch.Tensor:
+    """SAC's automatic entropy tuning: ``-mean(log α (log π + H_target))`` with the
+    target entropy ``-|A|``; α rises while the policy's entropy is below the target."""
+    return -(log_temperature.unsqueeze(-1) * (log_pi + target_entropy).detach()).mean(-1)
+
+
+def awr_actor_loss(adv: torch.Tensor, log_prob: torch.Tensor, temperature: float,
+                   clip: float = 100.0) -> torch.Tensor:
+    """Advantage-weighted regression, GC-IQL's actor (Park et al. 2023, HIQL code;
+    Appendix C table "IQL temperature" = 1): ``-mean(min(exp(β A), clip) log π(a|s, g))``
+    with ``β`` the temperature multiplying the advantage as in HIQL and the weight
+    clipped at 100 (SPEC). The advantage carries no gradient."""
+    weight = torch.clamp(torch.exp(adv.detach() * temperature), max=clip)
+    return -(weight * log_prob).mean(-1)

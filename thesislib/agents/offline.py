@@ -1,0 +1,413 @@
+"""The offline baselines of Chapters 3-4: CQL, offline TD3 and GC-IQL (Appendix C).
+
+=========  ====================================================================  =========
+class      method                                                                 trained on
+=========  ====================================================================  =========
+``CQL``    CQL(H) on a SAC agent (Kumar et al. 2020; ExORL's implementation)     one task
+``TD3``    offline TD3 without a BC term (Fujimoto et al. 2018; ExORL's)         one task
+``GCIQL``  goal-conditioned IQL (Park et al. 2023, HIQL code)                    goals
+=========  ====================================================================  =========
+
+CQL and TD3 see reward-labelled batches (``batch.reward``) of ONE task: the thesis
+trains one agent per task. Their ``infer_task`` / ``infer_task_from_goal`` return the
+stored task id (``S x 1``) and ``act`` ignores its task argument. GC-IQL is
+goal-conditioned: its task is a goal observation (``S x obs_dim``); for dense tasks the
+goal is the highest-reward state among the labelled samples (the thesis's protocol).
+
+Networks follow ExORL (which the thesis adopts for CQL and TD3): every MLP's first
+layer is Linear -> LayerNorm -> Tanh, ReLU after ("as is usual with TD3, layer
+normalisation is applied to the inputs of all networks"), widths ``critic_hidden`` /
+``actor_hidden``; twin critics in one :class:`~.networks.TwinHeads`; Polyak targets
+(``polyak`` = 0.01, the thesis's table, for all three; HIQL uses 0.005).
+
+Choices where the sources differ (the thesis says "we adopt the same implementation and
+hyperparameters as is used on the ExORL benchmark" for CQL and TD3):
+
+* TD3: the target action comes from the online actor and the actor is updated every
+  step, as in ExORL's TD3 (``td3_target_actor`` / ``td3_actor_delay`` give Fujimoto et
+  al.'s target actor and delayed updates); the actor loss is evaluated at smoothed
+  policy actions (noise 0.2 clipped at 0.3, as ExORL).
+* CQL: N = ``cql_action_samples`` uniform actions, N policy actions at s and N at s',
+  all evaluated at s, and the dataset action join the logsumexp (ExORL's code; no
+  importance weights), fixed α = ``cql_alpha`` (``cql_lagrange=False``); the critic's
+  backup has no entropy bonus (ExORL). The actor is SAC's tanh-squashed Gaussian with a
+  learned entropy temperature (target entropy -|A|).
+* GC-IQL: value-only, as HIQL's GC-IQL: twin V(s, g) trained by expectile regression
+  (``iql_expectile``) on ``r + γ m min V̄(s', g)`` with r = 0, m = 0 when s = g and
+  r = -1, m = 1 otherwise; the actor maximises ``min(exp(β A), 100) log π(a|s, g)`` with
+  HIQL's advantage ``A = V(s', g) - V(s, g)`` (mean of the two heads, online networks
+  before their step; no reward term, as HIQL's code). Goals: the current state (0.2), a
+  Geometric(1 - 0.99) future state of the episode (0.5; ``batch.future_obs``, so
+  :attr:`GCIQL.future_gamma` is set) or a random batch state (0.3). The actor is a
+  Gaussian with tanh'd mean and state-dependent log std in [-5, 2]; evaluation uses the
+  mean.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from . import losses
+from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
+from .networks import StackedMLP, TwinHeads
+
+CQL_LOG_STD = (-10.0, 2.0)  # ExORL's CQL actor
+GCIQL_LOG_STD = (-5.0, 2.0)  # HIQL's policy (log_std_min = -5)
+
+
+def _rep(x: torch.Tensor, k: int) -> torch.Tensor:
+    """``S x n x .`` -> ``S x k x n x .`` (k copies)."""
+    return x.unsqueeze(1).expand(x.shape[0], k, *x.shape[1:])
+
+
+def _polyak(target: nn.Module, online: nn.Module, tau: float) -> None:
+    with torch.no_grad():
+        torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+
+
+def _frozen_copy(online: nn.Module, make) -> nn.Module:
+    target = make()
+    target.load_state_dict(online.state_dict())
+    for p in target.parameters():
+        p.requires_grad_(False)
+    return target
+
+
+def _step_actor(params: list[nn.Parameter], loss: torch.Tensor, opt: torch.optim.Optimizer) -> None:
+    """Gradient of ``loss`` into ``params`` only (no gradient reaches the critics)."""
+    for p, g in zip(params, torch.autograd.grad(loss.sum(), params)):
+        p.grad = g
+    opt.step()
+
+
+# ======================================================================================
+# Single-task critics: CQL and TD3
+# ======================================================================================
+class _SingleTask(StackedAgent):
+    """Twin Q critics on reward-labelled batches of one task (CQL, TD3)."""
+
+    #: single-task agents need no future observations
+    future_gamma: float | None = None
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
+        super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
+        self.cfg = cfg
+        #: the task this agent is trained for (returned by infer_task; set by the caller)
+        self.task_id = 0
+        g, dev = self.generators, self.device
+        make_critic = lambda: TwinHeads(obs_dim + action_dim, cfg.critic_hidden, 1, g,  # noqa: E731
+                                        input_norm=True, device=dev)
+        self.critic = make_critic()
+        self.critic_target = _frozen_copy(self.critic, make_critic)
+
+    def _batch(self, batch) -> dict[str, torch.Tensor]:
+        b = self.batch_tensors(batch)
+        if "reward" not in b:
+            raise AgentConfigError(f"{type(self).__name__}.update: the batch has no 'reward' (single-task "
+                                   "baselines train on reward-relabelled data)")
+        b["gamma"] = self.cfg.discount * b.get("discount", torch.ones_like(b["reward"]))
+        return b
+
+    def q(self, obs: torch.Tensor, action: torch.Tensor, target: bool = False) -> torch.Tensor:
+        """Both critics' ``Q(s, a)``: ``S x 2 x ...``."""
+        net = self.critic_target if target else self.critic
+        return net(torch.cat([obs, action], -1)).squeeze(-1)
+
+    def _task(self) -> torch.Tensor:
+        return torch.full((self.S, 1), float(self.task_id), device=self.device)
+
+    @torch.no_grad()
+    def infer_task(self, obs=None, rewards=None) -> torch.Tensor:
+        """The stored task id (``S x 1``): a single-task agent has nothing to infer."""
+        return self._task()
+
+    @torch.no_grad()
+    def infer_task_from_goal(self, goal_obs=None) -> torch.Tensor:
+        """The stored task id (``S x 1``)."""
+        return self._task()
+
+    @torch.no_grad()
+    def q_value(self, obs, action, task=None) -> torch.Tensor:
+        """``min(Q_1, Q_2)(s, a)`` (``S x n``)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        a = self.tensor(action, self.action_dim, "action")
+        return self.q(o, a).min(1).values
+
+
+class TD3(_SingleTask):
+    """Offline TD3 without a behaviour-cloning term (Appendix C "TD3"; ExORL's agent)."""
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
+        super().__init__(obs_dim, action_dim, cfg, seeds=seeds, device=device)
+        if int(cfg.td3_actor_delay) < 1:
+            raise AgentConfigError(f"td3_actor_delay must be >= 1, got {cfg.td3_actor_delay}")
+        make_actor = lambda: StackedMLP(obs_dim, cfg.actor_hidden, action_dim, self.generators,  # noqa: E731
+                                        input_norm=True, output_activation="tanh", device=self.device)
+        self.actor = make_actor()
+        modules = ["critic", "critic_target", "actor"]
+        if cfg.td3_target_actor:
+            self.actor_target = _frozen_copy(self.actor, make_actor)
+            modules.append("actor_target")
+        opt = dict(foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **opt)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **opt)
+        self._modules, self._optimisers = tuple(modules), ("critic_opt", "actor_opt")
+
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One critic step and (every ``td3_actor_delay`` steps) one actor step."""
+        cfg, b = self.cfg, self._batch(batch)
+        obs, action, next_obs = b["obs"], b["action"], b["next_obs"]
+        S, n, _ = obs.shape
+        noise = self.randn(2, n, self.action_dim)  # drawn every step, whatever the delay
+        std, clip = cfg.td3_policy_noise_std, cfg.td3_policy_noise_clip
+        with torch.no_grad():
+            target_actor = self.actor_target if cfg.td3_target_actor else self.actor
+            next_a = noisy_action(target_actor(next_obs), noise[:, 0], std, clip)
+            tq = self.q(next_obs, next_a, target=True)
+            target = losses.clipped_double_q_target(b["reward"], b["gamma"], tq[:, 0], tq[:, 1])
+        Q = self.q(obs, action)  # S x 2 x n
+        critic_loss = losses.td_loss(Q, target.unsqueeze(1)).sum(1)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.sum().backward()
+        self.critic_opt.step()
+        out = {"critic_loss": critic_loss.detach(), "q": Q.detach().min(1).values.mean(-1)}
+        if int(step) % int(cfg.td3_actor_delay) == 0:
+            a = noisy_action(self.actor(obs), noise[:, 1], std, clip)
+            Qa = self.q(obs, a)
+            pi_loss = losses.actor_loss(Qa[:, 0], Qa[:, 1])
+            _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
+            if cfg.td3_target_actor:
+                _polyak(self.actor_target, self.actor, cfg.polyak)
+            out["actor_loss"] = pi_loss.detach()
+        _polyak(self.critic_target, self.critic, cfg.polyak)
+        return mean_metrics(out)
+
+    @torch.no_grad()
+    def act(self, obs, task=None, eval: bool = True) -> torch.Tensor:
+        """π(s) (``S x n x action_dim``); the task is ignored (one agent per task)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        mu = self.actor(o)
+        if eval:
+            return mu
+        return noisy_action(mu, self.randn(*mu.shape[1:]), self.cfg.td3_policy_noise_std,
+                            self.cfg.td3_policy_noise_clip)
+
+
+class CQL(_SingleTask):
+    """CQL(H) on SAC (Eq. CQL update; Appendix C "CQL"; ExORL's agent)."""
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
+        super().__init__(obs_dim, action_dim, cfg, seeds=seeds, device=device)
+        if int(cfg.cql_action_samples) < 1:
+            raise AgentConfigError(f"cql_action_samples must be >= 1, got {cfg.cql_action_samples}")
+        self.actor = StackedMLP(obs_dim, cfg.actor_hidden, 2 * action_dim, self.generators, input_norm=True,
+                                device=self.device)
+        self.log_temperature = torch.zeros(self.S, device=self.device, requires_grad=True)
+        self.target_entropy = -float(action_dim)
+        opt = dict(foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **opt)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **opt)
+        self.temperature_opt = torch.optim.Adam([self.log_temperature], lr=cfg.lr)
+        optimisers, tensors = ["critic_opt", "actor_opt", "temperature_opt"], ["log_temperature"]
+        if cfg.cql_lagrange:
+            self.log_alpha = torch.zeros(self.S, device=self.device, requires_grad=True)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+            optimisers.append("alpha_opt")
+            tensors.append("log_alpha")
+        self._modules = ("critic", "critic_target", "actor")
+        self._optimisers, self._tensors = tuple(optimisers), tuple(tensors)
+
+    def policy(self, obs: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised tanh-Gaussian action for standard-normal ``eps`` and its log-probability."""
+        mean, log_std = self.actor(obs).chunk(2, dim=-1)
+        log_std = torch.clamp(log_std, *CQL_LOG_STD)
+        u = mean + torch.exp(log_std) * eps
+        return torch.tanh(u), losses.tanh_gaussian_log_prob(u, mean, log_std)
+
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One critic step (TD + α x CQL penalty), one temperature step and one actor step."""
+        cfg, b = self.cfg, self._batch(batch)
+        obs, action, next_obs = b["obs"], b["action"], b["next_obs"]
+        S, n, _ = obs.shape
+        N, A = int(cfg.cql_action_samples), self.action_dim
+        eps = self.randn(2 + 2 * N, n, A)  # target action, actor action, N at s, N at s'
+        uniform = self.rand(N, n, A) * 2 - 1
+        with torch.no_grad():
+            next_a, _ = self.policy(next_obs, eps[:, 0])
+            tq = self.q(next_obs, next_a, target=True)
+            target = losses.clipped_double_q_target(b["reward"], b["gamma"], tq[:, 0], tq[:, 1])
+            a_s, _ = self.policy(_rep(obs, N), eps[:, 2:2 + N])
+            a_next, _ = self.policy(_rep(next_obs, N), eps[:, 2 + N:])
+        # one critic pass over [dataset action, N uniform, N π(.|s), N π(.|s')], all at s
+        actions = torch.cat([action.unsqueeze(1), uniform, a_s, a_next], 1)  # S x (1+3N) x n x A
+        K = actions.shape[1]
+        Qall = self.q(_rep(obs, K).reshape(S, K * n, -1), actions.reshape(S, K * n, A)).reshape(S, 2, K, n)
+        Q = Qall[:, :, 0]  # S x 2 x n
+        td = losses.td_loss(Q, target.unsqueeze(1)).sum(1)
+        penalty = losses.conservative_penalty(Qall, Q).sum(1)  # the data action is in the logsumexp (ExORL)
+        if cfg.cql_lagrange:
+            a_loss = losses.alpha_loss(self.log_alpha, penalty, cfg.cql_lagrange_budget).sum()
+            self.alpha_opt.zero_grad(set_to_none=True)
+            a_loss.backward(inputs=[self.log_alpha])
+            self.alpha_opt.step()
+            alpha = losses.alpha(self.log_alpha).detach()
+        else:
+            alpha = torch.full((S,), float(cfg.cql_alpha), device=self.device)
+        critic_loss = td + alpha * penalty
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.sum().backward()
+        self.critic_opt.step()
+
+        # ---- SAC actor and entropy temperature
+        a, log_pi = self.policy(obs, eps[:, 1])
+        t_loss = losses.temperature_loss(self.log_temperature, log_pi, self.target_entropy)
+        self.temperature_opt.zero_grad(set_to_none=True)
+        t_loss.sum().backward(inputs=[self.log_temperature])
+        self.temperature_opt.step()
+        temperature = self.log_temperature.detach().exp()
+        Qa = self.q(obs, a).min(1).values
+        pi_loss = losses.sac_actor_loss(Qa, log_pi, temperature)
+        _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
+        _polyak(self.critic_target, self.critic, cfg.polyak)
+        return mean_metrics({"critic_loss": critic_loss.detach(), "td_loss": td.detach(),
+                             "penalty": penalty.detach(), "alpha": alpha, "actor_loss": pi_loss.detach(),
+                             "temperature": temperature, "entropy": -log_pi.detach().mean(-1),
+                             "q": Q.detach().min(1).values.mean(-1)})
+
+    @torch.no_grad()
+    def act(self, obs, task=None, eval: bool = True) -> torch.Tensor:
+        """tanh(mean) at evaluation, a sample otherwise; the task is ignored."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        if eval:
+            return torch.tanh(self.actor(o).chunk(2, dim=-1)[0])
+        return self.policy(o, self.randn(o.shape[1], self.action_dim))[0]
+
+
+# ======================================================================================
+# Goal-conditioned IQL
+# ======================================================================================
+class GCIQL(StackedAgent):
+    """Goal-conditioned IQL (Appendix C "GC-IQL"; Park et al. 2023) for ``len(seeds)`` seeds.
+
+    Batches must carry ``future_obs`` drawn with :attr:`future_gamma`; rewards are not
+    used (the goal-reaching reward comes from the sampled goals).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
+        super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
+        probs = tuple(float(p) for p in cfg.gciql_goal_probs)
+        if len(probs) != 3 or min(probs) < 0 or abs(sum(probs) - 1) > 1e-6:
+            raise AgentConfigError(f"gciql_goal_probs must be three probabilities (current, future, random) "
+                                   f"summing to 1, got {cfg.gciql_goal_probs}")
+        self.cfg, self.goal_probs = cfg, probs
+        #: γ of the geometric future observations the batches must carry
+        self.future_gamma: float | None = float(cfg.gciql_goal_future)
+        g, dev = self.generators, self.device
+        make_value = lambda: TwinHeads(2 * obs_dim, cfg.critic_hidden, 1, g, input_norm=True,  # noqa: E731
+                                       device=dev)
+        self.value = make_value()
+        self.value_target = _frozen_copy(self.value, make_value)
+        self.actor = StackedMLP(2 * obs_dim, cfg.actor_hidden, 2 * action_dim, g, input_norm=True, device=dev)
+        opt = dict(foreach=True)
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr, **opt)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **opt)
+        self._modules = ("value", "value_target", "actor")
+        self._optimisers = ("value_opt", "actor_opt")
+
+    def v(self, obs: torch.Tensor, goal: torch.Tensor, target: bool = False) -> torch.Tensor:
+        """Both heads' ``V(s, g)``: ``S x 2 x n``."""
+        return (self.value_target if target else self.value)(torch.cat([obs, goal], -1)).squeeze(-1)
+
+    def distribution(self, obs: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's Gaussian: tanh'd mean and log std clamped to [-5, 2]."""
+        mean, log_std = self.actor(torch.cat([obs, goal], -1)).chunk(2, dim=-1)
+        return torch.tanh(mean), torch.clamp(log_std, *GCIQL_LOG_STD)
+
+    def sample_goals(self, obs, next_obs, future_obs) -> torch.Tensor:
+        """Appendix C's goal prior: current state, geometric future state or random state."""
+        S, n, _ = obs.shape
+        p_cur, p_fut, _ = self.goal_probs
+        u = self.rand(n).unsqueeze(-1)
+        random = torch.gather(next_obs, 1, self.randperm(n).unsqueeze(-1).expand_as(next_obs))
+        return torch.where(u < p_cur, obs, torch.where(u < p_cur + p_fut, future_obs, random))
+
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One expectile step of the twin V(s, g) and one AWR step of the actor."""
+        cfg, b = self.cfg, self.batch_tensors(batch)
+        if "future_obs" not in b:
+            raise AgentConfigError(f"GCIQL.update: the batch needs 'future_obs' (sample it with "
+                                   f"future_gamma={self.future_gamma})")
+        obs, action, next_obs = b["obs"], b["action"], b["next_obs"]
+        S, n, _ = obs.shape
+        goal = self.sample_goals(obs, next_obs, b["future_obs"])
+        reward, mask = losses.goal_reward(obs, goal)
+        gamma = cfg.discount * mask * b.get("discount", torch.ones_like(mask))
+        with torch.no_grad():
+            t = self.v(torch.cat([next_obs, obs], 1), torch.cat([goal, goal], 1), target=True)
+            next_v, v_t = t[:, :, :n], t[:, :, n:].mean(1)  # S x 2 x n, S x n
+            q = reward.unsqueeze(1) + gamma.unsqueeze(1) * next_v
+            adv_v = reward + gamma * next_v.min(1).values - v_t
+            next_v_online = self.v(next_obs, goal).mean(1)  # the actor's advantage, before the step
+        V = self.v(obs, goal)  # S x 2 x n
+        v_loss = losses.expectile_loss_by_advantage(adv_v.unsqueeze(1), q - V, cfg.iql_expectile).sum(1)
+        self.value_opt.zero_grad(set_to_none=True)
+        v_loss.sum().backward()
+        self.value_opt.step()
+
+        adv = next_v_online - V.detach().mean(1)  # HIQL's A = V(s', g) - V(s, g)
+        mean, log_std = self.distribution(obs, goal)
+        log_prob = losses.gaussian_log_prob(action, mean, log_std)
+        pi_loss = losses.awr_actor_loss(adv, log_prob, cfg.iql_temperature, cfg.iql_weight_clip)
+        self.actor_opt.zero_grad(set_to_none=True)
+        pi_loss.sum().backward()
+        self.actor_opt.step()
+        _polyak(self.value_target, self.value, cfg.polyak)
+        return mean_metrics({"value_loss": v_loss.detach(), "actor_loss": pi_loss.detach(),
+                             "v": V.detach().mean((1, 2)), "adv": adv.mean(-1)})
+
+    # ------------------------------------------------------------------ inference
+    def _goal(self, goal, n: int) -> torch.Tensor:
+        g = torch.as_tensor(goal, dtype=torch.float32, device=self.device)
+        if g.shape[-1] != self.obs_dim:
+            raise AgentConfigError(f"GCIQL: a goal is an observation of dimension {self.obs_dim}, "
+                                   f"got shape {tuple(g.shape)}")
+        if g.dim() == 1:
+            g = g.expand(self.S, -1)
+        if g.dim() == 2:
+            g = g.unsqueeze(1).expand(-1, n, -1)
+        return g
+
+    @torch.no_grad()
+    def act(self, obs, task, eval: bool = True) -> torch.Tensor:
+        """π(s, g): the Gaussian's mean clipped to [-1, 1] at evaluation, a clipped sample otherwise."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        mean, log_std = self.distribution(o, self._goal(task, o.shape[1]))
+        if not eval:
+            mean = mean + torch.exp(log_std) * self.randn(*mean.shape[1:])
+        return torch.clamp(mean, -1.0, 1.0)
+
+    @torch.no_grad()
+    def infer_task(self, obs, rewards) -> torch.Tensor:
+        """The highest-reward state among the labelled samples (``S x obs_dim``): the goal
+        GC-IQL is conditioned on for dense tasks (Chapter 3, Q2)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        r = torch.as_tensor(rewards, dtype=torch.float32, device=self.device).reshape(-1, o.shape[1])
+        best = r.expand(self.S, -1).argmax(-1)  # S
+        return o[torch.arange(self.S, device=self.device), best]
+
+    @torch.no_grad()
+    def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
+        """The goal observation itself (``S x obs_dim``)."""
+        g = torch.as_tensor(goal_obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
+        if g.shape[0] not in (1, self.S):
+            raise AgentConfigError(f"goal_obs must be one goal or one per seed ({self.S}), got {g.shape[0]}")
+        return g.expand(self.S, -1).clone()
+
+    @torch.no_grad()
+    def value_of(self, obs, goal) -> torch.Tensor:
+        """``min(V_1, V_2)(s, g)`` (``S x n``)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        return self.v(o, self._goal(goal, o.shape[1])).min(1).values

@@ -1,0 +1,314 @@
+"""Universal successor features (USF) with learned features, and VC-SF (Chapters 3-4).
+
+One agent, :class:`SF`, with the feature map and the conservative penalty as options:
+
+===========  ================  ==========================================================
+name         ``features``      ``conservative``
+===========  ================  ==========================================================
+``sf_lap``   ``"laplacian"``   ``"none"``: USF with Laplacian-eigenfunction features
+``vcsf``     ``"laplacian"``   ``"value"``: value-conservative USF (Appendix C, "Value
+                               Conservative Universal Successor Features")
+``hilp``     ``"hilp"``        ``"none"``: USF with Hilbert (HILP) features (Park et al. 2024)
+===========  ================  ==========================================================
+
+What follows Appendix C "Universal Successor Features" and the reference code (SPEC
+"Baselines"):
+
+* ψ(s, a, z) has FB's F architecture (:class:`~.fb.ForwardNet`: (s, a) and (s, z)
+  preprocessors, twin heads) and the actor is FB's (:class:`~.fb.Actor`), with
+  target-policy smoothing. ψ is trained on Eq. (USF loss) in its Q form,
+  ``(ψ(s,a,z)^T z - φ(s')^T z - γ min_k ψ̄_k(s', π_z(s'), z)^T z)^2`` summed over the two
+  heads (clipped double-Q as the reference SF agent of controllable_agent and zero-shot-rl
+  does), with a Polyak target ψ̄ (no target actor); ψ's and φ's gradients are clamped
+  element-wise like FB's (zero-shot-rl clamps both).
+* z is drawn from FB's mixture (Appendix C, "Task sampling distribution") with B(s)
+  replaced by the features: uniform on the √d sphere, each replaced with probability
+  ``z_mix_ratio`` by √d-normalised φ(s') of a shuffled batch state (``sf_z_whiten``: the
+  reference code's φ(s')Σ⁻¹ instead).
+* Task inference, Eq. (USF task inference): least squares of the rewards on φ
+  (:func:`~.losses.sf_task`), scaled to norm √d as the policies were trained on that
+  sphere (as the reference does); from a goal, z = √d-normalised φ(g).
+* ``"laplacian"`` (SF-LAP): φ: obs -> ``backward_hidden`` -> d, normalised to norm √d,
+  trained with Appendix C's Laplacian loss (:func:`~.losses.laplacian_loss` plus
+  :func:`~.losses.orthonormality_loss` of φ(s)) by its own Adam (``sf_feature_lr`` =
+  5e-4, SPEC). The thesis writes the smoothness term with a squared norm; the reference
+  code averages over the d coordinates too (a factor d smaller).
+* ``"hilp"``: two φ networks (obs -> 512 LayerNorm+Tanh -> 512 ReLU -> d, evaluated as one
+  twin-head module) with EMA targets (0.005); V_k(s, g) = -||φ_k(s) - φ_k(g)||, reward
+  -1 until s = g, IQL's expectile loss (0.5) with HIQL's clipped double-V target; goals
+  a Geometric(1 - 0.99) future state of the episode (``batch.future_obs``, so the agent's
+  :attr:`future_gamma` is set) replaced by a random batch state with probability 0.375.
+  The successor features use the first network's φ minus its running mean ("centred",
+  momentum 0.005), a checkpointed tensor.
+* ``"value"`` (VC-SF): the VC-FB penalty with ``F^T z`` replaced by ``ψ^T z``: the
+  logsumexp over the maximum-value approximator's action samples
+  (:func:`~.fb.action_samples`) minus Q at the dataset actions
+  (:func:`~.losses.conservative_penalty`), α by Lagrangian dual descent against
+  ``conservative_budget`` (:func:`~.losses.alpha_loss`), and the conservative actor
+  learning rate.
+
+Every network carries a leading seed dimension (:mod:`.networks`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+from torch import nn
+
+from . import losses
+from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
+from .fb import Actor, BackwardNet, ForwardNet, _q, action_samples
+from .networks import TwinHeads, normalise_rows
+
+Features = Literal["laplacian", "hilp"]
+FEATURES = ("laplacian", "hilp")
+SF_CONSERVATIVE = ("none", "value")
+
+
+class HilbertFeatures(nn.Module):
+    """HILP's two feature networks φ_1, φ_2 (obs -> ``hilp_hidden`` -> d, first layer
+    LayerNorm + Tanh) as one twin-head module: ``S x n x obs`` -> ``S x 2 x n x d``."""
+
+    def __init__(self, obs_dim: int, d: int, cfg, gens, device):
+        super().__init__()
+        self.net = TwinHeads(obs_dim, cfg.hilp_hidden, d, gens, input_norm=True, device=device)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+
+def _gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[k, index[k]]`` for every seed k (``x`` is ``S x n x dim``, ``index`` ``S x m``)."""
+    return torch.gather(x, 1, index.unsqueeze(-1).expand(*index.shape, x.shape[-1]))
+
+
+class SF(StackedAgent):
+    """SF-LAP, HILP or VC-SF (``features``, ``conservative``) for ``len(seeds)`` seeds.
+
+    ``cfg`` is a :class:`thesislib.presets.FBConfig` resolved for the domain
+    (:func:`thesislib.agents.for_domain`). With HILP features the training batches must
+    carry ``future_obs`` drawn with ``future_gamma``.
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg, *, features: Features = "laplacian",
+                 conservative: str = "none", seeds: Sequence[int] = (0,), device="cpu"):
+        super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
+        if features not in FEATURES:
+            raise AgentConfigError(f"features must be one of {FEATURES}, not {features!r}")
+        if conservative not in SF_CONSERVATIVE:
+            raise AgentConfigError(f"successor features support conservative in {SF_CONSERVATIVE} "
+                                   f"(no measure-conservative USF exists, Appendix C), not {conservative!r}")
+        if cfg.penalty_samples not in ("thesis", "reference"):
+            raise AgentConfigError(f"penalty_samples must be 'thesis' or 'reference', not {cfg.penalty_samples!r}")
+        self.cfg, self.features_kind, self.conservative, self.d = cfg, features, conservative, int(cfg.d)
+        #: γ of the geometric future observations the batches must carry (None: not needed)
+        self.future_gamma: float | None = float(cfg.hilp_goal_future) if features == "hilp" else None
+        g, dev = self.generators, self.device
+        self.psi = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev)
+        self.actor = Actor(obs_dim, action_dim, self.d, cfg, g, dev)
+        self.psi_target = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev)
+        self.psi_target.load_state_dict(self.psi.state_dict())
+        modules, tensors = ["psi", "actor", "psi_target", "phi"], []
+        if features == "laplacian":
+            self.phi: nn.Module = BackwardNet(obs_dim, self.d, cfg, g, dev)  # √d-normalised
+        else:
+            self.phi = HilbertFeatures(obs_dim, self.d, cfg, g, dev)
+            self.phi_target = HilbertFeatures(obs_dim, self.d, cfg, g, dev)
+            self.phi_target.load_state_dict(self.phi.state_dict())
+            self.phi_mean = torch.zeros(self.S, 1, self.d, device=dev)
+            modules.append("phi_target")
+            tensors.append("phi_mean")
+        for p in [*self.psi_target.parameters(), *(self.phi_target.parameters() if features == "hilp" else ())]:
+            p.requires_grad_(False)
+        opt = dict(foreach=True)
+        self.psi_opt = torch.optim.Adam(self.psi.parameters(), lr=cfg.lr, **opt)
+        self.phi_opt = torch.optim.Adam(self.phi.parameters(), lr=cfg.sf_feature_lr, **opt)
+        actor_lr = cfg.lr if conservative == "none" else cfg.actor_lr_conservative
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, **opt)
+        optimisers = ["psi_opt", "phi_opt", "actor_opt"]
+        if conservative != "none":
+            self.log_alpha = torch.zeros(self.S, device=dev, requires_grad=True)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+            optimisers.append("alpha_opt")
+            tensors.append("log_alpha")
+        self._modules, self._optimisers, self._tensors = tuple(modules), tuple(optimisers), tuple(tensors)
+
+    # ------------------------------------------------------------------ features
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """φ(s) as the successor features see it (``S x n x d``): √d-normalised Laplacian
+        features, or HILP's first network minus its running mean."""
+        if self.features_kind == "laplacian":
+            return self.phi(obs)
+        return self.phi(obs)[:, 0] - self.phi_mean
+
+    def _feature_loss(self, obs, next_obs, future_obs) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """The feature map's loss (``S``), φ(s') for ψ's TD target (no gradient) and metrics."""
+        S, n, _ = obs.shape
+        if self.features_kind == "laplacian":
+            both = self.phi(torch.cat([obs, next_obs], 1))
+            phi, phi_next = both[:, :n], both[:, n:]
+            lap = losses.laplacian_loss(phi, phi_next)
+            orth = losses.orthonormality_loss(phi)
+            return lap + self.cfg.orthonormality_coef * orth, phi_next.detach(), {"lap_loss": lap.detach(),
+                                                                                 "orth_loss": orth.detach()}
+        cfg = self.cfg
+        if future_obs is None:
+            raise AgentConfigError("SF(features='hilp').update: the batch needs 'future_obs' (sample it with "
+                                   f"future_gamma={self.future_gamma})")
+        # goals: geometric future states, each replaced by a random batch state w.p. hilp_random_goal
+        random_goal = self.rand(n) < cfg.hilp_random_goal
+        goals = torch.where(random_goal.unsqueeze(-1), _gather_rows(obs, self.randperm(n)), future_obs)
+        reward, mask = losses.goal_reward(obs, goals)
+        with torch.no_grad():
+            t = self.phi_target(torch.cat([obs, next_obs, goals], 1))  # S x 2 x 3n x d
+            ts, tn, tg = t[:, :, :n], t[:, :, n:2 * n], t[:, :, 2 * n:]
+            next_v = losses.hilbert_value(tn, tg)  # S x 2 x n
+            v_t = losses.hilbert_value(ts, tg).mean(1)
+            gamma = cfg.hilp_discount * mask
+            q = reward.unsqueeze(1) + gamma.unsqueeze(1) * next_v  # per head
+            adv = reward + gamma * next_v.min(1).values - v_t
+            phi_next = self.phi(next_obs)[:, 0] - self.phi_mean
+        online = self.phi(torch.cat([obs, goals], 1))
+        v = losses.hilbert_value(online[:, :, :n], online[:, :, n:])  # S x 2 x n
+        loss = losses.expectile_loss_by_advantage(adv.unsqueeze(1), q - v, cfg.hilp_expectile).sum(1)
+        with torch.no_grad():  # running mean of φ_1 (centred features)
+            self.phi_mean.lerp_(online[:, 0, :n].mean(1, keepdim=True), cfg.hilp_mean_momentum)
+        return loss, phi_next, {"hilp_value_loss": loss.detach(), "hilp_v": v.detach().mean((1, 2))}
+
+    # ------------------------------------------------------------------ z sampling
+    def sample_z(self, phi_next: torch.Tensor) -> torch.Tensor:
+        """FB's mixture (Appendix C) with B(s) replaced by φ(s') of a shuffled batch state."""
+        S, n, _ = phi_next.shape
+        z = normalise_rows(self.randn(n, self.d), math.sqrt(self.d))
+        mix = self.rand(n) < self.cfg.z_mix_ratio
+        zf = _gather_rows(phi_next, self.randperm(n))
+        if self.cfg.sf_z_whiten:  # the reference code: z = φ Σ⁻¹, Σ = E[φ φ^T] over the batch
+            cov = zf.transpose(1, 2) @ zf / n
+            zf = zf @ torch.linalg.pinv(cov)
+        zf = normalise_rows(zf, math.sqrt(self.d))
+        return torch.where(mix.unsqueeze(-1), zf, z)
+
+    # ------------------------------------------------------------------ update
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One gradient step of φ, ψ (+ α) and the actor on a ``S x n`` batch."""
+        b = self.batch_tensors(batch)
+        discount = b.get("discount", torch.ones(b["obs"].shape[:2], device=self.device))
+        return mean_metrics(self._update(b["obs"], b["action"], b["next_obs"], discount, b.get("future_obs")))
+
+    def _update(self, obs, action, next_obs, discount, future_obs) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        S, n, _ = obs.shape
+        phi_loss, phi_next, out = self._feature_loss(obs, next_obs, future_obs)
+        z = self.sample_z(phi_next)
+        noise = self.randn(2, n, self.action_dim)  # target-policy and actor smoothing noise
+        # ---- ψ update, Eq. (USF loss) with clipped double-Q targets
+        with torch.no_grad():
+            next_a = noisy_action(self.actor(next_obs, z), noise[:, 0], cfg.policy_noise_std, cfg.policy_noise_clip)
+            next_q = _q(self.psi_target(next_obs, next_a, z), z)  # S x 2 x n
+            target = (phi_next * z).sum(-1) + cfg.discount * discount * next_q.min(1).values
+        h_sz = self.psi.embed_sz(obs, z)
+        P = self.psi.from_sz(obs, action, h_sz)  # S x 2 x n x d
+        Q = _q(P, z)  # S x 2 x n
+        sf = losses.td_loss(Q, target.unsqueeze(1)).sum(1)  # S
+        loss = sf + phi_loss
+        out |= {"sf_loss": sf.detach()}
+        # ---- VC-SF: Eq. (VC-SF loss) with α from Eq. (α Lagrangian)
+        if self.conservative == "value":
+            penalty = self._penalty(obs, next_obs, z, P, h_sz, Q)
+            a_loss = losses.alpha_loss(self.log_alpha, penalty, cfg.conservative_budget).sum()
+            self.alpha_opt.zero_grad(set_to_none=True)
+            a_loss.backward(inputs=[self.log_alpha])
+            self.alpha_opt.step()
+            alpha = losses.alpha(self.log_alpha).detach()
+            loss = loss + alpha * penalty
+            out |= {"penalty": penalty.detach(), "alpha": alpha}
+        self.psi_opt.zero_grad(set_to_none=True)
+        self.phi_opt.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        if cfg.grad_clip is not None:  # element-wise clamp of ψ's and φ's gradients
+            grads = [p.grad for opt in (self.psi_opt, self.phi_opt) for p in opt.param_groups[0]["params"]
+                     if p.grad is not None]
+            torch._foreach_clamp_min_(grads, -cfg.grad_clip)
+            torch._foreach_clamp_max_(grads, cfg.grad_clip)
+        self.psi_opt.step()
+        self.phi_opt.step()
+
+        # ---- actor: maximise min(ψ_1^T z, ψ_2^T z) at smoothed policy actions
+        a = noisy_action(self.actor(obs, z), noise[:, 1], cfg.policy_noise_std, cfg.policy_noise_clip)
+        Qa = _q(self.psi.from_sz(obs, a, h_sz.detach()), z)
+        pi_loss = losses.actor_loss(Qa[:, 0], Qa[:, 1])
+        params = list(self.actor.parameters())
+        for p, gr in zip(params, torch.autograd.grad(pi_loss.sum(), params)):  # no gradient into ψ
+            p.grad = gr
+        self.actor_opt.step()
+
+        # ---- Polyak / EMA targets
+        with torch.no_grad():
+            torch._foreach_lerp_(list(self.psi_target.parameters()), list(self.psi.parameters()), cfg.polyak)
+            if self.features_kind == "hilp":
+                torch._foreach_lerp_(list(self.phi_target.parameters()), list(self.phi.parameters()),
+                                     cfg.hilp_polyak)
+        return out | {"actor_loss": pi_loss.detach(), "q": Q.detach().min(1).values.mean(-1)}
+
+    def _penalty(self, obs, next_obs, z, P, h_sz, Q) -> torch.Tensor:
+        """VC-SF's penalty: Eq. (logsumexp) with ``ψ^T z`` for ``F^T z``, summed over heads (``S``)."""
+        S, n, _ = obs.shape
+        states, actions = action_samples(self, obs, next_obs, z)
+        K = actions.shape[1]
+        flat_states = states.reshape(S, K * n, -1)
+        if self.cfg.penalty_samples == "reference":
+            h = self.psi.embed_sz(flat_states, z.repeat(1, K, 1))
+        else:
+            h = h_sz.repeat(1, K, 1)
+        Pk = self.psi.from_sz(flat_states, actions.reshape(S, K * n, -1), h).reshape(S, 2, K, n, self.d)
+        q_samples = _q(Pk, z.unsqueeze(1))  # S x 2 x K x n
+        if self.cfg.penalty_samples == "reference":  # the data actions join the logsumexp
+            q_samples = torch.cat([q_samples, Q.unsqueeze(2).expand(S, 2, self.cfg.ood_action_samples, n)], 2)
+        return losses.conservative_penalty(q_samples, Q).sum(1)
+
+    # ------------------------------------------------------------------ inference
+    def _task(self, task, n: int) -> torch.Tensor:
+        z = torch.as_tensor(task, dtype=torch.float32, device=self.device)
+        if z.dim() == 1:
+            z = z.expand(self.S, -1)
+        if z.dim() == 2:
+            z = z.unsqueeze(1).expand(-1, n, -1)
+        return z
+
+    @torch.no_grad()
+    def act(self, obs, task, eval: bool = True) -> torch.Tensor:
+        """π(s, z) for ``S x n`` observations (``eval=False`` adds the smoothing noise)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        mu = self.actor(o, self._task(task, o.shape[1]))
+        if eval:
+            return mu
+        return noisy_action(mu, self.randn(*mu.shape[1:]), self.cfg.policy_noise_std, self.cfg.policy_noise_clip)
+
+    @torch.no_grad()
+    def infer_task(self, obs, rewards) -> torch.Tensor:
+        """Eq. (USF task inference): ``z = argmin_z E[(r(s) - φ(s)^T z)^2]``, scaled to norm
+        √d (``S x d``); ``obs`` ``n x obs_dim`` (or per seed), ``rewards`` ``n``."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        r = torch.as_tensor(rewards, dtype=torch.float32, device=self.device).reshape(-1, o.shape[1])
+        z = losses.sf_task(self.features(o), r.expand(self.S, -1))
+        return normalise_rows(z, math.sqrt(self.d))
+
+    @torch.no_grad()
+    def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
+        """``z = √d normalise(φ(g))`` for a goal state (``S x d``)."""
+        g = torch.as_tensor(goal_obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
+        if g.shape[0] not in (1, self.S):
+            raise AgentConfigError(f"goal_obs must be one goal or one per seed ({self.S}), got {g.shape[0]}")
+        return normalise_rows(self.features(g.expand(self.S, -1).unsqueeze(1))[:, 0], math.sqrt(self.d))
+
+    @torch.no_grad()
+    def q_value(self, obs, action, task) -> torch.Tensor:
+        """Predicted ``Q = min(ψ_1, ψ_2)^T z`` (``S x n``)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        a = self.tensor(action, self.action_dim, "action")
+        z = self._task(task, o.shape[1])
+        return _q(self.psi(o, a, z), z).min(1).values
