@@ -22,6 +22,7 @@ FB_TINY = FBConfig(d=4, forward_hidden=(16,), backward_hidden=(16,), preprocesso
 OFF_TINY = OfflineBaselineConfig(critic_hidden=(16, 16), actor_hidden=(16, 16), batch_size=32)
 TD3_FUJIMOTO = dataclasses.replace(OFF_TINY, td3_actor_delay=2, td3_target_actor=True)
 CQL_LAGRANGE = dataclasses.replace(OFF_TINY, cql_lagrange=True)
+SF_REFERENCE = dataclasses.replace(FB_TINY, sf_z_whiten=True, penalty_samples="reference")
 
 NAMES = ("sf_lap", "vcsf", "hilp", "cql", "td3", "gciql")
 OBS, ACT = 3, 2
@@ -111,7 +112,8 @@ def test_update_reduces_loss_on_a_fixed_batch(name):
     assert agent.tensors_on_device()
 
 
-@pytest.mark.parametrize("name,config", [*((n, None) for n in NAMES), ("td3", TD3_FUJIMOTO), ("cql", CQL_LAGRANGE)])
+@pytest.mark.parametrize("name,config", [*((n, None) for n in NAMES), ("td3", TD3_FUJIMOTO), ("cql", CQL_LAGRANGE),
+                                         ("vcsf", SF_REFERENCE), ("hilp", SF_REFERENCE)])
 def test_stacked_seeds_equal_separate_runs(name, config):
     config = config or config_for(name)
     stacked = make(name, OBS, ACT, config, seeds=(0, 1))
