@@ -191,5 +191,16 @@ def test_energym_fatal_error_surfaces(tmp_path):
         sim.start()
 
 
-def test_every_building_is_registered():
-    assert set(BUILDINGS) == {"mixed_use", "offices", "seminar_centre"}
+def test_registered_buildings_are_the_thesis_buildings():
+    """The registry holds exactly the buildings of the thesis's Chapter 5 results table
+    (read from the reference data, not a copy of the registry), and each sees the carbon
+    intensity of the country its weather file is from."""
+    from thesislib.reference import thesis_reported
+
+    thesis = set(thesis_reported(chapter=5, artefact="table:chapter5/results")["setting"])
+    ours = {"Mixed-Use": "mixed_use", "Office": "offices", "Seminar Centre": "seminar_centre"}
+    assert thesis == set(ours), "the thesis's table names other buildings"
+    assert set(BUILDINGS) == set(ours.values())
+    country = {"GRC": "GR", "DNK": "DK"}  # EnergyPlus weather files start with the ISO country
+    for name, spec in BUILDINGS.items():
+        assert spec.grid == country[spec.weather[:3]], name
