@@ -45,6 +45,9 @@ def test_q_learning_beats_reinforce_in_samples(grid):
     j_star = mdp.rho0 @ V
     q_final = [M.q_learning(mdp, steps=20_000, rng=np.random.default_rng(s))[1][-1][1] for s in (0, 1)]
     pg_final = [M.reinforce(mdp, steps=20_000, rng=np.random.default_rng(s))[1][-1][1] for s in (0, 1)]
+    # thresholds: "near-optimal" is 90% of J* (the notebook's criterion); at the same 20k
+    # steps REINFORCE has not reached half of it on these seeds (the thesis's "order of
+    # magnitude less data" predicts a wide gap, so the bar is far from both)
     assert min(q_final) > 0.9 * j_star
     assert max(pg_final) < 0.5 * j_star
 
@@ -65,6 +68,8 @@ def test_successor_features_learned_by_td_match_the_sr(grid):
     data = SU.collect_uniform(grid, 20_000, np.random.default_rng(0))
     psi = SU.td_successor_features(grid, data, np.eye(grid.n_states), pi)
     M_sr = SU.successor_representation(grid, pi)
+    # TD from 20k samples of 400 state-action pairs (~50 each): a sampling error of a few
+    # per cent of the largest occupancy; 10% is the bar for "learned", not "exact"
     assert np.abs(psi - M_sr).max() < 0.1 * np.abs(M_sr).max()
     # task inference by least squares recovers a reward in the span of the features
     R = np.random.default_rng(2).random(grid.n_states)
@@ -77,7 +82,10 @@ def test_fb_loss_decreases_and_solves_goals_zero_shot():
     res = SU.run_discrete_fb(SU.DiscreteFBConfig(steps=1500, transitions=10_000))
     losses = [l for _, l in res["losses"]]
     assert np.mean(losses[-5:]) < losses[0] - 5, "FB loss falls"
+    # normalised return: 0 = uniform random policy, 1 = optimal; "far above random" is a
+    # quarter of the way to optimal, as in the notebook's verdict
     assert res["mean_normalised"] > 0.25, "zero-shot returns far above the random policy"
+    # a correlation above 0.5 says F.z ranks actions like the true Q (0 = unrelated)
     assert all(t["q_correlation"] > 0.5 for t in res["tasks"])
 
 
@@ -131,6 +139,9 @@ def test_memory_is_needed_for_the_cue_recall_pomdp():
     torch.set_num_threads(1)
     gru = run_memory(MemoryConfig(memory=True, updates=150, delay=6))
     mlp = run_memory(MemoryConfig(memory=False, updates=150, delay=6))
+    # success is measured on 1024 episodes (standard error <= 0.016): chance is 0.5 and no
+    # memoryless policy can beat it in expectation, so 0.5 +- 0.1 is > 6 standard errors
+    # wide; "solves" is at most 1 wrong choice in 10
     assert gru["final_success"] > 0.9
     assert 0.4 < mlp["final_success"] < 0.6
 
