@@ -68,7 +68,7 @@ def test_successor_features_learned_by_td_match_the_sr(grid):
     data = SU.collect_uniform(grid, 20_000, np.random.default_rng(0))
     psi = SU.td_successor_features(grid, data, np.eye(grid.n_states), pi)
     M_sr = SU.successor_representation(grid, pi)
-    # TD from 20k samples of 400 state-action pairs (~50 each): a sampling error of a few
+    # TD from 20k samples of 144 state-action pairs (~140 each): a sampling error of a few
     # per cent of the largest occupancy; 10% is the bar for "learned", not "exact"
     assert np.abs(psi - M_sr).max() < 0.1 * np.abs(M_sr).max()
     # task inference by least squares recovers a reward in the span of the features
