@@ -233,6 +233,27 @@ def test_learning_collection_resumes_identically(tmp_path):
     np.testing.assert_array_equal(a.action, b.action)
 
 
+def test_rnd_checkpoint_is_plain_and_resumes_identically(tmp_path):
+    """RND's checkpoint (networks, optimisers, running statistics, buffer, generators)
+    loads with ``torch.load(weights_only=True)``, and a resumed collection matches an
+    uninterrupted one."""
+    import torch
+
+    torch.set_num_threads(1)
+    cfg = _small("rnd")
+    C.collect("point_mass_maze_reach_top_left", 2, tmp_path / "a", agent="rnd", explore=cfg, progress=False)
+    C.collect("point_mass_maze_reach_top_left", 1, tmp_path / "b", agent="rnd", explore=cfg, progress=False)
+    ckpt_file = exorl.buffer_dir(tmp_path / "b", "point_mass_maze", "rnd").parent / "agent_checkpoint.pt"
+    ckpt = torch.load(ckpt_file, weights_only=True, map_location="cpu")
+    assert set(ckpt["obs_rms"]) == {"mean", "var", "count"} and ckpt["obs_rms"]["count"] > 500
+    info = C.collect("point_mass_maze_reach_top_left", 2, tmp_path / "b", agent="rnd", explore=cfg, progress=False)
+    assert info["new_episodes"] == 1
+    a = exorl.load("point_mass_maze", "rnd", root=tmp_path / "a")
+    b = exorl.load("point_mass_maze", "rnd", root=tmp_path / "b")
+    np.testing.assert_array_equal(a.observation, b.observation)
+    np.testing.assert_array_equal(a.action, b.action)
+
+
 def test_pomdp_views_route_partial_observations(maze_root):
     from thesislib.data import pomdp
 

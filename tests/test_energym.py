@@ -1,7 +1,8 @@
 """The thesis's Energym buildings: 9.5 -> 25.2 transition and 2-day simulations on EnergyPlus 25.2.
 
-Needs the Energym files (``../shared/energym`` here, or ``$THESISLIB_ENERGYM``)."""
+Uses the Energym files shipped with the package (or ``$THESISLIB_ENERGYM`` when set)."""
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -10,13 +11,11 @@ import pytest
 
 pytest.importorskip("pyenergyplus")
 
-from thesislib.envs.buildings import make_building  # noqa: E402
+from thesislib.envs.buildings import check_buildings, make_building  # noqa: E402
 from thesislib.envs.buildings import transition as T  # noqa: E402
-from thesislib.envs.buildings.energym import BUILDINGS, EnergymBuilding  # noqa: E402
+from thesislib.envs.buildings.energym import BUILDINGS, SHIPPED_DIR, EnergymBuilding, building_files  # noqa: E402
 
-ENERGYM = Path(os.environ.get("THESISLIB_ENERGYM", Path(__file__).parents[2] / "shared" / "energym"))
-needs_energym = pytest.mark.skipif(not (ENERGYM / "MixedUse_ahu.idf").exists(),
-                                   reason="Energym building files not available")
+ENERGYM = Path(os.environ.get("THESISLIB_ENERGYM") or SHIPPED_DIR)
 
 SAMPLE_95 = """
   Version,9.5;
@@ -128,11 +127,42 @@ def test_transition_rejects_bad_files(tmp_path, idd):
 def test_unknown_building_and_missing_files(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="unknown building"):
         make_building("hospital")
-    monkeypatch.delenv("THESISLIB_ENERGYM", raising=False)
-    with pytest.raises(FileNotFoundError, match="THESISLIB_ENERGYM"):
+    # an override folder without the building is an error, never a fallback to the shipped copy
+    monkeypatch.setenv("THESISLIB_ENERGYM", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match=r"Offices_Thermostat.idf not found under .*\$THESISLIB_ENERGYM"):
         EnergymBuilding("offices")
-    with pytest.raises(FileNotFoundError, match="not found under"):
-        EnergymBuilding("offices", energym_dir=tmp_path)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"Offices_Thermostat.idf not found under .*\(energym_dir=\)"):
+        EnergymBuilding("offices", energym_dir=tmp_path / "empty")
+    monkeypatch.setenv("THESISLIB_ENERGYM", str(tmp_path / "nowhere"))
+    with pytest.raises(FileNotFoundError, match="is not a folder; unset THESISLIB_ENERGYM"):
+        check_buildings(["office_mediterranean", "mixed_use"])
+    check_buildings(["office_mediterranean"])  # the OfficeMedium needs no Energym files
+    (tmp_path / "MixedUse_ahu.idf").write_text("")
+    monkeypatch.setenv("THESISLIB_ENERGYM", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="GRC_Athens.167160_IWEC.epw not found"):
+        check_buildings(["mixed_use"])
+    with pytest.raises(ValueError, match="unknown building"):
+        check_buildings(["mixed_use", "hospital"])
+
+
+def test_shipped_files_are_the_recorded_energym_copy(monkeypatch):
+    """The package ships the three buildings, their two weather files and Energym's
+    licence, byte for byte the copy whose SHA-256 sums the provenance README records."""
+    monkeypatch.delenv("THESISLIB_ENERGYM", raising=False)
+    readme = (SHIPPED_DIR / "README.md").read_text()
+    assert "https://github.com/bsl546/energym" in readme and "0133ca7a19d21352a427e1913755e1ebf6fd8bb6" in readme
+    assert "Redistribution and use in source and binary forms" in (SHIPPED_DIR / "LICENSE.txt").read_text()
+    files = {spec.idf for spec in BUILDINGS.values()} | {spec.weather for spec in BUILDINGS.values()}
+    assert len(files) == 5
+    for name in sorted(files | {"LICENSE.txt"}):
+        digest = hashlib.sha256((SHIPPED_DIR / name).read_bytes()).hexdigest()
+        assert f"`{name}` |" in readme and digest in readme, f"{name}: {digest} is not the recorded sum"
+    assert sum((SHIPPED_DIR / f).stat().st_size for f in files) < 8_000_000
+    for name in BUILDINGS:  # found without any environment variable
+        idf, weather = building_files(name)
+        assert idf.parent == SHIPPED_DIR and weather.parent == SHIPPED_DIR
+    assert check_buildings(["mixed_use", "offices", "seminar_centre"]) == ["mixed_use", "offices", "seminar_centre"]
 
 
 def _run(b, action):
@@ -149,7 +179,6 @@ def _run(b, action):
     return np.array(temps), np.array(energy), np.array(rewards)
 
 
-@needs_energym
 @pytest.mark.parametrize("name,controls,cooled", [("mixed_use", 12, True), ("offices", 14, True),
                                                   ("seminar_centre", 18, False)])
 def test_two_day_simulations_and_setpoints_move_temperatures(name, controls, cooled, tmp_path):
@@ -175,7 +204,6 @@ def test_two_day_simulations_and_setpoints_move_temperatures(name, controls, coo
         b.setpoints(np.zeros(3))
 
 
-@needs_energym
 def test_energym_fatal_error_surfaces(tmp_path):
     from thesislib.envs.buildings.eplus import EnergyPlusError, EnergyPlusSimulation
 

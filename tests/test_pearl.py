@@ -294,3 +294,136 @@ def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch)
     resumed = BR.run_building(cfg, ctx)
     for key in ("emissions_t", "reward", "daily_reward", "daily_mean_temperature", "steps"):
         assert resumed[key] == whole[key], key
+
+
+# ------------------------------------------------------------------ devices, generators, checkpoints
+FACTORIES = {"zeros", "ones", "full", "empty", "rand", "randn", "randint", "randperm", "as_tensor", "tensor",
+             "arange", "eye", "linspace", "zeros_like", "ones_like", "full_like", "rand_like", "randn_like"}
+
+
+class _FactoryDevices(torch.overrides.TorchFunctionMode):
+    """Records every tensor factory call and the device it asked for (None: the default
+    device, which is the CPU even when the agent is on a GPU)."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = []
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        name = getattr(func, "__name__", "")
+        if name in FACTORIES and not name.endswith("_like"):
+            self.calls.append((name, kwargs.get("device")))
+        return func(*args, **kwargs)
+
+
+def _tiny_cfg(**kw):
+    base = dict(horizon_minutes=30, history=1, epochs=2, candidates=8, particles=4, mppi_iterations=2,
+                layers=2, width=16, ensemble=2, system_id_minutes=40)
+    return PEARLConfig(**(base | kw))
+
+
+def _drive(agent, steps, s=None):
+    s = np.zeros(2, np.float32) if s is None else s
+    actions = []
+    for _ in range(steps):
+        a = agent.act(s)
+        actions.append(a)
+        s2 = (0.7 * s + 0.3 * a).astype(np.float32)
+        agent.observe(s, a, s2)
+        s = s2
+    return np.array(actions), s
+
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("variant", [{}, {"probabilistic": False, "system_id": "random_walk",
+                                          "planner": "random_shooting"}])
+def test_every_tensor_pearl_makes_is_on_its_device(device, variant):
+    """Parameters, buffers, generators and the planner's mean are on the agent's device,
+    and every tensor created while commissioning, fitting, planning and scoring the model
+    asks for that device explicitly (a factory call without ``device=`` would land on the
+    CPU on a GPU machine)."""
+    torch.set_num_threads(1)
+    agent = P.PEARL(2, 2, lambda s, a: -(s ** 2).sum(-1), _tiny_cfg(**variant), seed=0, device=device)
+    dev = torch.device(device)
+    assert agent.device == dev
+    tensors = [*agent.model.parameters(), *agent.model.buffers(), agent.planner.mean]
+    assert all(t.device.type == dev.type for t in tensors)
+    assert agent.gen.device.type == dev.type and agent.planner.gen.device.type == dev.type
+    mode = _FactoryDevices()
+    with mode:
+        actions, s = _drive(agent, 8)  # 4 commissioning steps with refits, then planning
+        obs = np.cumsum(np.full((12, 2), 0.1, np.float32), 0)
+        err = agent.open_loop_error(obs, np.zeros((11, 2), np.float32), horizon=2, dims=slice(0, 2), every=2)
+    assert mode.calls, "the mode saw the factory calls"
+    undirected = [c for c in mode.calls if c[1] is None or torch.device(c[1]).type != dev.type]
+    assert not undirected, undirected
+    assert actions.dtype == np.float32 and actions.shape == (8, 2) and np.isfinite(err)
+    assert all(t.device.type == dev.type for t in [*agent.model.parameters(), *agent.model.buffers()])
+    for group in agent.opt.state.values():
+        assert all(v.device.type == dev.type for k, v in group.items() if k != "step")
+
+
+def test_pearl_leaves_torchs_global_generator_alone():
+    """Building and running an agent neither reseeds nor draws from torch's global RNG;
+    its weights depend on its own seed only."""
+    torch.manual_seed(1234)
+    before = torch.get_rng_state()
+    agent = P.PEARL(2, 2, lambda s, a: s.sum(-1), _tiny_cfg(), seed=7)
+    _drive(agent, 6)
+    assert torch.equal(torch.get_rng_state(), before)
+    torch.manual_seed(99)
+    again = P.PEARL(2, 2, lambda s, a: s.sum(-1), _tiny_cfg(), seed=7)
+    other = P.PEARL(2, 2, lambda s, a: s.sum(-1), _tiny_cfg(), seed=8)
+    w = lambda a: torch.cat([p.detach().flatten() for p in a.model.parameters()])  # noqa: E731
+    assert torch.equal(w(P.PEARL(2, 2, lambda s, a: s.sum(-1), _tiny_cfg(), seed=7)), w(again))
+    assert not torch.equal(w(again), w(other))
+
+
+def test_plan_rejects_an_unknown_objective():
+    planner = P.MPPIPlanner(2, P.PlannerConfig(horizon=2, candidates=4, particles=2, iterations=1))
+    with pytest.raises(ValueError, match=r"unknown planning objective 'varaince'; choose from \('return', 'variance'\)"):
+        planner.plan(lambda s, a: a, lambda s, a: a.sum(-1), np.zeros(2), objective="varaince")
+    for objective in ("return", "variance"):
+        assert planner.plan(lambda s, a: a, lambda s, a: a.sum(-1), np.zeros(2), objective=objective).shape == (2,)
+
+
+def test_checkpoint_loads_weights_only_and_continues_exactly(tmp_path):
+    """``state_dict`` holds tensors and plain values only: it loads with
+    ``torch.load(weights_only=True)`` and the restored agent acts exactly as the original."""
+    torch.set_num_threads(1)
+    whole = P.PEARL(2, 2, lambda s, a: -(s ** 2).sum(-1), _tiny_cfg(), seed=3)
+    _, s = _drive(whole, 6)
+    torch.save(whole.state_dict(), tmp_path / "agent.pt")
+    state = torch.load(tmp_path / "agent.pt", weights_only=True, map_location="cpu")
+    resumed = P.PEARL(2, 2, lambda s, a: -(s ** 2).sum(-1), _tiny_cfg(), seed=999)
+    resumed.load_state_dict(state)
+    a_whole, _ = _drive(whole, 4, s.copy())
+    a_resumed, _ = _drive(resumed, 4, s.copy())
+    np.testing.assert_array_equal(a_whole, a_resumed)
+    assert whole.t == resumed.t == 10 and len(resumed.X) == 10
+
+
+def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch):
+    from thesislib import utils
+    from thesislib.agents import building_runs as BR
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(RuntimeError, match="device 'cuda' was asked for but torch sees no CUDA GPU"):
+        utils.select_device("cuda")
+    assert utils.select_device("auto") == torch.device("cpu")
+    with pytest.raises(RuntimeError, match="configured for device 'cuda' but torch sees no CUDA GPU"):
+        utils.run_device("cuda")
+    with pytest.raises(ValueError, match="resolve 'auto' with select_device"):
+        utils.run_device("auto")
+
+    class Building:
+        obs_dim, action_dim = 40, 18
+        layout = {"zone_temperatures": slice(0, 18), "energy_kwh": 38, "carbon": 37}
+
+    with pytest.raises(RuntimeError, match="no CUDA GPU"):
+        BR._agent(BR.VARIANTS["pearl"], Building(), _tiny_cfg(), 0, "cuda")
+    assert BR._agent(BR.VARIANTS["pearl"], Building(), _tiny_cfg(), 0, "cpu").device == torch.device("cpu")

@@ -45,6 +45,22 @@ def select_device(name: str = "auto"):
     return torch.device(name)
 
 
+def run_device(name: str):
+    """The ``torch.device`` a run's config names: ``"cpu"`` or ``"cuda"`` (``"cuda:N"``).
+
+    Configs hold a resolved device (``str(select_device(DEVICE))``), not ``"auto"``: the
+    device is part of a run's key, so "auto" would let one key stand for numbers from
+    different devices. A config that names CUDA fails clearly where there is none."""
+    import torch
+
+    if not isinstance(name, str) or not (name == "cpu" or name == "cuda" or name.startswith("cuda:")):
+        raise ValueError(f"a run's device must be 'cpu' or 'cuda' (resolve 'auto' with select_device), got {name!r}")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise RuntimeError(f"this run was configured for device {name!r} but torch sees no CUDA GPU here; "
+                           "run it with --device cpu (a different run: the device is part of its key)")
+    return torch.device(name)
+
+
 def num_threads() -> int:
     """Threads a single process should use (respects OMP_NUM_THREADS when set)."""
     return int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1))

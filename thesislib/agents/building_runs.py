@@ -70,6 +70,11 @@ class BuildingRunConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     oracle_periods: int = 10
     """Passes over the building's period the Oracle is pre-trained for (thesis: 10 years)."""
+    device: str = "cpu"
+    """Torch device of the learning controllers (PEARL's ensemble and planner, sb3's
+    networks): "cpu" or "cuda" (the notebook resolves ``--device`` with
+    :func:`thesislib.utils.select_device`). Part of the run's key: a number computed on
+    another device is another number."""
 
 
 def _building(name: str, days: int, start, seed: int, ctx: RunContext | None, tag: str = "eplus"):
@@ -79,13 +84,14 @@ def _building(name: str, days: int, start, seed: int, ctx: RunContext | None, ta
                          workdir=None if ctx is None else ctx.dir / tag)
 
 
-def _agent(variant: dict, building, pearl: PEARLConfig, seed: int):
+def _agent(variant: dict, building, pearl: PEARLConfig, seed: int, device: str = "cpu"):
     from ..envs.buildings.reward import torch_reward
+    from ..utils import run_device
     from .pearl import PEARL
 
     cfg = dataclasses.replace(pearl, **variant)
     return PEARL(building.obs_dim, building.action_dim, torch_reward(building.layout), cfg,
-                 step_minutes=60 // STEPS_PER_HOUR, seed=seed)
+                 step_minutes=60 // STEPS_PER_HOUR, seed=seed, device=run_device(device))
 
 
 class RBC:
@@ -112,13 +118,17 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
     torch.set_num_threads(1)
     if cfg.controller in MODEL_FREE:
         return _run_model_free(cfg, ctx)
-    building = _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx)
+    with _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx) as building:  # closed however it ends
+        return _run_model_based(cfg, ctx, building)
+
+
+def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -> dict:
     obs, info = building.reset()
     agent = rbc = None
     if cfg.controller == "rbc":
         rbc = RBC(building)
     else:
-        agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed)
+        agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed, cfg.device)
     infos, latency, actions = [], [], []
     resumed = ctx.resume() if ctx is not None else None
     if resumed is not None:
@@ -145,7 +155,6 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
                 ctx.checkpoint({"actions": np.array(actions), "infos": infos, "latency": latency,
                                 "agent": agent.state_dict() if agent is not None else None,
                                 "rbc": rbc.setpoints.copy() if rbc is not None else None}, len(infos))
-    building.close()
     evaluation = slice(_commissioning_steps(cfg), None)
     return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
 
@@ -205,14 +214,14 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
 def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
     from .model_free import run_online, run_oracle
 
-    building = _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx)
     steps = cfg.days * 24 * STEPS_PER_HOUR
-    if cfg.controller == "oracle":
-        infos, latency = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
-                                    sac=oracle_config(cfg.building))
-    else:
-        infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=24 * STEPS_PER_HOUR,
-                                    seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac)
+    with _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx) as building:
+        if cfg.controller == "oracle":
+            infos, latency = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
+                                        sac=oracle_config(cfg.building), device=cfg.device)
+        else:
+            infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=24 * STEPS_PER_HOUR,
+                                        seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac, device=cfg.device)
     if len(infos) != steps:
         raise RuntimeError(f"{cfg.controller} logged {len(infos)} of {steps} steps")
     return _metrics(infos, cfg) | {"latency_s": latency}
@@ -232,6 +241,8 @@ class SystemIDConfig:
     """Model updates every this many commissioning steps (1: after every step, as PEARL)."""
     seed: int = 0
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    device: str = "cpu"
+    """Torch device of PEARL's ensemble and planner (see :attr:`BuildingRunConfig.device`)."""
 
 
 def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
@@ -247,9 +258,13 @@ def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
     torch.set_num_threads(1)
     steps = max(cfg.hours) * STEPS_PER_HOUR
     days = -(-(steps + cfg.holdout_days * 24 * STEPS_PER_HOUR) // (24 * STEPS_PER_HOUR))
-    building = _building(cfg.building, days, cfg.start, cfg.seed, ctx, tag="eplus-sysid")
+    with _building(cfg.building, days, cfg.start, cfg.seed, ctx, tag="eplus-sysid") as building:
+        return _system_id(cfg, building, steps)
+
+
+def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
     pearl = dataclasses.replace(cfg.pearl, system_id_minutes=max(1, steps) * (60 // STEPS_PER_HOUR))
-    agent = _agent(VARIANTS["pearl"] | {"system_id": cfg.strategy}, building, pearl, cfg.seed)
+    agent = _agent(VARIANTS["pearl"] | {"system_id": cfg.strategy}, building, pearl, cfg.seed, cfg.device)
     obs, info = building.reset()
     snapshots, snapshot_steps = {}, {h * STEPS_PER_HOUR for h in cfg.hours}
     for t in range(steps + 1):
@@ -272,7 +287,6 @@ def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
         hold_obs.append(obs)
         hold_act.append(a)
         done = term or trunc
-    building.close()
     horizon = agent.planner.cfg.horizon
     errors = {}
     for h, state in snapshots.items():

@@ -16,7 +16,8 @@ per simulated day from the transitions it has collected so far:
   deployed frozen.
 
 All agents see the current and two previous observations (history 2) and are scored
-with the same reward as PEARL (phi = 0.001). The SAC table's "reward emissions parameter
+with the same reward as PEARL (phi = 0.001). Their networks live on ``device`` ("cpu" or
+"cuda"; stable-baselines3's own "auto" is not used, so a run names where it ran). The SAC table's "reward emissions parameter
 1" is not applied: in this package's units (kWh x gCO2/kWh) it would weight emissions
 1000 times more than the scored reward does.
 """
@@ -87,27 +88,32 @@ def _daily_sac_updates(epochs: int, batch_size: int):
     return DailyEpochs()
 
 
-def make_sac(env, cfg: SACConfig, *, seed: int, steps_per_day: int, buffer_size: int, daily: bool = True):
+def make_sac(env, cfg: SACConfig, *, seed: int, steps_per_day: int, buffer_size: int, daily: bool = True,
+             device: str = "cpu"):
     import torch
     from stable_baselines3 import SAC
+
+    from ..utils import run_device
 
     return SAC("MlpPolicy", env, learning_rate=cfg.lr, batch_size=cfg.batch_size, gamma=cfg.discount,
                buffer_size=max(buffer_size, cfg.batch_size),
                tau=cfg.polyak, learning_starts=0 if daily else cfg.batch_size,
                train_freq=(steps_per_day, "step") if daily else (1, "step"), gradient_steps=1,
                policy_kwargs={"net_arch": [cfg.width] * cfg.layers, "activation_fn": torch.nn.ReLU},
-               seed=seed, device="cpu", verbose=0)
+               seed=seed, device=run_device(device), verbose=0)
 
 
-def make_ppo(env, cfg: PPOConfig, *, seed: int, steps_per_day: int):
+def make_ppo(env, cfg: PPOConfig, *, seed: int, steps_per_day: int, device: str = "cpu"):
     import torch
     from stable_baselines3 import PPO
+
+    from ..utils import run_device
 
     hidden = [cfg.width] * (cfg.layers - 1)
     return PPO("MlpPolicy", env, learning_rate=cfg.lr, n_steps=steps_per_day, batch_size=cfg.batch_size,
                n_epochs=cfg.epochs, gamma=cfg.discount, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip,
                policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden}, "activation_fn": torch.nn.Tanh},
-               seed=seed, device="cpu", verbose=0)
+               seed=seed, device=run_device(device), verbose=0)
 
 
 def policy_latency(model, obs: np.ndarray, repeats: int = 50) -> float:
@@ -119,13 +125,14 @@ def policy_latency(model, obs: np.ndarray, repeats: int = 50) -> float:
     return (time.perf_counter() - start) / repeats
 
 
-def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int, ppo: PPOConfig, sac: SACConfig):
+def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int, ppo: PPOConfig, sac: SACConfig,
+               device: str = "cpu"):
     """SAC or PPO learning online for ``steps`` steps (one episode); returns the step
     infos and the policy's latency per action."""
     log: list[dict] = []
     if kind == "sac":
         env = gym_env(building, history=sac.history, reward_scale=sac.reward_scale, log=log)
-        model = make_sac(env, sac, seed=seed, steps_per_day=steps_per_day, buffer_size=steps)
+        model = make_sac(env, sac, seed=seed, steps_per_day=steps_per_day, buffer_size=steps, device=device)
         model.learn(total_timesteps=steps, callback=_daily_sac_updates(sac.epochs, sac.batch_size))
     elif kind == "ppo":
         import warnings
@@ -133,7 +140,7 @@ def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int
         env = gym_env(building, history=ppo.history, log=log)
         with warnings.catch_warnings():  # batch 32 does not divide a day's 144 steps; sb3 warns
             warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
-            model = make_ppo(env, ppo, seed=seed, steps_per_day=steps_per_day)
+            model = make_ppo(env, ppo, seed=seed, steps_per_day=steps_per_day, device=device)
         model.learn(total_timesteps=steps)
     else:
         raise ValueError(f"unknown model-free agent {kind!r}; choose 'sac' or 'ppo'")
@@ -141,11 +148,12 @@ def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int
     return log[:steps], policy_latency(model, np.array(env.seen))
 
 
-def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig):
+def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig, device: str = "cpu"):
     """Pre-train SAC for ``periods`` passes over the building's period, then one frozen,
     deterministic pass that is scored; returns its step infos and latency."""
     env = gym_env(building, history=sac.history, reward_scale=sac.reward_scale)
-    model = make_sac(env, sac, seed=seed, steps_per_day=steps, buffer_size=periods * steps, daily=False)
+    model = make_sac(env, sac, seed=seed, steps_per_day=steps, buffer_size=periods * steps, daily=False,
+                     device=device)
     model.learn(total_timesteps=periods * steps)
     log: list[dict] = []
     env.log = log  # only the deployment pass is scored

@@ -16,6 +16,12 @@ Three pieces, each usable on its own:
 * :class:`PEARL` — the agent: max-variance exploration with a model update after every
   step during the commissioning period, reward maximisation afterwards, and one model
   update per simulated day.
+
+Devices and randomness: everything runs on the agent's ``device`` (the ensemble's
+parameters and buffers, the planner's mean, every sampled tensor, and the sampling
+generators, which are ``torch.Generator`` objects on that device). Nothing draws from
+torch's global generator: the initial weights come from a CPU generator seeded with the
+agent's seed (so they are the same on every device) and are then moved to the device.
 """
 
 from __future__ import annotations
@@ -36,13 +42,14 @@ RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, acti
 
 # ============================================================================ ensemble
 class StackedLinear(nn.Module):
-    """K independent linear layers applied to a (K, N, in) batch."""
+    """K independent linear layers applied to a (K, N, in) batch; weights drawn from
+    ``generator`` (a CPU generator; torch's global one if None)."""
 
-    def __init__(self, k: int, d_in: int, d_out: int):
+    def __init__(self, k: int, d_in: int, d_out: int, *, generator: torch.Generator | None = None):
         super().__init__()
         bound = 1 / math.sqrt(d_in)
-        self.weight = nn.Parameter(torch.empty(k, d_in, d_out).uniform_(-bound, bound))
-        self.bias = nn.Parameter(torch.empty(k, 1, d_out).uniform_(-bound, bound))
+        self.weight = nn.Parameter(torch.empty(k, d_in, d_out).uniform_(-bound, bound, generator=generator))
+        self.bias = nn.Parameter(torch.empty(k, 1, d_out).uniform_(-bound, bound, generator=generator))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.baddbmm(self.bias, x, self.weight)
@@ -55,15 +62,20 @@ def soft_clamp(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.
 
 
 class ProbabilisticEnsemble(nn.Module):
-    """K Gaussian MLPs ``(x) -> (mean, log variance)`` over the next normalised state."""
+    """K Gaussian MLPs ``(x) -> (mean, log variance)`` over the next normalised state.
+
+    ``generator``: the CPU generator the initial weights are drawn from (torch's global
+    one if None); ``device``: where the parameters and buffers live."""
 
     def __init__(self, d_in: int, d_out: int, *, members: int = 5, layers: int = 5, width: int = 200,
-                 activation: type[nn.Module] = nn.Tanh):
+                 activation: type[nn.Module] = nn.Tanh, generator: torch.Generator | None = None,
+                 device: torch.device | str | None = None):
         super().__init__()
         self.members, self.d_in, self.d_out = members, d_in, d_out
         dims = [d_in] + [width] * (layers - 1)
-        self.hidden = nn.ModuleList([StackedLinear(members, a, b) for a, b in zip(dims[:-1], dims[1:])])
-        self.head = StackedLinear(members, dims[-1], 2 * d_out)
+        self.hidden = nn.ModuleList([StackedLinear(members, a, b, generator=generator)
+                                     for a, b in zip(dims[:-1], dims[1:])])
+        self.head = StackedLinear(members, dims[-1], 2 * d_out, generator=generator)
         self.act = activation()
         self.max_logvar = nn.Parameter(torch.full((d_out,), 0.5))
         self.min_logvar = nn.Parameter(torch.full((d_out,), -10.0))
@@ -71,10 +83,16 @@ class ProbabilisticEnsemble(nn.Module):
         self.register_buffer("x_std", torch.ones(d_in))
         self.register_buffer("y_mean", torch.zeros(d_out))
         self.register_buffer("y_std", torch.ones(d_out))
+        if device is not None:
+            self.to(device)
+
+    @property
+    def device(self) -> torch.device:
+        return self.x_mean.device
 
     def set_normaliser(self, x: np.ndarray, y: np.ndarray) -> None:
         for name, arr in (("x", x), ("y", y)):
-            arr = torch.as_tensor(arr, dtype=torch.float32)
+            arr = torch.as_tensor(arr, dtype=torch.float32, device=self.device)
             getattr(self, f"{name}_mean").copy_(arr.mean(0))
             getattr(self, f"{name}_std").copy_(arr.std(0).clamp_min(1e-6))
 
@@ -94,7 +112,7 @@ class ProbabilisticEnsemble(nn.Module):
         if deterministic:
             return mean * self.y_std + self.y_mean
         if eps is None:
-            eps = torch.randn(mean.shape, generator=gen)
+            eps = torch.randn(mean.shape, generator=gen, device=mean.device)
         return (mean + eps * (0.5 * logvar).exp()) * self.y_std + self.y_mean
 
     def mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -119,13 +137,14 @@ def fit_ensemble(model: ProbabilisticEnsemble, x: np.ndarray, y: np.ndarray, *, 
     means instead (MPC-DNN's network)."""
     rng = rng or np.random.default_rng(0)
     model.set_normaliser(x, y)
-    X, Y = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
+    dev = model.device
+    X, Y = torch.as_tensor(x, dtype=torch.float32, device=dev), torch.as_tensor(y, dtype=torch.float32, device=dev)
     n, K = len(X), model.members
-    boot = torch.as_tensor(rng.integers(0, n, (K, n)))
+    boot = torch.as_tensor(rng.integers(0, n, (K, n)), device=dev)
     opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
     history = []
     for _ in range(epochs):
-        perm = torch.as_tensor(np.stack([rng.permutation(n) for _ in range(K)]))
+        perm = torch.as_tensor(np.stack([rng.permutation(n) for _ in range(K)]), device=dev)
         order = torch.gather(boot, 1, perm)
         losses = []
         for k in range(0, n, batch_size):
@@ -160,13 +179,16 @@ class MPPIPlanner:
 
     ``step_fn(states, actions, member_of_particle)`` advances a (U, M, d) particle batch;
     with an ensemble it is :meth:`ensemble_step`. ``reward_fn(next_states, actions)``
-    scores (U, M) transitions.
+    scores (U, M) transitions. Candidates, the mean and the generator live on ``device``.
     """
 
-    def __init__(self, action_dim: int, cfg: PlannerConfig, *, seed: int = 0):
-        self.cfg, self.action_dim = cfg, action_dim
-        self.gen = torch.Generator().manual_seed(seed)
-        self.mean = torch.zeros(cfg.horizon, action_dim)
+    OBJECTIVES = ("return", "variance")
+
+    def __init__(self, action_dim: int, cfg: PlannerConfig, *, seed: int = 0,
+                 device: torch.device | str = "cpu"):
+        self.cfg, self.action_dim, self.device = cfg, action_dim, torch.device(device)
+        self.gen = torch.Generator(device=self.device).manual_seed(seed)
+        self.mean = torch.zeros(cfg.horizon, action_dim, device=self.device)
 
     def reset(self) -> None:
         self.mean.zero_()
@@ -175,7 +197,7 @@ class MPPIPlanner:
         """Summed rewards of each candidate for each particle: (U, M)."""
         n_cand, M = U.shape[0], self.cfg.particles
         s = s0.expand(n_cand, M, -1)
-        total = torch.zeros(n_cand, M)
+        total = torch.zeros(n_cand, M, device=U.device)
         for t in range(U.shape[1]):
             a = U[:, t, None, :].expand(n_cand, M, -1)
             s = step_fn(s, a)
@@ -188,21 +210,24 @@ class MPPIPlanner:
         from [-1, 1], one evaluation, the first action of the best. "Both model-based agents
         plan with the same number of candidate actions" (Chapter 5, Baselines): U = 25."""
         cfg = self.cfg
-        s0 = torch.as_tensor(s0, dtype=torch.float32)
-        U = torch.rand(cfg.candidates, cfg.horizon, self.action_dim, generator=self.gen) * 2 - 1
+        s0 = torch.as_tensor(s0, dtype=torch.float32, device=self.device)
+        U = torch.rand(cfg.candidates, cfg.horizon, self.action_dim, generator=self.gen, device=self.device) * 2 - 1
         G = self.rollout(step_fn, reward_fn, s0, U)
-        return U[G.mean(1).argmax(), 0].clone().numpy()
+        return U[G.mean(1).argmax(), 0].cpu().numpy()
 
     @torch.no_grad()
     def plan(self, step_fn, reward_fn: RewardFn, s0: np.ndarray, *, objective: str = "return") -> np.ndarray:
         """One planning step; returns the action to execute. ``objective="variance"`` is
         PEARL's max-variance system identification."""
+        if objective not in self.OBJECTIVES:
+            raise ValueError(f"unknown planning objective {objective!r}; choose from {self.OBJECTIVES}")
         cfg = self.cfg
-        s0 = torch.as_tensor(s0, dtype=torch.float32)
+        s0 = torch.as_tensor(s0, dtype=torch.float32, device=self.device)
         mean, std = self.mean.clone(), torch.full_like(self.mean, cfg.init_std)
         n_elite = max(2, int(round(cfg.elite_frac * cfg.candidates)))
         for _ in range(cfg.iterations):
-            U = (mean + std * torch.randn(cfg.candidates, *mean.shape, generator=self.gen)).clamp(-1, 1)
+            U = (mean + std * torch.randn(cfg.candidates, *mean.shape, generator=self.gen,
+                                          device=self.device)).clamp(-1, 1)
             U[0] = mean  # keep the current mean among the candidates
             G = self.rollout(step_fn, reward_fn, s0, U)
             score = G.mean(1) if objective == "return" else G.var(1)
@@ -213,8 +238,8 @@ class MPPIPlanner:
             new_mean = (w * elite).sum(0)
             std = ((w * (elite - new_mean) ** 2).sum(0)).sqrt().clamp_min(cfg.min_std)
             mean = cfg.momentum * mean + (1 - cfg.momentum) * new_mean
-        action = mean[0].clone()
-        self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim)])  # warm start
+        action = mean[0].cpu()
+        self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim, device=self.device)])  # warm start
         return action.numpy()
 
 
@@ -238,7 +263,8 @@ def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch
         xk = x.view(U, M // K, K, -1).permute(2, 0, 1, 3).reshape(K, U * (M // K), -1)
         eps = None
         if common_noise and not deterministic:
-            eps = torch.randn(K, 1, M // K, d, generator=gen).expand(K, U, M // K, d).reshape(K, U * (M // K), d)
+            eps = (torch.randn(K, 1, M // K, d, generator=gen, device=x.device)
+                   .expand(K, U, M // K, d).reshape(K, U * (M // K), d))
         out = model.sample(xk, gen, deterministic=deterministic, eps=eps)  # K x (U M/K) x d
         return out.view(K, U, M // K, d).permute(1, 2, 0, 3).reshape(U, M, d)
 
@@ -261,14 +287,18 @@ class PEARL:
     the action; it predicts the change to the next observation (``predict_delta``, as in
     Chua et al.'s trajectory sampling, which PEARL follows) or the next observation itself. ``reward_fn(next_obs, action)`` is the
     ground-truth reward on batches (the agent knows the reward function).
+
+    ``device``: where the ensemble, the planner and every tensor they make live (a
+    ``torch.device`` or its name; :func:`thesislib.utils.select_device` resolves "auto").
+    Torch's global generator is neither reseeded nor drawn from.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, reward_fn: RewardFn, cfg: PEARLConfig,
-                 *, step_minutes: int = 10, seed: int = 0):
+                 *, step_minutes: int = 10, seed: int = 0, device: torch.device | str = "cpu"):
         self.cfg, self.obs_dim, self.action_dim, self.reward_fn = cfg, obs_dim, action_dim, reward_fn
-        torch.manual_seed(seed)
+        self.device = torch.device(device)
         self.rng = np.random.default_rng(seed)
-        self.gen = torch.Generator().manual_seed(seed)
+        self.gen = torch.Generator(device=self.device).manual_seed(seed)
         if cfg.planner not in ("mppi", "random_shooting"):
             raise ValueError(f"unknown planner {cfg.planner!r}; choose 'mppi' or 'random_shooting'")
         if cfg.system_id not in ("max_variance", "random_walk"):
@@ -281,12 +311,14 @@ class PEARL:
         self.deterministic = not cfg.probabilistic
         self.model = ProbabilisticEnsemble(d_state + action_dim, obs_dim,
                                            members=1 if self.deterministic else cfg.ensemble,
-                                           layers=cfg.layers, width=cfg.width)
+                                           layers=cfg.layers, width=cfg.width,
+                                           generator=torch.Generator().manual_seed(seed), device=self.device)
         self.walk = np.zeros(action_dim)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
             horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
-            particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations), seed=seed)
+            particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations), seed=seed,
+            device=self.device)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
         self.t = 0
@@ -364,22 +396,32 @@ class PEARL:
     # ------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
         """Everything needed to continue exactly where the agent is (networks, optimiser,
-        data, history, random generators)."""
-        return {"model": self.model.state_dict(), "opt": self.opt.state_dict(), "rng": self.rng,
-                "gen": self.gen.get_state(), "planner_gen": self.planner.gen.get_state(),
-                "planner_mean": self.planner.mean.clone(), "t": self.t, "X": list(self.X), "Y": list(self.Y),
-                "history": list(self.history), "model_losses": list(self.model_losses), "walk": self.walk.copy()}
+        data, history, random generators), as tensors and plain Python values only, so
+        that it loads with ``torch.load(weights_only=True)``."""
+        def stack(rows: list[np.ndarray], width: int) -> torch.Tensor:
+            return torch.as_tensor(np.array(rows, np.float32).reshape(len(rows), width))
+
+        return {"model": self.model.state_dict(), "opt": self.opt.state_dict(),
+                "rng": self.rng.bit_generator.state, "gen": self.gen.get_state(),
+                "planner_gen": self.planner.gen.get_state(), "planner_mean": self.planner.mean.clone(),
+                "t": self.t, "X": stack(self.X, self.model.d_in), "Y": stack(self.Y, self.obs_dim),
+                "history": stack(self.history, self.obs_dim), "model_losses": [float(v) for v in self.model_losses],
+                "walk": torch.as_tensor(self.walk, dtype=torch.float64)}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` (loaded with any ``map_location``: tensors are moved
+        to this agent's device)."""
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
-        self.rng = state["rng"]
-        self.gen.set_state(state["gen"])
-        self.planner.gen.set_state(state["planner_gen"])
-        self.planner.mean = state["planner_mean"].clone()
-        self.t, self.X, self.Y = state["t"], list(state["X"]), list(state["Y"])
-        self.history, self.model_losses = list(state["history"]), list(state["model_losses"])
-        self.walk = state["walk"].copy()
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = state["rng"]
+        self.gen.set_state(state["gen"].cpu())
+        self.planner.gen.set_state(state["planner_gen"].cpu())
+        self.planner.mean = state["planner_mean"].to(self.device).clone()
+        rows = lambda t: list(np.asarray(t.cpu(), np.float32))  # noqa: E731
+        self.t, self.X, self.Y = int(state["t"]), rows(state["X"]), rows(state["Y"])
+        self.history, self.model_losses = rows(state["history"]), list(state["model_losses"])
+        self.walk = state["walk"].cpu().numpy().copy()
 
     # ------------------------------------------------------------- diagnostics
     @torch.no_grad()
@@ -402,12 +444,12 @@ class PEARL:
         errors = []
         for t0 in starts:
             s0 = np.concatenate([obs[t0 - k] for k in range(h + 1)])
-            s = torch.as_tensor(s0).expand(1, M, -1)
+            s = torch.as_tensor(s0, device=self.device).expand(1, M, -1)
             err = []
             for t in range(horizon):
-                a = torch.as_tensor(act[t0 + t]).expand(1, M, -1)
+                a = torch.as_tensor(act[t0 + t], device=self.device).expand(1, M, -1)
                 s = step(s, a)
-                pred = s[0, :, : self.obs_dim].mean(0).numpy()
+                pred = s[0, :, : self.obs_dim].mean(0).cpu().numpy()
                 err.append(np.abs(pred[dims] - obs[t0 + t + 1][dims]).mean())
             errors.append(np.mean(err))
         return float(np.mean(errors))

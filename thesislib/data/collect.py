@@ -95,7 +95,7 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
 
     from .. import envs
     from ..envs.wrappers import obs_dim
-    from ..results import atomic_torch_save
+    from ..results import atomic_torch_save, from_plain_state, to_plain_state
     from .explore import ExploreConfig, Explorer, ReplayBuffer
 
     cfg = cfg or ExploreConfig(agent=agent)
@@ -110,15 +110,16 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
     ckpt_path = folder.parent / "agent_checkpoint.pt"
     first, state = 0, {"skill": None, "steps": 0}
     if ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, weights_only=False)
+        # plain tensors, arrays and numbers only: loading runs no code from the file
+        ckpt = from_plain_state(torch.load(ckpt_path, weights_only=True, map_location="cpu"))
         explorer.load_state_dict(ckpt["model"])
         explorer.opt_actor.load_state_dict(ckpt["opt_actor"])
         explorer.opt_critic.load_state_dict(ckpt["opt_critic"])
         explorer.opt_intr.load_state_dict(ckpt["opt_intr"])
         for k in ("obs_rms", "intr_rms"):
             if k in ckpt:
-                setattr(explorer, k, ckpt[k])
-        buffer.load(ckpt["buffer"])
+                getattr(explorer, k).load_state(ckpt[k])
+        buffer.load({k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in ckpt["buffer"].items()})
         rng.bit_generator.state = ckpt["rng"]
         gen.set_state(ckpt["gen"])
         first, state["steps"] = ckpt["episode"], ckpt["steps"]
@@ -143,12 +144,16 @@ def _collect_learning(task, episodes, folder: Path, *, agent, seed, dynamics_sca
         write_episode(folder, idx, ep)
         new_steps += len(ep["action"]) - 1
         if (idx + 1) % checkpoint_every == 0 or idx + 1 == episodes:
-            atomic_torch_save(ckpt_path, {
+            atomic_torch_save(ckpt_path, to_plain_state({
                 "model": explorer.state_dict(), "opt_actor": explorer.opt_actor.state_dict(),
                 "opt_critic": explorer.opt_critic.state_dict(), "opt_intr": explorer.opt_intr.state_dict(),
-                **({k: getattr(explorer, k) for k in ("obs_rms", "intr_rms")} if agent == "rnd" else {}),
-                "buffer": buffer.state(), "rng": rng.bit_generator.state, "gen": gen.get_state(),
-                "episode": idx + 1, "steps": state["steps"]})
+                **({k: getattr(explorer, k).state() for k in ("obs_rms", "intr_rms")} if agent == "rnd" else {}),
+                # the buffer as tensors: a field can be empty (no skills), and the bytes of an
+                # empty array pickle as a call that weights_only refuses
+                "buffer": {k: torch.from_numpy(np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v
+                           for k, v in buffer.state().items()},
+                "rng": rng.bit_generator.state, "gen": gen.get_state(),
+                "episode": idx + 1, "steps": state["steps"]}))
     return _record(folder, task=task, agent=agent, episodes=episodes, new_episodes=episodes - first,
                    steps=new_steps, seconds=time.perf_counter() - start, dynamics_scale=dynamics_scale, config=cfg)
 

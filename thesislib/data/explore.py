@@ -64,6 +64,20 @@ class RunningMeanStd:
         self.var = (self.var * self.count + b_var * n + delta ** 2 * self.count * n / total) / total
         self.count = total
 
+    def state(self) -> dict:
+        """Float64 tensors and a number (a checkpoint holds no pickled objects)."""
+        import torch
+
+        return {"mean": torch.as_tensor(np.asarray(self.mean, float)),
+                "var": torch.as_tensor(np.asarray(self.var, float)), "count": float(self.count)}
+
+    def load_state(self, state: dict) -> None:
+        def value(v):  # after an update a scalar statistic is a numpy scalar, not a 0-d array
+            v = np.asarray(v.cpu().numpy() if hasattr(v, "cpu") else v, float)
+            return np.float64(v[()]) if v.ndim == 0 else v.copy()
+
+        self.mean, self.var, self.count = value(state["mean"]), value(state["var"]), float(state["count"])
+
 
 class Explorer(nn.Module):
     """DDPG actor-critic + the intrinsic-reward module of RND or DIAYN."""

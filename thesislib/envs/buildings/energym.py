@@ -6,10 +6,12 @@ become ``Schedule:Constant`` objects set through the EnergyPlus API every 10 min
 and it is stepped by :class:`~.eplus.EnergyPlusSimulation` behind the same interface as
 the default building (:class:`~.office.OfficeBuilding`).
 
-The building files are not part of this package (Energym's licence allows it, but they
-are 2-3 MB each and users should get them from Energym): point ``energym_dir`` or
-``$THESISLIB_ENERGYM`` at an Energym checkout (its ``simulation/energyplus`` folder, or
-any folder holding the ``.idf`` and ``.epw`` files; they are found recursively).
+The three buildings' IDFs and their two weather files ship with the package
+(:data:`SHIPPED_DIR`, copied unmodified from Energym under its BSD-3 licence; the folder's
+``README.md`` names the repository and commit). ``energym_dir=`` or ``$THESISLIB_ENERGYM``
+points at another copy instead (an Energym checkout's ``simulation/energyplus`` folder, or
+any folder holding the ``.idf`` and ``.epw`` files; they are found recursively). A file
+missing from the folder in use is an error: there is no fallback from one folder to another.
 
 Controls (Energym's FMU inputs; the thesis's action spaces): zone thermostat setpoints
 in [16, 26] C (Energym's bounds), the Mixed-Use AHUs' outdoor-air fraction in [0, 1]
@@ -43,6 +45,8 @@ from .reward import PHI
 from .transition import IdfObject, TransitionReport, transition, write_idf
 
 ENERGYM_ENV = "THESISLIB_ENERGYM"
+#: the Energym files shipped as package data (three IDFs, two EPWs, Energym's licence)
+SHIPPED_DIR = Path(__file__).parent / "data" / "energym"
 STEPS_PER_HOUR = 6
 #: Energym's Offices heat and cool through district water loops; their energy is counted
 #: as the grid electricity a heat pump / chiller with this COP would draw for it
@@ -80,24 +84,45 @@ def control_range(fmu_name: str) -> tuple[float, float]:
     raise ValueError(f"no range known for the Energym input {fmu_name!r}")
 
 
+def _source(path: str | os.PathLike | None) -> tuple[Path, str]:
+    """The folder the building files are read from, and where that choice came from."""
+    if path:
+        return Path(path), "energym_dir="
+    if os.environ.get(ENERGYM_ENV):
+        return Path(os.environ[ENERGYM_ENV]), f"${ENERGYM_ENV}"
+    return SHIPPED_DIR, "the files shipped with thesislib"
+
+
 def find_energym_dir(path: str | os.PathLike | None = None) -> Path:
-    found = path or os.environ.get(ENERGYM_ENV)
-    if not found:
-        raise FileNotFoundError(f"the Energym buildings are not shipped with thesislib: clone "
-                                f"https://github.com/bsl546/energym and set ${ENERGYM_ENV} (or energym_dir=) "
-                                "to its simulation/energyplus folder")
-    found = Path(found)
+    """``path``, else ``$THESISLIB_ENERGYM``, else the shipped copy (:data:`SHIPPED_DIR`)."""
+    found, origin = _source(path)
     if not found.is_dir():
-        raise FileNotFoundError(f"{ENERGYM_ENV}={found} is not a folder")
+        raise FileNotFoundError(f"{found} ({origin}) is not a folder"
+                                + ("" if origin.startswith("the files") else
+                                   f"; unset {ENERGYM_ENV} to use the buildings shipped with thesislib"))
     return found
 
 
-def _find(root: Path, name: str) -> Path:
+def _find(root: Path, name: str, origin: str = "") -> Path:
     hits = sorted(root.rglob(name))
     if not hits:
-        raise FileNotFoundError(f"{name} not found under {root}: is it an Energym checkout "
-                                "(simulation/energyplus)?")
+        where = f" ({origin})" if origin else ""
+        hint = ("the package's data files are incomplete: reinstall thesislib" if root == SHIPPED_DIR else
+                f"is it an Energym checkout (simulation/energyplus)? Unset {ENERGYM_ENV} (and energym_dir=) "
+                "to use the buildings shipped with thesislib")
+        raise FileNotFoundError(f"{name} not found under {root}{where}: {hint}")
     return hits[0]
+
+
+def building_files(name: str, energym_dir: str | os.PathLike | None = None) -> tuple[Path, Path]:
+    """The (IDF, weather file) of Energym building ``name`` in the folder in use; a missing
+    file is a :class:`FileNotFoundError` naming it and the folder."""
+    if name not in BUILDINGS:
+        raise ValueError(f"unknown Energym building {name!r}; choose from {sorted(BUILDINGS)}")
+    root = find_energym_dir(energym_dir)
+    origin = _source(energym_dir)[1]
+    spec = BUILDINGS[name]
+    return _find(root, spec.idf, origin), _find(root, spec.weather, origin)
 
 
 def _set_fields(obj: IdfObject, **fields: str) -> None:
@@ -162,9 +187,18 @@ class EnergymBuilding:
 
         os.environ.setdefault("EPLUS_PATH", eplus_path())
         self.name, self.spec, self.days, self.phi = name, BUILDINGS[name], days, phi
-        root = find_energym_dir(energym_dir)
-        src, self.weather = _find(root, self.spec.idf), _find(root, self.spec.weather)
-        self.workdir = Path(workdir or tempfile.mkdtemp(prefix=f"thesislib-{name}-"))
+        src, self.weather = building_files(name, energym_dir)
+        # a temporary work folder (no workdir given) is removed by close()
+        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix=f"thesislib-{name}-")
+        self.workdir = Path(workdir or self._tmp.name)
+        try:
+            self._setup(src, start, days, carbon)
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(self, src: Path, start: tuple[int, int], days: int, carbon: np.ndarray | None) -> None:
+        name = self.name
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.idf = self.workdir / f"{name}-25.2.idf"
         objects, self.report, inputs = transition(src)
@@ -239,6 +273,8 @@ class EnergymBuilding:
         return values
 
     def reset(self):
+        if self._closed:
+            raise RuntimeError(f"the {self.name} building was closed (its work folder may be gone); make a new one")
         self._t = 0
         obs, info = self._observe(self.sim.start())
         self._carbon_now = info["carbon"]
@@ -258,8 +294,26 @@ class EnergymBuilding:
             self.sim.close()
         return obs, r, False, truncated, info
 
-    def close(self) -> None:
-        self.sim.close()
+    _closed = False
+    sim = None
+
+    def close(self, *, raise_on_timeout: bool = True) -> None:
+        """Stop EnergyPlus (a bounded wait, see :meth:`.EnergyPlusSimulation.close`) and
+        remove the temporary work folder if the building made one. Idempotent."""
+        self._closed = True
+        try:
+            if self.sim is not None:
+                self.sim.close(raise_on_timeout=raise_on_timeout)
+        finally:
+            if self._tmp is not None:
+                self._tmp.cleanup()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        # while an error propagates, a simulation that will not stop only warns
+        self.close(raise_on_timeout=exc_type is None)
 
 
 def _natural(s: str):

@@ -13,6 +13,13 @@ observations out and the actuator values in. One episode is one EnergyPlus run:
 A run that fails (EnergyPlus fatal error, an output variable or actuator the building
 does not have) raises :class:`EnergyPlusError` with EnergyPlus's own messages from
 ``eplusout.err`` instead of leaving the caller waiting on a queue.
+
+Every wait is bounded: the caller waits at most ``timeout_s`` for EnergyPlus's next state
+(then the run is stopped and :class:`EnergyPlusError` raised), EnergyPlus waits at most
+``timeout_s`` for the caller's next action (then it stops itself), and :meth:`close`
+waits at most ``stop_timeout_s`` for the thread to end. A thread that does not end (stuck
+inside EnergyPlus or a callback) is left behind as a daemon thread with its EnergyPlus
+state, never freed under it, and reported.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+import warnings
 from pathlib import Path
 
 RUN_PERIOD_WEATHER = 3  # EnergyPlus's KindOfSim::RunPeriodWeather
@@ -55,7 +63,7 @@ class EnergyPlusSimulation:
     def __init__(self, building: str | Path, weather: str | Path, outdir: str | Path, *,
                  variables: dict[str, tuple[str, str]], meters: dict[str, str],
                  actuators: dict[str, tuple[str, str, str]], optional_meters: tuple[str, ...] = (),
-                 timeout_s: float = 600.0):
+                 timeout_s: float = 600.0, stop_timeout_s: float = 30.0):
         self.building, self.weather, self.outdir = Path(building), Path(weather), Path(outdir)
         for p, what in ((self.building, "building file"), (self.weather, "weather file")):
             if not p.exists():
@@ -63,8 +71,19 @@ class EnergyPlusSimulation:
         self.variables, self.meters, self.actuators = dict(variables), dict(meters), dict(actuators)
         self.optional_meters = set(optional_meters)
         """Meters that read 0 when the building has none (a building without gas)."""
-        self.timeout_s = timeout_s
+        if timeout_s <= 0 or stop_timeout_s <= 0:
+            raise ValueError(f"timeouts must be positive (timeout_s={timeout_s}, stop_timeout_s={stop_timeout_s})")
+        self.timeout_s, self.stop_timeout_s = timeout_s, stop_timeout_s
         self.thread: threading.Thread | None = None
+        self.abandoned: list[threading.Thread] = []
+        """EnergyPlus threads that did not stop when asked (see :meth:`close`)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        # while an error propagates, a run that will not stop only warns
+        self.close(raise_on_timeout=exc_type is None)
 
     # ------------------------------------------------------------- EnergyPlus side
     def _read(self, state) -> dict:
@@ -89,9 +108,14 @@ class EnergyPlusSimulation:
         return True
 
     def _exchange(self, state) -> None:
-        """Hand the current state out, wait for the actuator values, set them."""
+        """Hand the current state out, wait (bounded) for the actuator values, set them."""
         self._out.put(self._read(state))
-        values = self._in.get()
+        try:
+            values = self._in.get(timeout=self.timeout_s)
+        except queue.Empty:  # the controller went away without closing the run
+            self._error = (f"no action came for {self.timeout_s:g} s ({self.building.name}): "
+                           "EnergyPlus stopped itself")
+            values = None
         if values is None:  # closed early
             self.api.runtime.stop_simulation(state)
             return
@@ -104,7 +128,10 @@ class EnergyPlusSimulation:
                 and ex.kind_of_sim(state) == RUN_PERIOD_WEATHER)
 
     def _on_begin(self, state) -> None:
-        if self._started or self._stopping or not self._in_run_period(state):
+        if self._stopping:
+            self.api.runtime.stop_simulation(state)
+            return
+        if self._started or not self._in_run_period(state):
             return
         if self._vh is None and not self._handles(state):
             return
@@ -112,7 +139,10 @@ class EnergyPlusSimulation:
         self._exchange(state)  # the initial state and the first action
 
     def _on_end(self, state) -> None:
-        if not self._started or self._stopping:
+        if self._stopping:
+            self.api.runtime.stop_simulation(state)
+            return
+        if not self._started:
             return
         self._exchange(state)
 
@@ -124,18 +154,16 @@ class EnergyPlusSimulation:
 
     # ------------------------------------------------------------------ Python side
     def _next(self):
-        deadline = time.monotonic() + self.timeout_s
-        while True:
-            try:
-                item = self._out.get(timeout=0.5)
-                break
-            except queue.Empty:
-                if time.monotonic() > deadline:
-                    self.close()
-                    raise EnergyPlusError(f"EnergyPlus gave no state for {self.timeout_s:.0f} s "
-                                          f"({self.building.name}); see {self.outdir / 'eplusout.err'}")
+        try:
+            item = self._out.get(timeout=self.timeout_s)
+        except queue.Empty:
+            stopped = self._stop()
+            raise EnergyPlusError(
+                f"EnergyPlus gave no state for {self.timeout_s:g} s ({self.building.name}) and was "
+                + ("stopped" if stopped else f"abandoned: its thread did not stop within {self.stop_timeout_s:g} s")
+                + f"; see {self.outdir / 'eplusout.err'}") from None
         if item is None:
-            self.thread.join()
+            self.thread.join(timeout=self.stop_timeout_s)  # it has just put its last item
             if self._error:
                 raise EnergyPlusError(self._error)
             if self._rc != 0:
@@ -147,6 +175,9 @@ class EnergyPlusSimulation:
         from pyenergyplus.api import EnergyPlusAPI
 
         self.close()
+        if self.abandoned:  # its callbacks would share this object's queues with a new run
+            raise EnergyPlusError(f"an earlier run of {self.building.name} never stopped; "
+                                  "make a new EnergyPlusSimulation (or building)")
         self.outdir.mkdir(parents=True, exist_ok=True)
         self.api = EnergyPlusAPI()
         self.state = self.api.state_manager.new_state()
@@ -176,12 +207,33 @@ class EnergyPlusSimulation:
         obs = self._next()
         return obs, obs is None
 
-    def close(self) -> None:
-        if self.thread is None:
-            return
+    def _stop(self) -> bool:
+        """Ask the run to stop and wait at most ``stop_timeout_s``; free its EnergyPlus
+        state if it stopped. Returns whether it stopped (a thread that did not is kept in
+        :attr:`abandoned`, its state never freed under it)."""
+        thread = self.thread
+        if thread is None:
+            return True
         self._stopping = True
-        while self.thread.is_alive():
+        deadline = time.monotonic() + self.stop_timeout_s
+        while thread.is_alive() and time.monotonic() < deadline:
             self._in.put(None)
-            self.thread.join(timeout=0.2)
-        self.api.state_manager.delete_state(self.state)
+            thread.join(timeout=min(0.2, max(0.0, deadline - time.monotonic())))
         self.thread = None
+        if thread.is_alive():
+            self.abandoned.append(thread)
+            return False
+        self.api.state_manager.delete_state(self.state)
+        return True
+
+    def close(self, *, raise_on_timeout: bool = True) -> None:
+        """End the run (if one is going) and free its state; waits at most
+        ``stop_timeout_s``. A run that does not stop raises :class:`EnergyPlusError`
+        (or, with ``raise_on_timeout=False``, warns). Idempotent."""
+        if self._stop():
+            return
+        msg = (f"EnergyPlus ({self.building.name}) did not stop within {self.stop_timeout_s:g} s of being "
+               "asked; its thread was left running (a daemon thread: it ends with the process)")
+        if raise_on_timeout:
+            raise EnergyPlusError(msg)
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)

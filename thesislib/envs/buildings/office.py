@@ -17,7 +17,8 @@ Interface shared by every Chapter 5 building (:mod:`.interface`; the Energym bui
 * 10-minute control steps; an episode is ``days`` days from ``start``.
 
 Sinergym writes one output folder per episode; they go under ``workdir`` (a temporary
-folder unless given).
+folder unless given, removed by :meth:`OfficeBuilding.close`; the building is also a
+context manager).
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ class OfficeBuilding:
         from sinergym.envs import EplusEnv
         from sinergym.utils.rewards import LinearReward
 
-        self.workdir = Path(workdir or tempfile.mkdtemp(prefix="thesislib-eplus-"))
+        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="thesislib-eplus-")
+        self.workdir = Path(workdir or self._tmp.name)
         self.workdir.mkdir(parents=True, exist_ok=True)
         modeling.CWD = str(self.workdir)  # Sinergym puts its episode folders in its CWD
         day, month = start
@@ -157,6 +159,8 @@ class OfficeBuilding:
         return interface.layout(len(ZONES))
 
     def reset(self):
+        if self._closed:
+            raise RuntimeError("this building was closed (its work folder may be gone); make a new one")
         raw, _ = self._env.reset()
         return self._observe(raw)
 
@@ -169,5 +173,25 @@ class OfficeBuilding:
         r, info = interface.score(info, self.phi, sp)
         return obs, r, bool(terminated), bool(truncated), info
 
+    _closed = False
+    _env = None
+    _tmp = None
+
     def close(self) -> None:
-        self._env.close()
+        """Close Sinergym's environment and remove the temporary work folder, if the
+        building made one. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._env is not None:
+                self._env.close()
+        finally:
+            if self._tmp is not None:
+                self._tmp.cleanup()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
