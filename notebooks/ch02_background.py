@@ -39,16 +39,19 @@ from thesislib.regenerate import notebook_paths
 from thesislib.report import Report
 from thesislib.stats import interval_estimate
 from thesislib.sweep import make_executor
+from thesislib.utils import resolve_device
 
 preset = get_preset(PRESET)
 bg = preset.background
+# the device of every neural-network run ("auto": CUDA when present); part of each run's key
+device = resolve_device(DEVICE, EXECUTOR)
 OUT_DIR, RESULTS_DIR = notebook_paths(2, PRESET, OUT_DIR, RESULTS_DIR)  # absolute, from the repo root
 # one pool for the whole notebook: workers start once
 pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", **EXECUTOR_OPTIONS)
 sweep = dict(executor=pool, store=RESULTS_DIR, progress=PROGRESS)
 report = Report(OUT_DIR, chapter=2, preset=PRESET)
 set_style()
-print(f"preset {preset.name!r}: {preset.description}; seeds {bg.seeds}")
+print(f"preset {preset.name!r}: {preset.description}; seeds {bg.seeds}; device {device}")
 print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
 
 
@@ -118,7 +121,7 @@ report.figure(FIG.control_figure(control), "control_sample_efficiency")
 # policy, $Q_1(s, \pi(s))$, with the true discounted return of $\pi$ from the same states.
 
 # %%
-over = X.overestimation_curves(bg, desc="overestimation", **sweep)
+over = X.overestimation_curves(bg, device=device, desc="overestimation", **sweep)
 late = over[over.step > over.step.max() / 2].groupby(["critic", "seed"])["bias"].mean().reset_index()
 bias = {}
 for critic, g in late.groupby("critic"):
@@ -166,7 +169,7 @@ report.check("successor.sr_exact", succ["table"]["SR max error"].max() < 1e-9,
 # normalised so that 0 is the uniform random policy and 1 the optimal policy.
 
 # %%
-fb = X.fb_zero_shot(bg, desc="FB", **sweep)
+fb = X.fb_zero_shot(bg, device=device, desc="FB", **sweep)
 per_seed = fb.groupby("seed")["normalised"].mean()
 m, lo, hi = mean_ci(per_seed)
 report.value("fb.zero_shot_normalised_return", m, note=f"mean over 4 goals; 95% CI over seeds [{lo:.2f}, {hi:.2f}]")
@@ -207,7 +210,7 @@ report.figure(FIG.stitching_figure(stitch), "trajectory_stitching")
 # overestimate them and take the short cut through the pit.
 
 # %%
-cont = X.continuum_results(bg, desc="offline continuum", **sweep)
+cont = X.continuum_results(bg, device=device, desc="offline continuum", **sweep)
 table = (cont.groupby(["order", "method"])[["return", "overestimation", "pit_rate"]].mean()
          .reset_index(level=0, drop=True))
 display(table)
@@ -235,7 +238,7 @@ report.figure(FIG.continuum_figure(cont), "offline_continuum")
 # beat random shooting.
 
 # %%
-plan = X.planning_results(bg, desc="planners", **sweep)
+plan = X.planning_results(bg, device=device, desc="planners", **sweep)
 ptable = plan.pivot_table(index="planner", columns="budget", values="return", aggfunc="mean")
 display(ptable)
 report.table(ptable, "planning", caption="Episode return of MPC on the pendulum swing-up")
@@ -259,7 +262,7 @@ report.figure(FIG.planning_figure(plan), "planners")
 # mode, and the fix, that Chapter 4 studies for zero-shot RL.
 
 # %%
-mem = X.memory_curves(bg, desc="memory", **sweep)
+mem = X.memory_curves(bg, device=device, desc="memory", **sweep)
 fin = mem[mem["update"] == mem["update"].max()]
 rates = {}
 for policy, g in fin.groupby("policy"):

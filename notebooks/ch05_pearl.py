@@ -10,10 +10,12 @@
 #
 # **Buildings.** The thesis's three Energym buildings (Mixed-Use and Offices in Athens,
 # Seminar Centre in Billund) run on EnergyPlus 25.2 after the package's own 9.5 → 25.2
-# transition, *when `$THESISLIB_ENERGYM` points at an Energym checkout* (the files are
-# not shipped). The package's default building — Sinergym's 18-zone ASHRAE OfficeMedium,
+# transition; their files ship with the package (Energym's, BSD-3, see
+# `thesislib/envs/buildings/data/energym/README.md`; `$THESISLIB_ENERGYM` points at
+# another copy). The package's default building — Sinergym's 18-zone ASHRAE OfficeMedium,
 # one setpoint per conditioned zone, in a Mediterranean (Athens-like) and a cold
-# (Billund-like) climate — always runs, from pip alone. Grid carbon intensity is our own
+# (Billund-like) climate — runs beside them. `BUILDINGS` chooses the buildings (None: the
+# preset's); a building whose files are missing stops the notebook before any run. Grid carbon intensity is our own
 # hourly series for Greece and Denmark 2017. Natural gas counts at a constant combustion
 # factor in the emissions term (the thesis's reward counts only electricity; see
 # `thesislib.envs.buildings.reward`).
@@ -41,16 +43,16 @@ EXECUTOR_OPTIONS = {}  # submitit options (--slurm-* of regenerate), with EXECUT
 OUT_DIR = None  # None: _build/direct/<preset>/chNN/; regenerate --preset default: figures/chNN/
 RESULTS_DIR = None  # None: $THESISLIB_RESULTS, else results/ (relative paths: from the repo root)
 PROGRESS = True
+BUILDINGS = None  # None: the preset's (its OfficeMedium climates, then its Energym buildings); else a list of names
 
 # %%
-import os
-
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from IPython.display import display
 
 from thesislib.agents.building_runs import BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
+from thesislib.envs.buildings import check_buildings
 from thesislib.plotting import PALETTE, set_style
 from thesislib.presets import get_preset
 from thesislib.reference import thesis_reported
@@ -58,6 +60,7 @@ from thesislib.regenerate import notebook_paths
 from thesislib.report import Report
 from thesislib.stats import interval_estimate
 from thesislib.sweep import grid, make_executor, run_grid
+from thesislib.utils import resolve_device
 
 preset = get_preset(PRESET)
 bcfg = preset.buildings
@@ -66,13 +69,17 @@ print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
 report = Report(OUT_DIR, chapter=5, preset=PRESET)
 set_style()
 pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", **EXECUTOR_OPTIONS)
-energym = bool(os.environ.get("THESISLIB_ENERGYM"))
-buildings = [f"office_{c}" for c in bcfg.climates] + (list(bcfg.buildings) if energym else [])
-decomposition_building = bcfg.decomposition_building if energym else buildings[0]
+# learning controllers (PEARL, MPC-DNN, SAC, PPO, the Oracle) run on this device; part of each run's key
+device = resolve_device(DEVICE, EXECUTOR)
+# every building's files are checked now: a missing one is an error, never a building left out
+buildings = check_buildings([f"office_{c}" for c in bcfg.climates] + list(bcfg.buildings)
+                            if BUILDINGS is None else BUILDINGS)
+# the decomposition table and system-ID figure use the preset's building when it is run, else the first one
+decomposition_building = bcfg.decomposition_building if bcfg.decomposition_building in buildings else buildings[0]
 NAMES = {"rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
          "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
 print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, {bcfg.runs} run(s); "
-      f"buildings {buildings}" + ("" if energym else " (set THESISLIB_ENERGYM for the thesis's buildings)"))
+      f"buildings {buildings} (decomposition and system ID: {decomposition_building}); device {device}")
 
 # %% [markdown]
 # ## Runs
@@ -83,14 +90,14 @@ print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.
 
 # %%
 base = BuildingRunConfig(days=bcfg.simulated_days, start=bcfg.start, pearl=bcfg.pearl, ppo=bcfg.ppo, sac=bcfg.sac,
-                         oracle_periods=bcfg.oracle_periods)
+                         oracle_periods=bcfg.oracle_periods, device=device)
 specs = grid(run_building, base, controller=list(bcfg.controllers), building=buildings,
              seed=list(range(bcfg.runs)))
 specs += grid(run_building, base, controller=["oracle"], building=buildings, seed=list(range(bcfg.oracle_runs)))
 specs += grid(run_building, base, controller=["det_mppi", "prob_rs"], building=[decomposition_building],
               seed=list(range(bcfg.decomposition_runs)))
 sysid_base = SystemIDConfig(building=decomposition_building, hours=bcfg.system_id_hours, start=bcfg.start,
-                            refit_every=bcfg.system_id_refit_every, pearl=bcfg.pearl)
+                            refit_every=bcfg.system_id_refit_every, pearl=bcfg.pearl, device=device)
 sysid_specs = grid(system_id_curve, sysid_base, strategy=["max_variance", "random_walk"],
                    seed=list(range(bcfg.system_id_runs)))
 results = run_grid(specs + sysid_specs, executor=pool, store=RESULTS_DIR, progress=PROGRESS, desc="building runs")

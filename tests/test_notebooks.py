@@ -118,7 +118,8 @@ def test_paired_ipynb_matches_the_percent_source(stem):
     assert src == paired, f"{ipynb.name} is out of date: run jupytext --sync notebooks/{py.name}"
 
 
-def test_ch05_runs_at_smoke(tmp_path):
+def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
+    monkeypatch.delenv("THESISLIB_ENERGYM", raising=False)  # the shipped Energym files, nothing else
     [out] = RG.regenerate(preset="smoke", chapters=[5], executor="local", out=tmp_path / "figures",
                           build=tmp_path / "build", results=tmp_path / "results", progress=False)
     assert out.status == "ok", out.message
@@ -127,8 +128,7 @@ def test_ch05_runs_at_smoke(tmp_path):
         assert (folder / f"{name}.png").stat().st_size > 1000 and (folder / f"{name}.pdf").exists()
     assert (folder / "agent_decomposition.csv").exists()
     values = json.loads((folder / "values.json").read_text())
-    buildings = ["office_mediterranean"] + (["mixed_use"] if os.environ.get("THESISLIB_ENERGYM") else [])
-    for building in buildings:
+    for building in ("office_mediterranean", "mixed_use"):  # the smoke preset's buildings, always
         for ctrl in ("RBC", "PEARL", "MPC-DNN"):
             for metric in ("emissions_t", "infraction_days_pct", "latency_s", "reward"):
                 v = values["values"][f"{building}.{ctrl}.{metric}"]["value"]
@@ -145,3 +145,17 @@ def test_ch05_runs_at_smoke(tmp_path):
         assert latex_problems(tex.read_text()) == [], tex.name
     assert {"office_mediterranean.pearl_emits_less", "office_mediterranean.pearl_comfort", "pearl.latency",
             "system_id.mv_beats_rw", "decomposition.mppi_matters_more"} <= set(values["claims"])
+    assert {"mixed_use.pearl_emits_less", "mixed_use.pearl_comfort"} <= set(values["claims"])
+
+
+def test_ch05_building_with_missing_files_is_an_error(tmp_path, monkeypatch):
+    """BUILDINGS is a parameter; a building whose files are not in the folder in use stops
+    the notebook before any run (it is never left out quietly)."""
+    monkeypatch.setenv("THESISLIB_ENERGYM", str(tmp_path))  # an Energym folder without the buildings
+    out = RG.run_notebook(5, preset="smoke", out=tmp_path / "figures", build=tmp_path / "build",
+                          results=tmp_path / "r", progress=False,
+                          extra_parameters={"BUILDINGS": ["office_mediterranean", "mixed_use"]})
+    assert out.status == "failed" and "FileNotFoundError" in out.message, out.message
+    assert "MixedUse_ahu.idf not found under" in out.message and "$THESISLIB_ENERGYM" in out.message
+    assert not (tmp_path / "figures" / "ch05").exists(), "nothing was written"
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir()), "no run started"

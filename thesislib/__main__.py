@@ -11,7 +11,7 @@ import threading
 from .presets import PRESET_NAMES
 from .regenerate import NOTEBOOKS, regenerate
 from .sweep import EXECUTORS, SUBMITIT_CLUSTERS, SlurmUnavailableError, check_submitit_options
-from .utils import DEVICES
+from .utils import DEVICES, DeviceUnavailableError
 
 # CLI flag -> submitit option
 SLURM_FLAGS = {"slurm_cluster": "cluster", "slurm_partition": "slurm_partition", "slurm_time": "timeout_min",
@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                   "finished runs are cached and the interrupted chapter's figures are unchanged",
                   file=sys.stderr, flush=True)
             return 130
-        except (SlurmUnavailableError, ValueError) as err:
+        except (SlurmUnavailableError, DeviceUnavailableError, ValueError) as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
         finally:

@@ -279,6 +279,9 @@ def regenerate(*, preset: str = "default", chapters: Sequence[int] | None = None
         raise ValueError(f"unknown device {device!r}; valid devices are: {', '.join(DEVICES)}")
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; valid executors are: {', '.join(EXECUTORS)}")
+    from .utils import resolve_device
+
+    resolve_device(device, executor)  # --device cuda without CUDA fails here, before any notebook starts
     executor_options = dict(executor_options or {})
     if executor_options and executor != "submitit":
         raise ValueError(f"executor options {sorted(executor_options)} are for --executor submitit, "

@@ -10,6 +10,10 @@ import numpy as np
 DEVICES = ("auto", "cpu", "cuda")
 
 
+class DeviceUnavailableError(RuntimeError):
+    """A device was asked for that this machine does not have (CUDA without a GPU)."""
+
+
 def seed_everything(seed: int) -> np.random.Generator:
     """Seed Python, numpy's global RNG and torch (CPU and CUDA); return a fresh Generator.
 
@@ -40,9 +44,20 @@ def select_device(name: str = "auto"):
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("device 'cuda' was asked for but torch sees no CUDA GPU; "
-                           "use --device cpu or --device auto")
+        raise DeviceUnavailableError("device 'cuda' was asked for but torch sees no CUDA GPU; "
+                                     "use --device cpu or --device auto")
     return torch.device(name)
+
+
+def resolve_device(name: str = "auto", executor: str = "local") -> str:
+    """The device name the runs of a notebook get ("cpu" or "cuda"), resolved where the
+    notebook runs: ``select_device(name)`` (so ``"cuda"`` without CUDA is an error here,
+    before any run starts). With a remote executor (submitit, ray) ``"cuda"`` is passed on
+    unchecked: the workers' machines are the ones that need it, and each run checks
+    (:func:`run_device`)."""
+    if name == "cuda" and executor in ("submitit", "ray"):
+        return "cuda"
+    return str(select_device(name))
 
 
 def run_device(name: str):
@@ -56,8 +71,8 @@ def run_device(name: str):
     if not isinstance(name, str) or not (name == "cpu" or name == "cuda" or name.startswith("cuda:")):
         raise ValueError(f"a run's device must be 'cpu' or 'cuda' (resolve 'auto' with select_device), got {name!r}")
     if name.startswith("cuda") and not torch.cuda.is_available():
-        raise RuntimeError(f"this run was configured for device {name!r} but torch sees no CUDA GPU here; "
-                           "run it with --device cpu (a different run: the device is part of its key)")
+        raise DeviceUnavailableError(f"this run was configured for device {name!r} but torch sees no CUDA GPU "
+                                     "here; run it with --device cpu (a different run: the device is part of its key)")
     return torch.device(name)
 
 

@@ -3,7 +3,8 @@
 Each function builds the grid of runs for one demo from a
 :class:`~thesislib.presets.BackgroundConfig`, asks :func:`thesislib.sweep.run_grid` for
 the results (cached; computed on the chosen executor) and returns a DataFrame that the
-notebook plots and tabulates.
+notebook plots and tabulates. The experiments with neural networks take ``device`` (a
+resolved torch device name, "cpu" or "cuda": it becomes part of each run's config and key).
 """
 
 from __future__ import annotations
@@ -57,10 +58,10 @@ def steps_to_fraction(curves: pd.DataFrame, fraction: float = 0.9) -> pd.DataFra
 
 
 # ------------------------------------------------------------------- (b) overestimation
-def overestimation_curves(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
+def overestimation_curves(bg: BackgroundConfig, *, device: str = "cpu", **sweep_kw) -> pd.DataFrame:
     base = OverestimationConfig(steps=bg.td3_steps, hidden=bg.td3_hidden,
                                 start_steps=min(500, bg.td3_steps // 4),
-                                eval_every=max(50, bg.td3_steps // 12))
+                                eval_every=max(50, bg.td3_steps // 12), device=device)
     specs = grid(run_overestimation, base, twin=[False, True], seed=bg.seeds)
     rows = []
     for spec, res in zip(specs, run_grid(specs, **sweep_kw)):
@@ -99,9 +100,9 @@ def successor_demo(bg: BackgroundConfig, rng_seed: int = 0) -> dict:
     return {"mdp": mdp, "M": M_sr, "psi": psi, "table": pd.DataFrame(rows).set_index("reward")}
 
 
-def fb_zero_shot(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
+def fb_zero_shot(bg: BackgroundConfig, *, device: str = "cpu", **sweep_kw) -> pd.DataFrame:
     base = SU.DiscreteFBConfig(transitions=bg.sr_transitions, d=bg.fb_dim, hidden=bg.fb_hidden,
-                               steps=bg.fb_steps)
+                               steps=bg.fb_steps, device=device)
     specs = grid(SU.run_discrete_fb, base, seed=bg.seeds)
     rows = []
     for spec, res in zip(specs, run_grid(specs, **sweep_kw)):
@@ -121,8 +122,8 @@ def stitching_demo() -> dict:
             "dataset": O.STITCH_DATASET}
 
 
-def continuum_results(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
-    base = O.ContinuumConfig(transitions=bg.offline_transitions, steps=bg.offline_steps)
+def continuum_results(bg: BackgroundConfig, *, device: str = "cpu", **sweep_kw) -> pd.DataFrame:
+    base = O.ContinuumConfig(transitions=bg.offline_transitions, steps=bg.offline_steps, device=device)
     specs = grid(O.run_continuum, base, lam=bg.td3bc_lambdas, seed=bg.seeds)
     specs += grid(O.run_continuum, base, method=["cql", "naive"], seed=bg.seeds)
     rows = []
@@ -134,11 +135,11 @@ def continuum_results(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------- (e) planning
-def planning_results(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
-    base = PlanningConfig(episodes=bg.planner_episodes, model_transitions=bg.model_transitions)
+def planning_results(bg: BackgroundConfig, *, device: str = "cpu", **sweep_kw) -> pd.DataFrame:
+    base = PlanningConfig(episodes=bg.planner_episodes, model_transitions=bg.model_transitions, device=device)
     specs = grid(run_planning, base, planner=list(PLANNERS), budget=bg.planner_budgets, seed=bg.seeds[:2])
     specs += [RunSpec(run_planning, PlanningConfig(seed=s, planner="mppi", budget=max(bg.planner_budgets),
-                                                   episodes=bg.planner_episodes, true_model=True))
+                                                   episodes=bg.planner_episodes, true_model=True, device=device))
               for s in bg.seeds[:2]]
     rows = []
     for spec, res in zip(specs, run_grid(specs, **sweep_kw)):
@@ -150,9 +151,9 @@ def planning_results(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
 
 
 # -------------------------------------------------------------------- (f) memory
-def memory_curves(bg: BackgroundConfig, **sweep_kw) -> pd.DataFrame:
+def memory_curves(bg: BackgroundConfig, *, device: str = "cpu", **sweep_kw) -> pd.DataFrame:
     base = MemoryConfig(updates=bg.memory_updates, delay=bg.memory_delay,
-                        eval_every=max(1, bg.memory_updates // 20))
+                        eval_every=max(1, bg.memory_updates // 20), device=device)
     specs = grid(run_memory, base, memory=[True, False], seed=bg.seeds)
     rows = []
     for spec, res in zip(specs, run_grid(specs, **sweep_kw)):

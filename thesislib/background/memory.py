@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from ..results import RunContext
-from ..utils import seed_everything
+from ..utils import run_device, seed_everything
 
 OBS_DIM = 4  # [cue left, cue right, decide flag, noise]
 
@@ -35,6 +35,9 @@ class MemoryConfig:
     hidden: int = 32
     lr: float = 3e-3
     eval_every: int = 20
+    device: str = "cpu"
+    """Torch device of the policy and the episodes ("cpu" or "cuda"; episodes are drawn on
+    the CPU generator and moved, so they are the same on every device)."""
 
 
 def episodes(batch: int, delay: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -71,20 +74,21 @@ class MLPPolicy(nn.Module):
 
 
 def run_memory(cfg: MemoryConfig, ctx: RunContext | None = None) -> dict:
+    dev = run_device(cfg.device)
     seed_everything(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    policy = GRUPolicy(cfg.hidden) if cfg.memory else MLPPolicy(cfg.hidden)
+    policy = (GRUPolicy(cfg.hidden) if cfg.memory else MLPPolicy(cfg.hidden)).to(dev)
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     curve, baseline = [], 0.5
     for k in range(cfg.updates + 1):
         if k % cfg.eval_every == 0 or k == cfg.updates:
             with torch.no_grad():
-                obs, cue = episodes(1024, cfg.delay, gen)
+                obs, cue = (x.to(dev) for x in episodes(1024, cfg.delay, gen))
                 success = (policy(obs).argmax(-1) == cue).float().mean().item()
             curve.append((k, success))
         if k == cfg.updates:
             break
-        obs, cue = episodes(cfg.batch_size, cfg.delay, gen)
+        obs, cue = (x.to(dev) for x in episodes(cfg.batch_size, cfg.delay, gen))
         dist = torch.distributions.Categorical(logits=policy(obs))
         a = dist.sample()
         r = (a == cue).float()

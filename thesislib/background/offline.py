@@ -24,7 +24,7 @@ from torch import nn
 
 from ..nets import mlp, soft_update, target_copy
 from ..results import RunContext
-from ..utils import seed_everything
+from ..utils import run_device, seed_everything
 
 # ======================================================================== stitching
 #: 3 x 3 lattice (row, col); the task is the shortest path from START to GOAL.
@@ -128,6 +128,9 @@ class ContinuumConfig:
     episode_steps: int = 60
     eval_starts: int = 8
     data_seed: int = 1234
+    device: str = "cpu"
+    """Torch device of the networks and batches ("cpu" or "cuda"; random draws are made on
+    the CPU generator and moved, so the samples are the same on every device)."""
     """Seed of the dataset: the same dataset for every method and training seed."""
 
 
@@ -178,11 +181,15 @@ def evaluate_policy(actor: nn.Module, critic: nn.Module, cfg: ContinuumConfig,
     s0 = PitWorld.starts(cfg.eval_starts, rng)
     s, alive = s0.copy(), np.ones(len(s0), bool)
     ret, disc = np.zeros(len(s0)), np.zeros(len(s0))
+    dev = next(actor.parameters()).device
+
+    def net(f, x):  # numpy in, numpy out, computed on the networks' device
+        return f(torch.as_tensor(x, dtype=torch.float32, device=dev)).cpu().numpy()
+
     with torch.no_grad():
-        q0 = critic(torch.as_tensor(np.concatenate([s0, actor(torch.as_tensor(s0, dtype=torch.float32))
-                                                    .numpy()], -1), dtype=torch.float32)).squeeze(-1).numpy()
+        q0 = net(critic, np.concatenate([s0, net(actor, s0)], -1)).squeeze(-1)
         for t in range(cfg.episode_steps):
-            a = actor(torch.as_tensor(s, dtype=torch.float32)).numpy()
+            a = net(actor, s)
             s2, r, pit = PitWorld.step(s, a)
             ret += alive * r
             disc += alive * cfg.gamma ** t * r
@@ -198,24 +205,26 @@ def run_continuum(cfg: ContinuumConfig, ctx: RunContext | None = None) -> dict:
     if cfg.method not in METHODS:
         raise ValueError(f"unknown offline method {cfg.method!r}; choose from {METHODS}")
     data = behaviour_dataset(cfg.transitions, cfg.episode_steps, np.random.default_rng(cfg.data_seed))
+    dev = run_device(cfg.device)
     seed_everything(cfg.seed)
-    actor = mlp(2, (cfg.hidden, cfg.hidden), 2, output_activation=nn.Tanh())
-    critics = nn.ModuleList([mlp(4, (cfg.hidden, cfg.hidden), 1) for _ in range(2)])
+    actor = mlp(2, (cfg.hidden, cfg.hidden), 2, output_activation=nn.Tanh()).to(dev)
+    critics = nn.ModuleList([mlp(4, (cfg.hidden, cfg.hidden), 1) for _ in range(2)]).to(dev)
     actor_t, critics_t = target_copy(actor), target_copy(critics)
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
     opt_c = torch.optim.Adam(critics.parameters(), lr=cfg.lr)
-    T = {k: torch.as_tensor(v) for k, v in data.items()}
+    T = {k: torch.as_tensor(v, device=dev) for k, v in data.items()}
     n = len(T["s"])
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)  # CPU draws, moved to the device
 
     def Q(i, s, a):
         return critics[i](torch.cat([s, a], -1)).squeeze(-1)
 
     for step in range(cfg.steps):
-        idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
+        idx = torch.randint(0, n, (cfg.batch_size,), generator=gen).to(dev)
         s, a, r, s2, done = (T[k][idx] for k in ("s", "a", "r", "s2", "done"))
         with torch.no_grad():
-            eps = (cfg.policy_noise * torch.randn(a.shape, generator=gen)).clamp(-cfg.noise_clip, cfg.noise_clip)
+            eps = (cfg.policy_noise * torch.randn(a.shape, generator=gen).to(dev)).clamp(-cfg.noise_clip,
+                                                                                          cfg.noise_clip)
             a2 = (actor_t(s2) + eps).clamp(-1, 1)
             q2 = torch.min(*(c(torch.cat([s2, a2], -1)).squeeze(-1) for c in critics_t))
             y = r + cfg.gamma * (1 - done) * q2
@@ -223,9 +232,9 @@ def run_continuum(cfg: ContinuumConfig, ctx: RunContext | None = None) -> dict:
         if cfg.method == "cql":
             # log-sum-exp over uniform and policy actions (at s and s') minus data-action Q
             k = cfg.cql_samples
-            uni = torch.rand((k, *a.shape), generator=gen) * 2 - 1
+            uni = torch.rand((k, *a.shape), generator=gen).to(dev) * 2 - 1
             with torch.no_grad():
-                pol = torch.stack([(actor(x) + 0.1 * torch.randn(a.shape, generator=gen)).clamp(-1, 1)
+                pol = torch.stack([(actor(x) + 0.1 * torch.randn(a.shape, generator=gen).to(dev)).clamp(-1, 1)
                                    for x in (s, s2) for _ in range(k // 2 or 1)])
             samples = torch.cat([uni, pol])
             for i in range(2):

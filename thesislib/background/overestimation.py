@@ -25,7 +25,7 @@ from torch import nn
 
 from ..nets import mlp, soft_update, target_copy
 from ..results import RunContext
-from ..utils import seed_everything
+from ..utils import run_device, seed_everything
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,8 @@ class OverestimationConfig:
     start_steps: int = 500
     eval_every: int = 500
     eval_states: int = 64
+    device: str = "cpu"
+    """Torch device of the networks and batches ("cpu" or "cuda")."""
 
 
 class NoisyReach:
@@ -75,9 +77,10 @@ def true_return(env: NoisyReach, actor: nn.Module, s0: np.ndarray, gamma: float,
     """Discounted return of the deterministic ``actor`` from each row of ``s0``
     (expected reward: the noise has mean zero)."""
     s, G = s0.copy(), np.zeros(len(s0))
+    dev = next(actor.parameters()).device
     with torch.no_grad():
         for t in range(horizon):
-            a = actor(torch.as_tensor(s, dtype=torch.float32)).numpy()
+            a = actor(torch.as_tensor(s, dtype=torch.float32, device=dev)).cpu().numpy()
             s = env.next_state(s, a)
             G += gamma ** t * env.mean_reward(s)
     return G
@@ -85,11 +88,13 @@ def true_return(env: NoisyReach, actor: nn.Module, s0: np.ndarray, gamma: float,
 
 def run_overestimation(cfg: OverestimationConfig, ctx: RunContext | None = None) -> dict:
     """Train a TD3 agent online and track critic bias; returns the bias curve."""
+    dev = run_device(cfg.device)
     rng = seed_everything(cfg.seed)
     env = NoisyReach(cfg.dim, cfg.reward_noise, rng)
     d = cfg.dim
-    actor = mlp(d, (cfg.hidden, cfg.hidden), d, output_activation=nn.Tanh())
-    critics = nn.ModuleList([mlp(2 * d, (cfg.hidden, cfg.hidden), 1) for _ in range(2 if cfg.twin else 1)])
+    actor = mlp(d, (cfg.hidden, cfg.hidden), d, output_activation=nn.Tanh()).to(dev)
+    critics = nn.ModuleList([mlp(2 * d, (cfg.hidden, cfg.hidden), 1)
+                             for _ in range(2 if cfg.twin else 1)]).to(dev)
     actor_t, critics_t = target_copy(actor), target_copy(critics)
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
     opt_c = torch.optim.Adam(critics.parameters(), lr=cfg.lr)
@@ -107,7 +112,7 @@ def run_overestimation(cfg: OverestimationConfig, ctx: RunContext | None = None)
             a = rng.uniform(-1, 1, d)
         else:
             with torch.no_grad():
-                a = actor(torch.as_tensor(s, dtype=torch.float32)).numpy()
+                a = actor(torch.as_tensor(s, dtype=torch.float32, device=dev)).cpu().numpy()
             a = np.clip(a + cfg.explore_noise * rng.standard_normal(d), -1, 1)
         s2, r = env.step(s, a)
         S[n], A[n], Rw[n], S2[n] = s, a, r, s2
@@ -117,7 +122,7 @@ def run_overestimation(cfg: OverestimationConfig, ctx: RunContext | None = None)
 
         if n + 1 >= cfg.start_steps:
             idx = rng.integers(0, n + 1, cfg.batch_size)
-            bs, ba, br, bs2 = (torch.as_tensor(x[idx]) for x in (S, A, Rw, S2))
+            bs, ba, br, bs2 = (torch.as_tensor(x[idx], device=dev) for x in (S, A, Rw, S2))
             with torch.no_grad():
                 eps = (cfg.policy_noise * torch.randn_like(ba)).clamp(-cfg.noise_clip, cfg.noise_clip)
                 a2 = (actor_t(bs2) + eps).clamp(-1, 1)
@@ -139,8 +144,8 @@ def run_overestimation(cfg: OverestimationConfig, ctx: RunContext | None = None)
 
         if (n + 1) % cfg.eval_every == 0:
             with torch.no_grad():
-                s0 = torch.as_tensor(eval_s0, dtype=torch.float32)
-                q_pred = critics[0](torch.cat([s0, actor(s0)], -1)).squeeze(-1).numpy()
+                s0 = torch.as_tensor(eval_s0, dtype=torch.float32, device=dev)
+                q_pred = critics[0](torch.cat([s0, actor(s0)], -1)).squeeze(-1).cpu().numpy()
             g = true_return(env, actor, eval_s0, cfg.gamma, horizon)
             curve.append({"step": n + 1, "q_pred": float(q_pred.mean()), "q_true": float(g.mean()),
                           "bias": float((q_pred - g).mean())})

@@ -22,7 +22,7 @@ import torch
 
 from ..nets import mlp
 from ..results import RunContext
-from ..utils import seed_everything
+from ..utils import run_device, seed_everything
 
 MAX_TORQUE, MAX_SPEED, DT, G, M, L = 2.0, 8.0, 0.05, 10.0, 1.0, 1.0
 PLANNERS = ("random_shooting", "cem", "mppi")
@@ -61,21 +61,22 @@ class LearnedModel(torch.nn.Module):
 
     def forward(self, state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         x = torch.cat([features(state), (u / MAX_TORQUE)[..., None]], -1)
-        return state + self.net(x) * torch.tensor([DT * MAX_SPEED, MAX_SPEED * 0.5])
+        return state + self.net(x) * torch.tensor([DT * MAX_SPEED, MAX_SPEED * 0.5], device=state.device)
 
 
-def fit_model(n: int, rng: np.random.Generator, *, epochs: int = 60, hidden: int = 64) -> tuple[LearnedModel, float]:
+def fit_model(n: int, rng: np.random.Generator, *, epochs: int = 60, hidden: int = 64,
+              device: torch.device | str = "cpu") -> tuple[LearnedModel, float]:
     """Fit :class:`LearnedModel` on ``n`` random transitions; returns (model, held-out MSE)."""
     s = np.stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-MAX_SPEED, MAX_SPEED, n)], -1)
     u = rng.uniform(-MAX_TORQUE, MAX_TORQUE, n)
     s2 = pendulum_step(s, u)
-    S, U, S2 = (torch.as_tensor(x, dtype=torch.float32) for x in (s, u, s2))
+    S, U, S2 = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, u, s2))
     n_train = int(0.9 * n)
-    model = LearnedModel(hidden)
+    model = LearnedModel(hidden).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    gen = torch.Generator().manual_seed(int(rng.integers(2**31)))  # CPU draws, moved to the device
     for _ in range(epochs):
-        for idx in torch.randperm(n_train, generator=gen).split(128):
+        for idx in torch.randperm(n_train, generator=gen).to(device).split(128):
             loss = ((model(S[idx], U[idx]) - S2[idx]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
@@ -89,7 +90,7 @@ def fit_model(n: int, rng: np.random.Generator, *, epochs: int = 60, hidden: int
 def rollout_returns(model, s0: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
     """Predicted return of each action sequence ``U`` (K x H) from state ``s0``."""
     s = s0.expand(U.shape[0], 2)
-    total = torch.zeros(U.shape[0])
+    total = torch.zeros(U.shape[0], device=U.device)
     for t in range(U.shape[1]):
         s = model(s, U[:, t])
         total += pendulum_reward(s, U[:, t])
@@ -105,18 +106,19 @@ def plan(score, mean: torch.Tensor, *, planner: str, budget: int, gen: torch.Gen
     rollout from the current state). ``mean`` (H,) is the warm-started sequence; the
     improved sequence is returned (MPC executes its first action). ``budget`` counts
     sequences over all iterations, so the planners are compared at equal model evaluations.
+    Candidates live on ``mean``'s device; ``gen`` is a CPU generator (its draws are moved).
     """
-    H = mean.shape[0]
+    H, dev = mean.shape[0], mean.device
     if planner == "random_shooting":
-        U = (torch.rand(budget, H, generator=gen) * 2 - 1) * bound
+        U = (torch.rand(budget, H, generator=gen).to(dev) * 2 - 1) * bound
         U[0] = mean
         return U[score(U).argmax()]
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; choose from {PLANNERS}")
     per_iter = max(2, budget // iterations)
-    sigma = torch.full((H,), std * bound)
+    sigma = torch.full((H,), std * bound, device=dev)
     for _ in range(iterations):
-        U = (mean + sigma * torch.randn(per_iter, H, generator=gen)).clamp(-bound, bound)
+        U = (mean + sigma * torch.randn(per_iter, H, generator=gen).to(dev)).clamp(-bound, bound)
         ret = score(U)
         if planner == "cem":
             elite = U[ret.topk(max(2, int(elite_frac * per_iter))).indices]
@@ -138,26 +140,29 @@ class PlanningConfig:
     model_transitions: int = 4_000
     true_model: bool = False
     """Plan with the true dynamics instead of the learned model (a reference)."""
+    device: str = "cpu"
+    """Torch device of the model and the planner's candidates ("cpu" or "cuda")."""
 
 
 def run_planning(cfg: PlanningConfig, ctx: RunContext | None = None) -> dict:
     """MPC with one planner and budget; mean episode return from hanging-down starts."""
     if cfg.planner not in PLANNERS:
         raise ValueError(f"unknown planner {cfg.planner!r}; choose from {PLANNERS}")
+    dev = run_device(cfg.device)
     rng = seed_everything(cfg.seed)
     model_rng = np.random.default_rng([cfg.seed, 99])  # same model for every planner/budget
     if cfg.true_model:
         model, model_mse = pendulum_step, 0.0
     else:
-        model, model_mse = fit_model(cfg.model_transitions, model_rng)
+        model, model_mse = fit_model(cfg.model_transitions, model_rng, device=dev)
     gen = torch.Generator().manual_seed(cfg.seed)
     returns = []
     for _ in range(cfg.episodes):
         s = np.array([np.pi + rng.uniform(-0.2, 0.2), 0.0])
-        mean = torch.zeros(cfg.horizon)
+        mean = torch.zeros(cfg.horizon, device=dev)
         total = 0.0
         for _t in range(cfg.episode_steps):
-            s0 = torch.as_tensor(s, dtype=torch.float32)
+            s0 = torch.as_tensor(s, dtype=torch.float32, device=dev)
             mean = plan(lambda U: rollout_returns(model, s0, U), mean, planner=cfg.planner,
                         budget=cfg.budget, gen=gen)
             u = float(mean[0])

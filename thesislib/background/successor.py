@@ -26,7 +26,7 @@ import torch.nn.functional as Fn
 
 from ..nets import mlp, soft_update, target_copy
 from ..results import RunContext
-from ..utils import seed_everything
+from ..utils import run_device, seed_everything
 from .mdp import TabularMDP, evaluate_policy, gridworld, policy_matrix, value_iteration
 
 
@@ -109,6 +109,9 @@ class DiscreteFBConfig:
     orthonormality_coef: float = 1.0
     goals: tuple[int, ...] = (-1, 5, 20, 30)
     """Goal states (indices; negative counts from the end) of the evaluation tasks."""
+    device: str = "cpu"
+    """Torch device of F, B and the batches ("cpu" or "cuda"; random draws are made on the
+    CPU generator and moved, so the samples are the same on every device)."""
 
 
 def reward_free_grid(cfg: DiscreteFBConfig) -> TabularMDP:
@@ -142,9 +145,9 @@ def sample_z(model: DiscreteFB, s: torch.Tensor, ratio: float, gen: torch.Genera
     """Half Gaussian directions on the sqrt(d)-sphere, half B(s) of dataset states
     (Appendix "Task Sampling Distribution Z")."""
     n, d = len(s), model.d
-    z = np.sqrt(d) * Fn.normalize(torch.randn(n, d, generator=gen), dim=-1)
-    use_b = torch.rand(n, generator=gen) < ratio
-    perm = torch.randperm(n, generator=gen)
+    z = np.sqrt(d) * Fn.normalize(torch.randn(n, d, generator=gen).to(s.device), dim=-1)
+    use_b = torch.rand(n, generator=gen).to(s.device) < ratio
+    perm = torch.randperm(n, generator=gen).to(s.device)
     with torch.no_grad():
         zb = model.backward_B(s[perm])
     return torch.where(use_b[:, None], zb, z)
@@ -155,15 +158,16 @@ def fb_loss(model: DiscreteFB, target: DiscreteFB, s, a, s2, z, gamma: float,
     """The FB loss (SPEC "Forward-backward"): with M = F(s,a,z) B(s')^T over the batch,
     1/2 mean_offdiag (M - gamma Mbar)^2 - mean diag(M), plus the orthonormality term."""
     n = len(s)
-    F_sa = model.forward_F(s, z)[torch.arange(n), a]  # batch x d
+    rows = torch.arange(n, device=s.device)
+    F_sa = model.forward_F(s, z)[rows, a]  # batch x d
     B_next = model.backward_B(s2)  # batch x d
     with torch.no_grad():
         q_next = target.q(s2, z)
         a2 = q_next.argmax(-1)
-        F_next = target.forward_F(s2, z)[torch.arange(n), a2]
+        F_next = target.forward_F(s2, z)[rows, a2]
         M_bar = F_next @ target.backward_B(s2).T  # batch x batch
     M = F_sa @ B_next.T  # batch x batch
-    off = ~torch.eye(n, dtype=torch.bool)
+    off = ~torch.eye(n, dtype=torch.bool, device=s.device)
     loss_fb = 0.5 * ((M - gamma * M_bar)[off] ** 2).mean() - M.diagonal().mean()
     BBt = B_next @ B_next.T
     loss_ortho = -2 * BBt.diagonal().mean() + (BBt[off] ** 2).mean()
@@ -173,9 +177,10 @@ def fb_loss(model: DiscreteFB, target: DiscreteFB, s, a, s2, z, gamma: float,
 
 def infer_z(model: DiscreteFB, states: np.ndarray, rewards: np.ndarray, normalise: bool = True):
     """z_R = E[R(s) B(s)] over reward-labelled states (scaled to norm sqrt(d) if ``normalise``)."""
+    dev = next(model.parameters()).device
     with torch.no_grad():
-        B = model.backward_B(torch.as_tensor(states))
-        z = (torch.as_tensor(rewards, dtype=torch.float32)[:, None] * B).mean(0)
+        B = model.backward_B(torch.as_tensor(states, device=dev))
+        z = (torch.as_tensor(rewards, dtype=torch.float32, device=dev)[:, None] * B).mean(0)
     return np.sqrt(model.d) * Fn.normalize(z, dim=0) if normalise else z
 
 
@@ -184,17 +189,18 @@ def train_discrete_fb(cfg: DiscreteFBConfig, ctx: RunContext | None = None):
 
     Returns ``(model, mdp, data, losses)``.
     """
+    dev = run_device(cfg.device)
     rng = seed_everything(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)  # CPU draws, moved to the device
     mdp = reward_free_grid(cfg)
     data = collect_uniform(mdp, cfg.transitions, rng)
-    model = DiscreteFB(mdp.n_states, mdp.n_actions, cfg.d, cfg.hidden)
+    model = DiscreteFB(mdp.n_states, mdp.n_actions, cfg.d, cfg.hidden).to(dev)
     target = target_copy(model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    S, A, S2 = (torch.as_tensor(x) for x in (data.s, data.a, data.s2))
+    S, A, S2 = (torch.as_tensor(x, device=dev) for x in (data.s, data.a, data.s2))
     losses = []
     for step in range(cfg.steps):
-        idx = torch.randint(0, len(S), (cfg.batch_size,), generator=gen)
+        idx = torch.randint(0, len(S), (cfg.batch_size,), generator=gen).to(dev)
         s, a, s2 = S[idx], A[idx], S2[idx]
         z = sample_z(model, s, cfg.z_mix_ratio, gen)
         loss, info = fb_loss(model, target, s, a, s2, z, cfg.gamma, cfg.orthonormality_coef)
@@ -224,7 +230,7 @@ def run_discrete_fb(cfg: DiscreteFBConfig, ctx: RunContext | None = None) -> dic
     """
     model, mdp, data, losses = train_discrete_fb(cfg, ctx)
     S = mdp.n_states
-    all_s = torch.arange(S)
+    all_s = torch.arange(S, device=next(model.parameters()).device)
     tasks = []
     for g in cfg.goals:
         g = g % S
@@ -233,9 +239,9 @@ def run_discrete_fb(cfg: DiscreteFBConfig, ctx: RunContext | None = None) -> dic
         z = infer_z(model, data.s2, rewards)
         z_raw = infer_z(model, data.s2, rewards, normalise=False)
         with torch.no_grad():
-            q_fb = model.q(all_s, z.expand(S, -1)).numpy()
+            q_fb = model.q(all_s, z.expand(S, -1)).cpu().numpy()
             # Q recovered linearly: F(s,a,z)^T E[R B] estimates Q^{pi_z}_R (rho = data distribution)
-            q_lin = torch.einsum("bad,d->ba", model.forward_F(all_s, z.expand(S, -1)), z_raw).numpy()
+            q_lin = torch.einsum("bad,d->ba", model.forward_F(all_s, z.expand(S, -1)), z_raw).cpu().numpy()
         pi = q_fb.argmax(1)
         V_pi, Q_pi = evaluate_policy(task, pi)
         V_star, _, _ = value_iteration(task)
