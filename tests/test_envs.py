@@ -224,7 +224,8 @@ def test_jaco_reward_at_and_away_from_the_target():
     d = np.linalg.norm(tcp - target)
     expected = 1.0 if d <= 0.05 else np.exp(np.log(0.1) * ((d - 0.05) / 0.05) ** 2)
     assert task.get_reward(physics) == pytest.approx(expected, rel=1e-6)
-    assert sum(int(np.prod(v.shape)) for v in env.observation_spec().values()) == 55
+    # arm joints (6 x sin/cos, torques, velocities), hand joints and pinch site; no target
+    assert sum(int(np.prod(v.shape)) for v in env.observation_spec().values()) == 42
     # each task scores its own target (the reference code's top-right bug is not reproduced)
     targets = {}
     for t in envs.registry()["jaco"]:
@@ -232,3 +233,52 @@ def test_jaco_reward_at_and_away_from_the_target():
         e.reset()
         targets[t] = np.round(e.physics.bind(e.task._target).xpos[:2], 2)
     assert len({tuple(v) for v in targets.values()}) == 4
+
+
+@pytest.mark.parametrize("task", ["reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right"])
+def test_jaco_matches_the_reference_site_task(task):
+    """URLB/ExORL's reach tasks use a fixed target *site* (dm_control's reach with
+    use_site=True and the site workspace), not a Duplo prop: 9 position and 9 velocity
+    coordinates (no free joint the hand could push), the same arm and hand observables
+    (ExORL's task does not observe its fixed target: the observable is commented out
+    there), and the same physics step for step as dm_control's ``reach_site_features``."""
+    import warnings
+
+    from dm_control import manipulation
+    from dm_control.mujoco.wrapper.mjbindings import enums
+
+    from thesislib.envs.jaco import TARGETS, TCP_BOX
+
+    ours = envs.make(f"jaco_{task}", seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        ref = manipulation.load("reach_site_features", seed=0)
+    model = ours.physics.model
+    assert (model.nq, model.nv, model.nu) == (9, 9, 9)
+    assert set(model.jnt_type) == {enums.mjtJoint.mjJNT_HINGE}, "no free joint: there is no prop"
+    assert (ref.physics.model.nq, ref.physics.model.nv) == (model.nq, model.nv)
+    ours_spec = {k: v.shape for k, v in ours.observation_spec().items()}
+    ref_spec = {k: v.shape[1:] for k, v in ref.observation_spec().items()}  # the reference keeps a buffer dim
+    assert ref_spec.pop("target_position") == (3,)
+    assert ours_spec == ref_spec and sum(int(np.prod(v)) for v in ours_spec.values()) == 42
+    assert ours.control_timestep() == ref.control_timestep() == 0.04
+    # the target sits at its corner, at every reset, and is what the reward measures
+    for _ in range(3):
+        ts = ours.reset()
+        target = ours.physics.bind(ours.task._target).xpos
+        np.testing.assert_allclose(target, (*TARGETS[task], 0.001), atol=1e-12)
+        assert "target_position" not in ts.observation
+        tcp = ours.physics.bind(ours.task._hand.tool_center_point).xpos
+        assert np.all(tcp >= np.array(TCP_BOX.lower) - 1e-3) and np.all(tcp <= np.array(TCP_BOX.upper) + 1e-3)
+    # same state and actions -> the same trajectory as the reference task
+    ref.reset()
+    with ours.physics.reset_context():
+        ours.physics.data.qpos[:] = ref.physics.data.qpos
+        ours.physics.data.qvel[:] = ref.physics.data.qvel
+    rng = np.random.default_rng(1)
+    spec = ours.action_spec()
+    for _ in range(40):
+        a = rng.uniform(spec.minimum, spec.maximum)
+        ref.step(a)
+        ours.step(a)
+        np.testing.assert_array_equal(ours.physics.get_state(), ref.physics.get_state())

@@ -280,7 +280,8 @@ class BuildingsConfig:
     simulated_days: int = 365
     runs: int = 3
     buildings: tuple[str, ...] = ("mixed_use", "offices", "seminar_centre")
-    """The thesis's Energym buildings, run when ``$THESISLIB_ENERGYM`` points at Energym."""
+    """The thesis's Energym buildings (their files ship with the package; the notebook's
+    ``BUILDINGS`` parameter overrides this list with its own)."""
     climates: tuple[str, ...] = ("mediterranean", "cold")
     """Climates of the default building (Sinergym's OfficeMedium), always run."""
     controllers: tuple[str, ...] = ("rbc", "ppo", "sac", "mpc_dnn", "pearl")
@@ -291,8 +292,8 @@ class BuildingsConfig:
     oracle_periods: int = 10
     """Passes over the simulated period the Oracle is pre-trained for (thesis: 10 years)."""
     decomposition_building: str = "mixed_use"
-    """Where the agent-decomposition table is measured (the OfficeMedium's first climate
-    stands in when the Energym files are absent)."""
+    """Where the agent-decomposition table and the system-ID curve are measured (when a
+    notebook's ``BUILDINGS`` leaves it out, its first building is used)."""
     decomposition_runs: int = 3
     system_id_hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
     system_id_runs: int = 3
