@@ -1,6 +1,6 @@
 """Validation and speed of the Chapter 5 buildings on EnergyPlus 25.2.
 
-    THESISLIB_ENERGYM=../shared/energym .venv/bin/python benchmarks/bench_buildings.py [--days 365]
+    .venv/bin/python benchmarks/bench_buildings.py [--days 365]   # the shipped Energym files ($THESISLIB_ENERGYM overrides)
 
 For each Energym building (transitioned from 9.5, :mod:`thesislib.envs.buildings.transition`)
 and the default OfficeMedium: a run of ``--days`` days at a constant mid-range action

@@ -165,6 +165,20 @@ def test_shipped_files_are_the_recorded_energym_copy(monkeypatch):
     assert check_buildings(["mixed_use", "offices", "seminar_centre"]) == ["mixed_use", "offices", "seminar_centre"]
 
 
+def test_shipped_files_are_package_data():
+    """Every shipped Energym file matches a package-data pattern of pyproject.toml (so a
+    wheel or a non-editable install carries it)."""
+    import fnmatch
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    patterns = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["thesislib"]
+    shipped = sorted(p.relative_to(root / "thesislib").as_posix() for p in SHIPPED_DIR.iterdir() if p.is_file())
+    assert len(shipped) == 7, shipped  # 3 IDFs, 2 EPWs, LICENSE.txt, README.md
+    for name in shipped:
+        assert any(fnmatch.fnmatch(name, pat) for pat in patterns), f"{name} is not package data"
+
+
 def _run(b, action):
     obs, info = b.reset()
     temps, energy, rewards, done = [], [], [], False
