@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from thesislib import results as R
@@ -297,3 +298,18 @@ def test_checkpoint_refuses_objects_and_old_pickles_are_set_aside(tmp_path):
     with pytest.warns(UserWarning, match="unreadable checkpoint moved to"):
         assert ctx.resume() is None
     assert list(tmp_path.glob("checkpoint.corrupt-*")) and not ctx.checkpoint_path.exists()
+
+
+def test_plain_state_keeps_empty_and_zero_dimensional_arrays():
+    import io
+
+    import torch
+
+    from thesislib.results import from_plain_state, to_plain_state
+
+    for a in (np.zeros((0, 3)), np.array(3.5), np.arange(4, dtype=np.int16)):
+        buf = io.BytesIO()
+        torch.save(to_plain_state({"a": a}), buf)
+        buf.seek(0)
+        b = from_plain_state(torch.load(buf, weights_only=True))["a"]
+        assert b.shape == a.shape and b.dtype == a.dtype and np.array_equal(a, b)

@@ -328,7 +328,9 @@ def to_plain_state(obj: Any) -> Any:
         if obj.dtype.hasobject:
             raise TypeError("cannot checkpoint a numpy array of Python objects; store its items")
         arr = np.ascontiguousarray(obj)
-        return {_TAG: "ndarray", "dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
+        # the bytes as a uint8 tensor: an empty ``bytes`` object would not load with weights_only
+        data = torch.from_numpy(np.frombuffer(arr.tobytes(), dtype=np.uint8).copy())
+        return {_TAG: "ndarray", "dtype": arr.dtype.str, "shape": list(obj.shape), "data": data}  # ascontiguousarray makes 0-d 1-d
     if isinstance(obj, np.random.Generator):
         return {_TAG: "generator", "state": to_plain_state(obj.bit_generator.state)}
     if isinstance(obj, np.random.RandomState):
@@ -352,7 +354,9 @@ def from_plain_state(obj: Any) -> Any:
     if isinstance(obj, dict):
         kind = obj.get(_TAG)
         if kind == "ndarray":
-            return np.frombuffer(obj["data"], dtype=np.dtype(obj["dtype"])).reshape(obj["shape"]).copy()
+            data = obj["data"]
+            raw = data.numpy().tobytes() if hasattr(data, "numpy") else bytes(data)
+            return np.frombuffer(raw, dtype=np.dtype(obj["dtype"])).reshape(tuple(obj["shape"])).copy()
         if kind == "generator":
             state = from_plain_state(obj["state"])
             bit_generator = getattr(np.random, state["bit_generator"])()
