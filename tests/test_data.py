@@ -201,7 +201,9 @@ def _coverage(data, bins=20):
 def _small(agent):
     from thesislib.data.explore import ExploreConfig
 
-    return ExploreConfig(agent=agent, hidden=64, batch_size=64, seed_steps=500, lr=1e-3)
+    # one environment, an update every 2 steps (URLB's rate): the resume tests below stop
+    # after 1 or 2 episodes, which lines up with lock-step batches of one
+    return ExploreConfig(agent=agent, hidden=64, batch_size=64, seed_steps=500, lr=1e-3, envs=1, update_every=2)
 
 
 def test_rnd_covers_more_of_the_maze_than_random(tmp_path):

@@ -199,6 +199,11 @@ class DatasetsConfig:
     """Width of the RND/DIAYN actor-critic (URLB: 1024)."""
     explore_batch: int = 256
     """RND/DIAYN batch size (URLB: 1024)."""
+    explore_envs: int = 8
+    """Environments the RND/DIAYN collector steps in lock-step (one batched actor call per step)."""
+    explore_update_every: int = 8
+    """One RND/DIAYN update every this many environment steps, all environments counted
+    (URLB: 2 with one environment; 8 with 8 environments = one update per lock-step)."""
 
 
 # --------------------------------------------------------------------------------------

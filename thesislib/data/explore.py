@@ -45,7 +45,14 @@ class ExploreConfig:
     noise_clip: float = 0.3
     seed_steps: int = 4_000
     """Uniform random actions before learning starts (URLB: num_seed_frames)."""
-    update_every: int = 2
+    update_every: int = 8
+    """One gradient update every ``update_every`` environment steps, counted over all the
+    lock-step environments (URLB: 2 with one environment). With ``envs`` environments and
+    ``update_every == envs`` that is one update per lock-step: 1/8 update per environment
+    step at the defaults, a quarter of URLB's rate, which is what makes collection fast."""
+    envs: int = 8
+    """Environments of the same task stepped in lock-step, one batched actor call per step
+    for all of them; each runs its own episode (seeded by its episode index)."""
     rnd_rep_dim: int = 512
     rnd_scale: float = 1.0
     diayn_skills: int = 16
@@ -107,9 +114,11 @@ class Explorer(nn.Module):
 
     # -------------------------------------------------------------- acting
     def act(self, obs: np.ndarray, skill: np.ndarray | None, rng: np.random.Generator, explore: bool = True):
-        x = torch.as_tensor(np.r_[obs, skill] if skill is not None else obs, dtype=torch.float32)
+        """Action(s) for one observation ``(d,)`` or a batch ``(E, d)`` (skills likewise)."""
+        obs = np.asarray(obs, np.float32)
+        x = torch.as_tensor(np.concatenate([obs, skill], -1) if skill is not None else obs, dtype=torch.float32)
         with torch.no_grad():
-            a = self.actor(x[None])[0].numpy()
+            a = self.actor(x[None])[0].numpy() if x.ndim == 1 else self.actor(x).numpy()
         if explore:
             a = a + self.cfg.noise_std * rng.standard_normal(a.shape)
         return np.clip(a, -1, 1).astype(np.float32)
