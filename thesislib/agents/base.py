@@ -84,6 +84,18 @@ class StackedAgent:
         """``S x n``: a permutation of ``range(n)`` per seed."""
         return torch.stack([torch.randperm(n, generator=g, device=self.device) for g in self.generators])
 
+    # ------------------------------------------------------------------ conservatism
+    def tune_alpha(self, penalty: torch.Tensor, budget: float) -> torch.Tensor:
+        """One step of Lagrangian dual descent on ``self.log_alpha`` (Appendix C, α tuning;
+        Appendix G's ``_tune_alpha``), then the new α per seed, detached."""
+        from . import losses
+
+        a_loss = losses.alpha_loss(self.log_alpha, penalty, budget).sum()
+        self.alpha_opt.zero_grad(set_to_none=True)
+        a_loss.backward(inputs=[self.log_alpha])
+        self.alpha_opt.step()
+        return losses.alpha(self.log_alpha).detach()
+
     # ------------------------------------------------------------------ inputs
     def tensor(self, x: Any, dim: int | None = None, what: str = "input") -> torch.Tensor:
         """``x`` as a float32 tensor on the agent's device with a leading seed dimension.

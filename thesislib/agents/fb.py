@@ -205,11 +205,7 @@ class FB(StackedAgent):
             # ---- conservative update, Eq. (logsumexp), (α Lagrangian)
             if self.conservative != "none":
                 penalty = self._penalty(obs, action, next_obs, z, Fo, h_sz, Bn, M)
-                a_loss = losses.alpha_loss(self.log_alpha, penalty, cfg.conservative_budget).sum()
-                self.alpha_opt.zero_grad(set_to_none=True)
-                a_loss.backward(inputs=[self.log_alpha])
-                self.alpha_opt.step()
-                alpha = losses.alpha(self.log_alpha).detach()
+                alpha = self.tune_alpha(penalty, cfg.conservative_budget)
                 loss = loss + alpha * penalty
                 out |= {"penalty": penalty.detach(), "alpha": alpha}
         self.fb_opt.zero_grad(set_to_none=True)

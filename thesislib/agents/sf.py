@@ -219,11 +219,7 @@ class SF(StackedAgent):
         # ---- VC-SF: Eq. (VC-SF loss) with α from Eq. (α Lagrangian)
         if self.conservative == "value":
             penalty = self._penalty(obs, next_obs, z, P, h_sz, Q)
-            a_loss = losses.alpha_loss(self.log_alpha, penalty, cfg.conservative_budget).sum()
-            self.alpha_opt.zero_grad(set_to_none=True)
-            a_loss.backward(inputs=[self.log_alpha])
-            self.alpha_opt.step()
-            alpha = losses.alpha(self.log_alpha).detach()
+            alpha = self.tune_alpha(penalty, cfg.conservative_budget)
             loss = loss + alpha * penalty
             out |= {"penalty": penalty.detach(), "alpha": alpha}
         self.psi_opt.zero_grad(set_to_none=True)
