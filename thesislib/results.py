@@ -374,6 +374,21 @@ def from_plain_state(obj: Any) -> Any:
     return obj
 
 
+def check_finite(value: float, what: str, step: int, ctx: "RunContext | None" = None) -> float:
+    """``value`` as a float, or :class:`NonFiniteError` if it is NaN or infinite, naming
+    ``what``, the step and (inside a run) the run and whether its checkpoint is kept."""
+    value = float(value)
+    if not math.isfinite(value):
+        where = f" of run {ctx.name} [{ctx.key}]" if ctx is not None else ""
+        kept = " (its last checkpoint is kept)" if ctx is not None and ctx.checkpoint_path.exists() else ""
+        raise NonFiniteError(
+            f"{what} became {value} at step {step}{where}{kept}; "
+            "nothing was stored as a result. Lower the learning rate or check the data, "
+            "then run again."
+        )
+    return value
+
+
 @dataclasses.dataclass
 class RunContext:
     """What a run function receives besides its config: checkpointing and progress."""
@@ -414,15 +429,7 @@ class RunContext:
 
     def check_finite(self, value: float, what: str, step: int) -> float:
         """Raise :class:`NonFiniteError` naming the run if ``value`` is NaN or infinite."""
-        value = float(value)
-        if not math.isfinite(value):
-            kept = " (its last checkpoint is kept)" if self.checkpoint_path.exists() else ""
-            raise NonFiniteError(
-                f"{what} became {value} at step {step} of run {self.name} [{self.key}]{kept}; "
-                "nothing was stored as a result. Lower the learning rate or check the data, "
-                "then run again."
-            )
-        return value
+        return check_finite(value, what, step, self)
 
 
 def _run_function(fn: Any) -> Callable:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .results import NonFiniteError, RunContext, depends_on
+from .results import RunContext, check_finite, depends_on
 
 
 def _batch_rngs(seeds: Sequence[int]) -> list[np.random.Generator]:
@@ -49,12 +49,7 @@ def sample_stacked(dataset, rngs: Sequence[np.random.Generator], batch_size: int
 
 def _check(metrics: dict[str, float], method: str, step: int, ctx: RunContext | None) -> None:
     for term, value in metrics.items():
-        if not math.isfinite(value):
-            where = f" of run {ctx.name} [{ctx.key}]" if ctx is not None else ""
-            kept = " (its last checkpoint is kept)" if ctx is not None and ctx.checkpoint_path.exists() else ""
-            raise NonFiniteError(
-                f"{method}: loss term {term!r} became {value} at step {step}{where}{kept}; nothing was "
-                "stored as a result. Lower the learning rate or check the dataset for NaNs, then run again.")
+        check_finite(value, f"{method}: loss term {term!r}", step, ctx)
 
 
 def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
@@ -164,7 +159,9 @@ def task_labels(dataset, task: str, k: int, seed: int = 0):
     ``g = (x, y, 0, 0)``, the reference protocol), else ``k`` reward-labelled dataset states."""
     from .evaluation import TaskLabels
 
-    domain, name = task.split("_", 1) if not task.startswith("point_mass_maze_") else ("point_mass_maze", task[16:])
+    from .envs import split_name
+
+    domain, name = split_name(task)
     if domain == "point_mass_maze":
         from .envs.tasks import MAZE_GOALS
 
@@ -197,6 +194,7 @@ def train_run(run: TrainRun, ctx: RunContext) -> dict:
     """
     from . import agents
     from .evaluation import Evaluator, scores_array, select
+    from .utils import run_device
 
     tasks = run.tasks or domain_tasks(run.domain)
     single = run.method in agents.SINGLE_TASK
@@ -208,7 +206,8 @@ def train_run(run: TrainRun, ctx: RunContext) -> dict:
 
         data = data.with_reward(relabel(data, tasks[0]))
     cfg = agents.for_domain(run.config, run.domain)
-    agent = agents.make(run.method, data.obs_dim, data.action_dim, cfg, seeds=run.seeds, device=run.device)
+    agent = agents.make(run.method, data.obs_dim, data.action_dim, cfg, seeds=run.seeds,
+                        device=run_device(run.device))
     labels = {t: task_labels(data, t, run.labels) for t in tasks}
     evaluator = Evaluator(labels, agent.S, run.eval_episodes, max_steps=run.max_episode_steps)
     try:

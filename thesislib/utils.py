@@ -35,10 +35,16 @@ def seed_everything(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def select_device(name: str = "auto"):
-    """``"auto"`` picks CUDA when present, else CPU; ``"cuda"`` without a GPU is an error."""
+def select_device(name="auto"):
+    """``"auto"`` picks CUDA when present, else CPU; ``"cuda"`` without a GPU is an error.
+    A ``torch.device`` is returned as it is, after the same check."""
     import torch
 
+    if isinstance(name, torch.device):
+        if name.type == "cuda" and not torch.cuda.is_available():
+            raise DeviceUnavailableError(f"device {str(name)!r} was asked for but torch sees no CUDA GPU; "
+                                         "use --device cpu or --device auto")
+        return name
     if name not in DEVICES:
         raise ValueError(f"unknown device {name!r}; valid devices are: {', '.join(DEVICES)}")
     if name == "auto":

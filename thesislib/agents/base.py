@@ -24,21 +24,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..utils import select_device
 from .networks import make_generators
 
 
 class AgentConfigError(ValueError):
     """An agent was asked for with a config or dimensions that do not fit."""
-
-
-def as_device(device: torch.device | str | None) -> torch.device:
-    from ..utils import select_device
-
-    if isinstance(device, torch.device):
-        if device.type == "cuda" and not torch.cuda.is_available():
-            raise RuntimeError("device 'cuda' was asked for but torch sees no CUDA GPU; use cpu or auto")
-        return device
-    return select_device(device or "cpu")
 
 
 def noisy_action(mu: torch.Tensor, noise: torch.Tensor, std: float, clip: float) -> torch.Tensor:
@@ -68,7 +59,7 @@ class StackedAgent:
         self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
         self.seeds = seeds
         self.S = len(seeds)
-        self.device = as_device(device)
+        self.device = select_device(device or "cpu")
         self.generators = make_generators(seeds, self.device)
 
     # ------------------------------------------------------------------ random draws
@@ -114,8 +105,28 @@ class StackedAgent:
                                    f"{self.S} x n x {dim} (seeds first), got shape {tuple(t.shape)}")
         return t
 
+    def task_tensor(self, task: Any, n: int, dim: int | None = None, what: str = "task") -> torch.Tensor:
+        """A task vector (``d``, ``S x d`` or ``S x n x d``) as ``S x n x d``: one task per
+        seed, shared by that seed's ``n`` observations."""
+        t = torch.as_tensor(task, dtype=torch.float32, device=self.device)
+        if dim is not None and t.shape[-1] != dim:
+            raise AgentConfigError(f"{type(self).__name__}: a {what} has dimension {dim}, got shape {tuple(t.shape)}")
+        if t.dim() == 1:
+            t = t.expand(self.S, -1)
+        if t.dim() == 2:
+            t = t.unsqueeze(1).expand(-1, n, -1)
+        return t
+
+    def goal_tensor(self, goal_obs: Any) -> torch.Tensor:
+        """One goal observation, or one per seed, as ``S x 1 x obs_dim``."""
+        g = torch.as_tensor(goal_obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
+        if g.shape[0] not in (1, self.S):
+            raise AgentConfigError(f"goal_obs must be one goal or one per seed ({self.S}), got {g.shape[0]}")
+        return g.expand(self.S, -1).unsqueeze(1)
+
     def batch_tensors(self, batch: Any) -> dict[str, torch.Tensor]:
-        """A batch (mapping or object with obs/action/next_obs/discount/...) as stacked tensors."""
+        """A batch (mapping or object with obs/action/next_obs/discount/...) as stacked
+        tensors; a batch without ``discount`` gets ones."""
         get = batch.get if isinstance(batch, Mapping) else lambda k, d=None: getattr(batch, k, d)
         out = {}
         for key, dim in (("obs", self.obs_dim), ("next_obs", self.obs_dim), ("action", self.action_dim)):
@@ -129,6 +140,8 @@ class StackedAgent:
                 t = torch.as_tensor(value, dtype=torch.float32, device=self.device)
                 out[key] = t.reshape(self.S, -1) if t.numel() == out["obs"].shape[0] * out["obs"].shape[1] \
                     else t.reshape(1, -1).expand(self.S, -1)
+        if "discount" not in out:  # no episode ends in the batch
+            out["discount"] = torch.ones(out["obs"].shape[:2], device=self.device)
         for key in ("future_obs", "goal"):
             value = get(key)
             if value is not None:
@@ -168,8 +181,7 @@ class StackedAgent:
 
 
 def mean_metrics(values: Mapping[str, torch.Tensor]) -> dict[str, float]:
-    """Per-seed metric tensors -> floats (mean over seeds), with ``<name>/seed<k>`` kept
-    only for the loss terms that divergence checks name."""
+    """Per-seed metric tensors -> floats (means over seeds)."""
     return {k: float(v.detach().float().mean()) for k, v in values.items()}
 
 

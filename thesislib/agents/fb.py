@@ -173,8 +173,7 @@ class FB(StackedAgent):
     def update(self, batch, step: int = 0) -> dict[str, float]:
         """One gradient step of F, B (+ α) and the actor on a ``S x n`` batch (Algorithm VC-FB)."""
         b = self.batch_tensors(batch)
-        metrics = self._update(b["obs"], b["action"], b["next_obs"],
-                               b.get("discount", torch.ones(b["obs"].shape[:2], device=self.device)))
+        metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"])
         return mean_metrics(metrics)
 
     def _autocast(self):
@@ -266,12 +265,7 @@ class FB(StackedAgent):
     @torch.no_grad()
     def act(self, obs, task, eval: bool = True) -> torch.Tensor:
         o = self.tensor(obs, self.obs_dim, "obs")
-        z = torch.as_tensor(task, dtype=torch.float32, device=self.device)
-        if z.dim() == 1:
-            z = z.expand(self.S, -1)
-        if z.dim() == 2:
-            z = z.unsqueeze(1).expand(-1, o.shape[1], -1)
-        mu = self.actor(o, z)
+        mu = self.actor(o, self.task_tensor(task, o.shape[1]))
         if eval:
             return mu
         return noisy_action(mu, self.randn(*mu.shape[1:]), self.cfg.policy_noise_std, self.cfg.policy_noise_clip)
@@ -287,17 +281,12 @@ class FB(StackedAgent):
     @torch.no_grad()
     def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
         """``z = B(g)`` for a goal state (the maze protocol of the reference code)."""
-        g = torch.as_tensor(goal_obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
-        if g.shape[0] not in (1, self.S):
-            raise AgentConfigError(f"goal_obs must be one goal or one per seed ({self.S}), got {g.shape[0]}")
-        return self.B(g.expand(self.S, -1).unsqueeze(1))[:, 0]
+        return self.B(self.goal_tensor(goal_obs))[:, 0]
 
     @torch.no_grad()
     def q_value(self, obs, action, task) -> torch.Tensor:
         """Predicted ``Q = min(F_1, F_2)^T z`` (``S x n``): the overestimation figure's y-axis."""
         o = self.tensor(obs, self.obs_dim, "obs")
         a = self.tensor(action, self.action_dim, "action")
-        z = torch.as_tensor(task, dtype=torch.float32, device=self.device)
-        if z.dim() == 2:
-            z = z.unsqueeze(1).expand(-1, o.shape[1], -1)
+        z = self.task_tensor(task, o.shape[1])
         return torch.minimum(*_q(self.F(o, a, z), z).unbind(1))

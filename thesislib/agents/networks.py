@@ -122,28 +122,16 @@ class TwinHeads(nn.Module):
     def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int, generators: Generators, *,
                  input_norm: bool = False, device=None):
         super().__init__()
-        # each seed's generator initialises both of its heads, head 1 then head 2
-        self.net = _interleaved_mlp(in_dim, hidden, out_dim, generators, input_norm, device)
+        # stacks 2k and 2k + 1 both draw from seed k's generator, layer by layer; that
+        # order does not depend on how many seeds are stacked, so stacked = separate runs
+        both = [g for g in generators for _ in range(2)]
+        self.net = StackedMLP(in_dim, hidden, out_dim, both, input_norm=input_norm, device=device)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         S = x.shape[0]
         x2 = x.unsqueeze(1).expand(S, 2, *x.shape[1:]).reshape(2 * S, *x.shape[1:])
         y = self.net(x2)
         return y.reshape(S, 2, *y.shape[1:])
-
-
-def _interleaved_mlp(in_dim, hidden, out_dim, generators, input_norm, device) -> StackedMLP:
-    """A :class:`StackedMLP` with 2 stacks per seed, stack ``2k + h`` drawn from seed
-    ``k``'s generator (all of head 1's layers before head 2's, as two separate MLPs
-    built one after the other would be)."""
-    heads = [StackedMLP(in_dim, hidden, out_dim, [g], input_norm=input_norm, device=device)
-             for g in generators for _ in range(2)]
-    scratch = torch.Generator(device=generators[0].device)  # overwritten below
-    net = StackedMLP(in_dim, hidden, out_dim, [scratch] * len(heads), input_norm=input_norm, device=device)
-    with torch.no_grad():
-        for name, p in net.named_parameters():
-            p.copy_(torch.cat([dict(h.named_parameters())[name] for h in heads], dim=0))
-    return net
 
 
 def normalise_rows(x: torch.Tensor, radius: float) -> torch.Tensor:

@@ -108,7 +108,7 @@ class _SingleTask(StackedAgent):
         if "reward" not in b:
             raise AgentConfigError(f"{type(self).__name__}.update: the batch has no 'reward' (single-task "
                                    "baselines train on reward-relabelled data)")
-        b["gamma"] = self.cfg.discount * b.get("discount", torch.ones_like(b["reward"]))
+        b["gamma"] = self.cfg.discount * b["discount"]
         return b
 
     def q(self, obs: torch.Tensor, action: torch.Tensor, target: bool = False) -> torch.Tensor:
@@ -344,7 +344,7 @@ class GCIQL(StackedAgent):
         S, n, _ = obs.shape
         goal = self.sample_goals(obs, next_obs, b["future_obs"])
         reward, mask = losses.goal_reward(obs, goal)
-        gamma = cfg.discount * mask * b.get("discount", torch.ones_like(mask))
+        gamma = cfg.discount * mask * b["discount"]
         with torch.no_grad():
             t = self.v(torch.cat([next_obs, obs], 1), torch.cat([goal, goal], 1), target=True)
             next_v, v_t = t[:, :, :n], t[:, :, n:].mean(1)  # S x 2 x n, S x n
@@ -369,22 +369,11 @@ class GCIQL(StackedAgent):
                              "v": V.detach().mean((1, 2)), "adv": adv.mean(-1)})
 
     # ------------------------------------------------------------------ inference
-    def _goal(self, goal, n: int) -> torch.Tensor:
-        g = torch.as_tensor(goal, dtype=torch.float32, device=self.device)
-        if g.shape[-1] != self.obs_dim:
-            raise AgentConfigError(f"GCIQL: a goal is an observation of dimension {self.obs_dim}, "
-                                   f"got shape {tuple(g.shape)}")
-        if g.dim() == 1:
-            g = g.expand(self.S, -1)
-        if g.dim() == 2:
-            g = g.unsqueeze(1).expand(-1, n, -1)
-        return g
-
     @torch.no_grad()
     def act(self, obs, task, eval: bool = True) -> torch.Tensor:
         """π(s, g): the Gaussian's mean clipped to [-1, 1] at evaluation, a clipped sample otherwise."""
         o = self.tensor(obs, self.obs_dim, "obs")
-        mean, log_std = self.distribution(o, self._goal(task, o.shape[1]))
+        mean, log_std = self.distribution(o, self.task_tensor(task, o.shape[1], self.obs_dim, "goal observation"))
         if not eval:
             mean = mean + torch.exp(log_std) * self.randn(*mean.shape[1:])
         return torch.clamp(mean, -1.0, 1.0)
@@ -401,13 +390,10 @@ class GCIQL(StackedAgent):
     @torch.no_grad()
     def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
         """The goal observation itself (``S x obs_dim``)."""
-        g = torch.as_tensor(goal_obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
-        if g.shape[0] not in (1, self.S):
-            raise AgentConfigError(f"goal_obs must be one goal or one per seed ({self.S}), got {g.shape[0]}")
-        return g.expand(self.S, -1).clone()
+        return self.goal_tensor(goal_obs)[:, 0].clone()
 
     @torch.no_grad()
     def value_of(self, obs, goal) -> torch.Tensor:
         """``min(V_1, V_2)(s, g)`` (``S x n``)."""
         o = self.tensor(obs, self.obs_dim, "obs")
-        return self.v(o, self._goal(goal, o.shape[1])).min(1).values
+        return self.v(o, self.task_tensor(goal, o.shape[1], self.obs_dim, "goal observation")).min(1).values

@@ -196,7 +196,7 @@ class SF(StackedAgent):
     def update(self, batch, step: int = 0) -> dict[str, float]:
         """One gradient step of φ, ψ (+ α) and the actor on a ``S x n`` batch."""
         b = self.batch_tensors(batch)
-        discount = b.get("discount", torch.ones(b["obs"].shape[:2], device=self.device))
+        discount = b["discount"]
         return mean_metrics(self._update(b["obs"], b["action"], b["next_obs"], discount, b.get("future_obs")))
 
     def _update(self, obs, action, next_obs, discount, future_obs) -> dict[str, torch.Tensor]:
@@ -267,19 +267,11 @@ class SF(StackedAgent):
         return losses.conservative_penalty(q_samples, Q).sum(1)
 
     # ------------------------------------------------------------------ inference
-    def _task(self, task, n: int) -> torch.Tensor:
-        z = torch.as_tensor(task, dtype=torch.float32, device=self.device)
-        if z.dim() == 1:
-            z = z.expand(self.S, -1)
-        if z.dim() == 2:
-            z = z.unsqueeze(1).expand(-1, n, -1)
-        return z
-
     @torch.no_grad()
     def act(self, obs, task, eval: bool = True) -> torch.Tensor:
         """π(s, z) for ``S x n`` observations (``eval=False`` adds the smoothing noise)."""
         o = self.tensor(obs, self.obs_dim, "obs")
-        mu = self.actor(o, self._task(task, o.shape[1]))
+        mu = self.actor(o, self.task_tensor(task, o.shape[1]))
         if eval:
             return mu
         return noisy_action(mu, self.randn(*mu.shape[1:]), self.cfg.policy_noise_std, self.cfg.policy_noise_clip)
@@ -296,15 +288,12 @@ class SF(StackedAgent):
     @torch.no_grad()
     def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
         """``z = √d normalise(φ(g))`` for a goal state (``S x d``)."""
-        g = torch.as_tensor(goal_obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
-        if g.shape[0] not in (1, self.S):
-            raise AgentConfigError(f"goal_obs must be one goal or one per seed ({self.S}), got {g.shape[0]}")
-        return normalise_rows(self.features(g.expand(self.S, -1).unsqueeze(1))[:, 0], math.sqrt(self.d))
+        return normalise_rows(self.features(self.goal_tensor(goal_obs))[:, 0], math.sqrt(self.d))
 
     @torch.no_grad()
     def q_value(self, obs, action, task) -> torch.Tensor:
         """Predicted ``Q = min(ψ_1, ψ_2)^T z`` (``S x n``)."""
         o = self.tensor(obs, self.obs_dim, "obs")
         a = self.tensor(action, self.action_dim, "action")
-        z = self._task(task, o.shape[1])
+        z = self.task_tensor(task, o.shape[1])
         return _q(self.psi(o, a, z), z).min(1).values
