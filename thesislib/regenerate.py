@@ -5,7 +5,9 @@ converted to ``.ipynb`` and executed by papermill with the run's parameters inje
 after its ``parameters`` cell. A notebook writes its figures, tables and ``values.json``
 into a staging folder; only when it finishes are they moved into ``<out>/chNN/``, so a
 failing notebook never erases the figures of an earlier good run, and never stops the
-other chapters.
+other chapters. The executed notebook itself, cleaned so that unchanged code gives the
+same bytes (:mod:`thesislib.executed`), is kept there too as ``chNN_*.ipynb``, with
+``run.json`` (preset, wall time).
 
 Where a notebook writes is decided by :func:`notebook_paths`, which every notebook calls
 in the cell after its parameters: run directly (Jupyter, papermill or ``nbconvert``
@@ -202,6 +204,27 @@ def _replace_dir(staging: Path, target: Path) -> None:
         shutil.rmtree(old)
 
 
+def _keep_executed_notebook(executed: Path, staging: Path, target: Path, *, chapter: int, stem: str,
+                            preset: str, results: Path, wall_time_s: float) -> None:
+    """Write the cleaned executed notebook (:mod:`thesislib.executed`: no timestamps, kernel
+    ids or absolute paths) and ``run.json`` (preset, wall time) into ``staging``."""
+    from .executed import keep_executed
+    from .results import atomic_write_json
+
+    def shown(path: Path, placeholder: str) -> str:
+        try:
+            return path.resolve().relative_to(REPO_ROOT).as_posix()
+        except ValueError:
+            return placeholder
+
+    replacements = [(staging, shown(target, f"<out>/{target.name}")), (target, shown(target, f"<out>/{target.name}")),
+                    (results, shown(results, "<results>")), (REPO_ROOT, "<repo>")]
+    keep_executed(executed, staging / f"{stem}.ipynb", figures_dir=staging, chapter=chapter, preset=preset,
+                  replacements=replacements)
+    atomic_write_json(staging / "run.json", {"chapter": chapter, "notebook": f"{stem}.ipynb", "preset": preset,
+                                             "wall_time_s": round(wall_time_s, 1)})
+
+
 def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: str = "local",
                  out: Path, build: Path, results: Path, notebooks_dir: Path | None = None,
                  progress: bool = True, extra_parameters: dict | None = None,
@@ -257,7 +280,15 @@ def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: s
                                warnings=notebook_warnings(executed) if executed.exists() else [])
     finally:
         _KERNELS.clear()  # shut down by papermill by now (or just ended above)
+    wall = time.perf_counter() - start
     target = out / f"ch{chapter:02d}"
+    try:  # the executed notebook, cleaned, becomes an output beside the figures
+        _keep_executed_notebook(executed, staging, target, chapter=chapter, stem=stem, preset=preset,
+                                results=results, wall_time_s=wall)
+    except Exception as err:  # noqa: BLE001
+        return NotebookOutcome(chapter, stem, "failed", wall, f"the notebook ran but could not be kept "
+                               f"({type(err).__name__}: {err}) -- executed notebook at {executed}",
+                               executed, warnings=notebook_warnings(executed))
     _replace_dir(staging, target)
     return NotebookOutcome(chapter, stem, "ok", time.perf_counter() - start, "", executed, target,
                            warnings=notebook_warnings(executed))
