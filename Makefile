@@ -1,6 +1,7 @@
 # Two commands do all set-up on a fresh machine (see README):
 #   make reproduce   regenerate every figure and table at the default preset
 #   make test        run the test suite (notebooks included, at the smoke preset)
+#   make site        build the static site of the committed outputs -> _build/site/index.html
 # Both create .venv from environment.lock when it is missing or out of date.
 
 SHELL := /bin/bash
@@ -12,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.thesislib-synced
 PRESET ?= default
 
-.PHONY: reproduce test lock lock-check benchmark clean-build
+.PHONY: reproduce test site lock lock-check benchmark clean-build
 
 $(UV):
 	@if [ -z "$(PYTHON312)" ] || ! "$(PYTHON312)" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null; then \
@@ -33,6 +34,9 @@ reproduce: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
+
+site: $(STAMP)
+	$(VENV)/bin/python -m thesislib site
 
 benchmark: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_foundation.py

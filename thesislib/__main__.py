@@ -1,4 +1,4 @@
-"""Command line: ``python -m thesislib regenerate [...]``."""
+"""Command line: ``python -m thesislib regenerate|collect|site [...]``."""
 
 from __future__ import annotations
 
@@ -107,6 +107,17 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--root", default=None, help="dataset root (default: $THESISLIB_EXORL_ROOT or ./datasets)")
     c.add_argument("--domains", nargs="+", default=None)
     c.add_argument("--agents", nargs="+", default=None, choices=["random", "diayn", "rnd"])
+    s = sub.add_parser("site", help="build the static site of the reproduction (_build/site/)",
+                       description="Build a static HTML site from the committed outputs: an index with "
+                                   "every chapter's status and a page per chapter with its executed "
+                                   "notebook, figures beside the thesis's captions and its verdicts. "
+                                   "Nothing is fetched from the network.")
+    s.add_argument("--out", default=None, help="site folder (default: _build/site/)")
+    s.add_argument("--figures", default=None,
+                   help="folder of chNN/ outputs to build from (default: figures/)")
+    s.add_argument("--captions-from", default=None, metavar="THESIS.tex",
+                   help="first re-extract the thesis's figure/table numbers and captions from this "
+                        "thesis.tex into thesislib/reference/thesis_artefacts.csv")
     return p
 
 
@@ -153,6 +164,19 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         root = args.root or os.environ.get("THESISLIB_EXORL_ROOT", "datasets")
         collect_preset(args.preset, root, domains=args.domains, agents=args.agents)
+        return 0
+    if args.command == "site":
+        import time
+
+        from .site import build_site, site_pages, write_thesis_artefacts
+
+        start = time.perf_counter()
+        if args.captions_from:
+            print(f"captions: {write_thesis_artefacts(args.captions_from)}")
+        out = build_site(args.out, figures=args.figures)
+        pages = list(site_pages(out))
+        print(f"site: {len(pages)} pages in {out} ({time.perf_counter() - start:.1f} s); "
+              f"open {out / 'index.html'}")
         return 0
     return 2  # pragma: no cover
 
