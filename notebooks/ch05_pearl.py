@@ -29,11 +29,38 @@
 # point and probably fall back on resistance heating) — its numbers (at `full` only) are
 # not comparable with the thesis's until that is understood.
 #
-# **Controllers.** The RBC (Appendix C); PPO and SAC (stable-baselines3 with the
+# **Comfort zones.** Comfort (the reward's temperature term and the infraction metric)
+# is scored over the zones a thermostat is named after — Energym's controlled-zone
+# temperature outputs, as in the thesis's code: Mixed-Use's 8 (TZ2–TZ5, TZ8–TZ11 for the
+# Z02–Z05, Z08–Z11 thermostats; TZ1, TZ12 and TZ6, TZ7 only share the Z03 and Z05
+# thermostats and Energym scores none of them), every zone of the Offices (14), the
+# Seminar Centre (18) and the OfficeMedium (18), which have one thermostat per zone.
+#
+# **Controllers.** Two sanity baselines that every learner must beat — every action held
+# at mid-range (`Constant`) and actions drawn uniformly from their range (`Random`); the
+# RBC (Appendix C: ±0.5 °C thermostat nudges; the Mixed-Use AHUs' flow rates and
+# temperatures held at Energym's defaults, flow 1 and 20 °C, inside Energym's bounds of
+# [0, 1] and [10, 30] °C, which are also the action bounds); PPO and SAC (stable-baselines3 with the
 # Appendix C hyperparameters, one policy update per simulated day); MPC-DNN
 # (deterministic network + random shooting); PEARL; the Oracle (SAC with the tuned
 # Appendix C hyperparameters, pre-trained for `oracle_periods` passes over the same
 # building and period, then frozen); and the agent-decomposition variants.
+#
+# **PEARL's model** normalises every observation with fixed physical bounds (Energym's
+# variable bounds) to [−1, 1], never with statistics of the data collected so far; the
+# calendar features are advanced analytically in rollouts (not learned); the mean of the
+# next normalised state is bounded and sampled states are clipped to the bounds (SPEC,
+# Appendix C). **Planner.** MPPI as the thesis's Eq. "mppi update" (after Hansen et al.
+# 2022): $U = 25$ candidates from $\mathcal{N}(\mu, \sigma)$, the top 20% re-weighted by
+# $\exp(\tau \, z)$ and momentum 0.1 on the mean, 5 iterations; the mean is warm-started
+# by shifting the last plan, $\sigma$ restarts at 0.25 every step. Deviations from the
+# thesis's text: (i) $z$ is an elite's return *standardised over the elites* (the thesis
+# writes $e^{\tau G}$ of the raw return, which with returns of order $10^2$–$10^4$ puts all
+# the weight on one elite), $\tau = 2$; (ii) particle $m$ is tied to ensemble member
+# $m \bmod K$ for the whole plan rather than assigned at random each iteration (the
+# same number of particles per member either way); (iii) particles share their noise
+# across candidates (common random numbers) so candidates are compared on the same
+# sampled futures; (iv) the current mean is kept among the candidates.
 
 # %% tags=["parameters"]
 PRESET = "default"
@@ -76,8 +103,10 @@ buildings = check_buildings([f"office_{c}" for c in bcfg.climates] + list(bcfg.b
                             if BUILDINGS is None else BUILDINGS)
 # the decomposition table and system-ID figure use the preset's building when it is run, else the first one
 decomposition_building = bcfg.decomposition_building if bcfg.decomposition_building in buildings else buildings[0]
-NAMES = {"rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
-         "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
+NAMES = {"constant": "Constant", "random": "Random", "rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL",
+         "mpc_dnn": "MPC-DNN", "oracle": "Oracle", "det_mppi": "PEARL[Deterministic,MPPI]",
+         "prob_rs": "PEARL[Probabilistic,RS]"}
+COLOURS = {**PALETTE, "Constant": (0.6, 0.6, 0.6), "Random": (0.74, 0.74, 0.13)}
 print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, {bcfg.runs} run(s); "
       f"buildings {buildings} (decomposition and system ID: {decomposition_building}); device {device}")
 
@@ -107,17 +136,32 @@ runs = pd.DataFrame(rows)
 main = runs[runs.controller.isin([NAMES[c] for c in (*bcfg.controllers, "oracle")])]
 
 # %% [markdown]
-# ## Table: emissions, temperature infractions, latency, reward (mean ± std over runs)
+# ## Table: emissions, temperature infractions, latency, reward (mean and 95% CI over runs)
 #
 # Emissions and reward cover the evaluation period (after commissioning) of the simulated
-# days; the thesis's numbers are one year in its buildings.
+# days; the thesis's numbers are one year in its buildings. Each cell is the mean over
+# runs and its 95% percentile-bootstrap CI (:func:`thesislib.stats.interval_estimate`); a
+# controller run once (the Oracle, or any at `smoke`) has a CI of one point. Latency is a
+# measurement of this machine's CPU, not a claim.
 
 # %%
 metrics = ["emissions_t", "infraction_days_pct", "latency_s", "reward"]
-table = main.groupby(["building", "controller"])[metrics].agg(["mean", "std"])
+
+
+def ci(values):
+    """(mean, low, high) of the mean over runs, 95% bootstrap CI."""
+    return interval_estimate(np.asarray(values, float)[:, None], np.mean, reps=2000)
+
+
+cis = {(b, c, m): ci(g[m]) for (b, c), g in main.groupby(["building", "controller"]) for m in metrics}
+table = pd.DataFrame({(m, k): {(b, c): v[i] for (b, c, mm), v in cis.items() if mm == m}
+                      for m in metrics for i, k in enumerate(("mean", "ci_low", "ci_high"))})
+table.index.names = ["building", "controller"]
 display(table)
-flat = main.groupby(["building", "controller"])[metrics].mean()
-report.table(flat, "results", caption="Chapter 5 controllers (mean over runs, evaluation period)")
+flat = table.xs("mean", axis=1, level=1)
+table.columns = [f"{m} {k}" for m, k in table.columns]
+report.table(table, "results", caption="Chapter 5 controllers (mean over runs and 95% bootstrap CI, "
+             "evaluation period)")
 for (building, ctrl), row in flat.iterrows():
     for m in metrics:
         report.value(f"{building}.{ctrl}.{m}", row[m])
@@ -139,8 +183,8 @@ for j, building in enumerate(buildings):
         T = np.array(sub["daily_mean_temperature"].tolist())
         days = np.arange(1, em.shape[1] + 1)
         for ax, y in ((axes[0, j], em), (axes[1, j], T)):
-            ax.plot(days, y.mean(0), label=ctrl, color=PALETTE[ctrl])
-            ax.fill_between(days, y.mean(0) - y.std(0), y.mean(0) + y.std(0), color=PALETTE[ctrl], alpha=0.2)
+            ax.plot(days, y.mean(0), label=ctrl, color=COLOURS[ctrl])
+            ax.fill_between(days, y.mean(0) - y.std(0), y.mean(0) + y.std(0), color=COLOURS[ctrl], alpha=0.2)
     axes[1, j].axhspan(19, 24, color="tab:green", alpha=0.1, zorder=0, label="comfort band")
     axes[0, j].set_title(building.replace("_", " "))
     axes[1, j].set_xlabel("day")
@@ -166,7 +210,7 @@ steps = slice(day * 144, (day + 1) * 144)
 for ctrl in ("RBC", "PEARL"):
     sub = main[(main.building == shift_building) & (main.controller == ctrl)]
     ax.plot(np.arange(144) / 6, np.array(sub["power_kw"].tolist())[:, steps].mean(0), label=f"{ctrl} HVAC power",
-            color=PALETTE[ctrl])
+            color=COLOURS[ctrl])
 ax2 = ax.twinx()
 start_doy = pd.Timestamp(2017, bcfg.start[1], bcfg.start[0]).dayofyear - 1
 ci = carbon_intensity(grid_name)[(start_doy + day) * 24:(start_doy + day + 1) * 24]
@@ -184,18 +228,27 @@ report.figure(fig, "load_shifting")
 #
 # The model after $h$ hours of commissioning (max-variance exploration, MV, or the random
 # walk of Appendix C, RW) predicts the zone temperatures over PEARL's planning horizon,
-# open loop, on a held-out day run by the RBC; the error is the mean absolute error over
-# the horizon (the thesis uses 100 held-out trajectories from another controller).
+# open loop, on a held-out day run by the RBC; the error is the mean absolute error of
+# the comfort zones' temperatures over the horizon (the thesis uses 100 held-out
+# trajectories from another controller). Hour 0 is the untrained network; the dashed line
+# predicts "no change" from the same starts. Each snapshot draws its particle noise from
+# its own seeded generator; bars are one standard deviation over runs.
 
 # %%
+sysid_results = results[len(specs):]
 sysid = pd.DataFrame([{"strategy": s.config.strategy, "seed": s.config.seed, "hours": h, "error": e}
-                      for s, r in zip(sysid_specs, results[len(specs):])
+                      for s, r in zip(sysid_specs, sysid_results)
                       for h, e in zip(r["hours"], r["planning_error_c"])])
 curve = sysid.groupby(["strategy", "hours"]).error.agg(["mean", "std"]).reset_index()
+no_change = np.array([r["no_change_error_c"] for r in sysid_results])
 fig, ax = plt.subplots(figsize=(5, 3.5), layout="constrained")
 for strategy, label, color in (("max_variance", "MV (PEARL)", PALETTE["PEARL"]), ("random_walk", "RW", "0.4")):
     c = curve[curve.strategy == strategy]
     ax.errorbar(c.hours, c["mean"], yerr=c["std"].fillna(0), marker="o", label=label, color=color, capsize=3)
+ax.axhline(no_change.mean(), color="k", ls="--", lw=1, label='"no change"')
+report.value("system_id.no_change_c", float(no_change.mean()))
+for (strategy, hours), row in curve.set_index(["strategy", "hours"]).iterrows():
+    report.value(f"system_id.{strategy}.{hours}h_c", row["mean"])
 ax.set_yscale("log")
 ax.set_xlabel("commissioning period (hours)")
 ax.set_ylabel("planning error, zone temperature (°C)")
@@ -238,7 +291,7 @@ for j, building in enumerate(buildings):
     for ctrl in main.controller.unique():
         sub = main[(main.building == building) & (main.controller == ctrl)]
         r = np.array(sub["daily_reward"].tolist())
-        axes[0, j].plot(np.arange(1, r.shape[1] + 1), r.mean(0), label=ctrl, color=PALETTE[ctrl])
+        axes[0, j].plot(np.arange(1, r.shape[1] + 1), r.mean(0), label=ctrl, color=COLOURS[ctrl])
     axes[0, j].set_title(building.replace("_", " "))
     axes[0, j].set_xlabel("day")
 axes[0, 0].set_ylabel("daily reward")
@@ -249,57 +302,98 @@ report.figure(fig, "daily_reward")
 # ## Verdicts
 #
 # At `smoke` (2 days, a tiny PEARL) the comparison means nothing; it only exercises the
-# code. At `default` the period is 14 January days, so the verdicts speak of these
-# buildings and this period only, not of the thesis's year.
+# code. At `default` the period is the preset's January days (10), so the verdicts speak
+# of these buildings and this period only, not of the thesis's year.
+#
+# **Rule.** "A is better than B" holds only when the 95% bootstrap CIs of their means
+# over runs do not overlap, in the claimed direction; overlapping CIs, or a single run of
+# both, do not support a claim. The comfort claim compares the share of days outside
+# [19, 24] °C the same way: PEARL is comfortable "like the RBC" when its CI's upper end is
+# no higher than the RBC's (no slack). "PEARL emits the least of all learners" and
+# "PEARL reaches the highest reward" are checked against every learner (PPO, SAC,
+# MPC-DNN) and the sanity baselines with the same rule; the Oracle is pre-trained and
+# not a learner here.
 
 # %%
-def saving(building, a="RBC", b="PEARL"):
-    per_run = main[main.building == building].pivot_table(index="seed", columns="controller", values="emissions_t")
-    return interval_estimate((per_run[a] - per_run[b]).to_numpy()[:, None], np.mean, reps=1000)
+def better(building, a, b, metric, lower=True):
+    """(holds, evidence): a's CI lies wholly below (``lower``) or above b's."""
+    (ma, la, ha), (mb, lb, hb) = cis[(building, a, metric)], cis[(building, b, metric)]
+    holds = ha < lb if lower else la > hb
+    return bool(holds), f"{a} {ma:.4g} [{la:.4g}, {ha:.4g}] vs {b} {mb:.4g} [{lb:.4g}, {hb:.4g}]"
 
 
+RULE = "95% bootstrap CIs of the means over runs do not overlap, in the claimed direction"
+learners = [c for c in ("PPO", "SAC", "MPC-DNN") if c in flat.index.get_level_values(1)]
 for building in buildings:
     f = flat.loc[building]
-    m, lo, hi = saving(building)
     where = ("thesis: 31% less in Mixed-Use" if building == "mixed_use"
              else "thesis: only in Mixed-Use; the RBC emits least in Offices and the Seminar Centre")
-    report.claim(f"{building}.pearl_emits_less", f.loc["PEARL", "emissions_t"] < f.loc["RBC", "emissions_t"],
-                 f"PEARL emits less than the RBC ({where})",
-                 f"PEARL {f.loc['PEARL', 'emissions_t']:.2f} t vs RBC {f.loc['RBC', 'emissions_t']:.2f} t "
-                 f"(saving {m:.2f} t, 95% CI [{lo:.2f}, {hi:.2f}])")
-    report.claim(f"{building}.pearl_comfort",
-                 f.loc["PEARL", "infraction_days_pct"] <= f.loc["RBC", "infraction_days_pct"] + 10,
-                 "PEARL keeps the building comfortable (thesis: infractions comparable to the RBC)",
-                 f"days outside [19, 24] C: PEARL {f.loc['PEARL', 'infraction_days_pct']:.0f}%, "
-                 f"RBC {f.loc['RBC', 'infraction_days_pct']:.0f}%")
-    for other in ("PPO", "SAC", "MPC-DNN"):
-        if other in f.index:
-            report.claim(f"{building}.pearl_beats_{other.lower().replace('-', '_')}",
-                         f.loc["PEARL", "reward"] > f.loc[other, "reward"],
-                         f"PEARL earns more reward than {other} (thesis: in every building)",
-                         f"reward PEARL {f.loc['PEARL', 'reward']:.3g} vs {other} {f.loc[other, 'reward']:.3g}")
+    holds, ev = better(building, "PEARL", "RBC", "emissions_t")
+    report.claim(f"{building}.pearl_emits_less", holds, f"PEARL emits less than the RBC ({where})", ev, rule=RULE)
+    (mp, lp, hp), (mr, lr, hr) = cis[(building, "PEARL", "infraction_days_pct")], cis[(building, "RBC",
+                                                                                      "infraction_days_pct")]
+    report.claim(f"{building}.pearl_comfort", hp <= hr,
+                 "PEARL keeps the building as comfortable as the RBC (thesis: infractions comparable to the RBC)",
+                 f"days outside [19, 24] C: PEARL {mp:.0f}% [{lp:.0f}, {hp:.0f}], RBC {mr:.0f}% [{lr:.0f}, {hr:.0f}]",
+                 rule="PEARL's CI upper end no higher than the RBC's")
+    for other in ("Random", "Constant", "RBC", *learners):
+        holds, ev = better(building, "PEARL", other, "reward", lower=False)
+        report.claim(f"{building}.pearl_beats_{other.lower().replace('-', '_')}", holds,
+                     f"PEARL earns more reward than {other}"
+                     + (" (a sanity baseline)" if other in ("Random", "Constant") else
+                        " (thesis: in every building)" if other != "RBC" else ""), ev, rule=RULE)
+    others = [c for c in ("Random", "Constant", "RBC", *learners)]
+    wins = [better(building, "PEARL", o, "reward", lower=False)[0] for o in others]
+    report.claim(f"{building}.pearl_highest_reward", all(wins),
+                 "PEARL reaches the highest reward of all controllers but the Oracle (thesis: in every building)",
+                 "beats: " + ", ".join(o for o, w in zip(others, wins) if w) + "; does not beat: "
+                 + ", ".join(o for o, w in zip(others, wins) if not w), rule=RULE)
+    wins = [better(building, "PEARL", o, "emissions_t")[0] for o in learners]
+    report.claim(f"{building}.pearl_emits_least_of_learners", bool(learners) and all(wins),
+                 "PEARL emits the least of all learners (PPO, SAC, MPC-DNN; thesis: in all cases bar one)",
+                 "; ".join(better(building, "PEARL", o, "emissions_t")[1] for o in learners), rule=RULE)
     if "Oracle" in f.index:
-        report.claim(f"{building}.oracle_beats_pearl", f.loc["Oracle", "reward"] > f.loc["PEARL", "reward"],
-                     "The pre-trained Oracle earns more reward than PEARL (thesis: in every building)",
-                     f"reward Oracle {f.loc['Oracle', 'reward']:.3g} vs PEARL {f.loc['PEARL', 'reward']:.3g}")
+        holds, ev = better(building, "Oracle", "PEARL", "reward", lower=False)
+        report.claim(f"{building}.oracle_beats_pearl", holds,
+                     "The pre-trained Oracle earns more reward than PEARL (thesis: in every building)", ev, rule=RULE)
 if decomposition.shape == (2, 2):
     planner_gap = (decomposition.loc["MPPI"] - decomposition.loc["Random Shooting (RS)"]).abs().mean()
     network_gap = (decomposition["Probabilistic"] - decomposition["Deterministic"]).abs().mean()
     report.claim("decomposition.mppi_matters_more", planner_gap > network_gap,
                  "The planner (MPPI vs RS) matters more than the network (probabilistic vs deterministic)",
-                 f"mean |MPPI - RS| {planner_gap:.3g} vs |prob - det| {network_gap:.3g} daily reward")
+                 f"mean |MPPI - RS| {planner_gap:.3g} vs |prob - det| {network_gap:.3g} daily reward "
+                 f"({bcfg.decomposition_runs} run(s) per cell: means only)")
     report.claim("decomposition.mppi_beats_rs",
                  bool((decomposition.loc["MPPI"] > decomposition.loc["Random Shooting (RS)"]).all()),
                  "MPPI beats random shooting with either network", decomposition.round(1).to_string())
-final = curve[curve.hours == max(bcfg.system_id_hours)].set_index("strategy")["mean"]
-report.claim("system_id.mv_beats_rw", final["max_variance"] < final["random_walk"],
+hours_max = max(bcfg.system_id_hours)
+err = {k: sysid[(sysid.strategy == k) & (sysid.hours == h)].error.to_numpy()
+       for k, h in (("max_variance", hours_max), ("random_walk", hours_max))}
+untrained = sysid[sysid.hours == 0].error.to_numpy()
+
+
+def ci_text(x):
+    m, lo, hi = ci(x)
+    return m, lo, hi, f"{m:.2f} C [{lo:.2f}, {hi:.2f}]"
+
+
+mv, rw, un, nc = (ci_text(x) for x in (err["max_variance"], err["random_walk"], untrained, no_change))
+report.claim("system_id.mv_beats_rw", mv[2] < rw[1],
              "Max-variance system ID gives a more accurate model than a random walk",
-             f"planning error after {max(bcfg.system_id_hours)} h: MV {final['max_variance']:.2f} C, "
-             f"RW {final['random_walk']:.2f} C")
+             f"planning error after {hours_max} h: MV {mv[3]}, RW {rw[3]}", rule=RULE)
+report.claim("system_id.mv_beats_untrained", mv[2] < un[1],
+             "After the longest commissioning, the MV model beats the untrained network",
+             f"MV {mv[3]} vs untrained (0 h, both strategies) {un[3]}", rule=RULE)
+report.claim("system_id.mv_beats_no_change", mv[2] < nc[1],
+             'After the longest commissioning, the MV model beats predicting "no change"',
+             f"MV {mv[3]} vs no change {nc[3]}", rule=RULE)
+mv_curve = curve[curve.strategy == "max_variance"].set_index("hours")["mean"]
+report.claim("system_id.mv_falls_with_data", bool(mv_curve.iloc[-1] < mv_curve.loc[min(h for h in mv_curve.index
+                                                                                          if h > 0)]),
+             "The MV model's error falls with commissioning data (thesis: correlates with the period)",
+             mv_curve.round(3).to_string(), rule="mean error at the longest period below the shortest non-zero one")
 lat = main[main.controller == "PEARL"]["latency_s"].mean()
-report.value("pearl.latency_s", lat, thesis=0.87, note="per action, CPU here vs the thesis's laptop GPU")
-report.claim("pearl.latency", lat < 0.87, "PEARL plans faster than the thesis's 0.87 s per action",
-             f"{lat:.3f} s per action")
+report.value("pearl.latency_s", lat, thesis=0.87, note="per action, measured on this CPU; the thesis's laptop GPU")
 verdicts = report.claims_frame()
 display(verdicts)
 report.table(verdicts, "verdicts", caption="Chapter 5 claims checked at this preset")

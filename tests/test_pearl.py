@@ -45,18 +45,21 @@ def _toy_data(n=400, seed=0):
 
 
 def test_ensemble_nll_falls_and_is_uncertain_off_data():
+    """Trained where x < 0, the members agree there and disagree off the data (x near
+    1, still inside the fixed input bounds [-1, 1], the only inputs PEARL ever sees)."""
     torch.manual_seed(0)
     x, y = _toy_data()
-    model = P.ProbabilisticEnsemble(1, 1, members=5, layers=3, width=64)
-    hist = P.fit_ensemble(model, x, y, epochs=60, batch_size=32, lr=3e-3)
+    keep = x[:, 0] < 0.0
+    model = P.ProbabilisticEnsemble(1, 1, members=5, layers=3, width=64, y_bounds=(-1.5, 1.5))
+    hist = P.fit_ensemble(model, x[keep], y[keep], epochs=80, batch_size=32, lr=3e-3)
     assert hist[-1] < hist[0] - 1.0
     with torch.no_grad():
-        grid = torch.tensor([[0.0], [0.5], [3.0], [-3.0]]).expand(5, 4, 1)
+        grid = torch.tensor([[-0.5], [-0.2], [0.9], [1.0]]).expand(5, 4, 1)
         mean, logvar = model(grid)
     epistemic = mean.var(0).squeeze(-1)  # disagreement between members
     assert epistemic[2:].min() > 5 * epistemic[:2].max(), "members disagree off the data"
-    pred = (mean.mean(0).squeeze(-1) * model.y_std + model.y_mean)[:2]
-    np.testing.assert_allclose(pred.numpy(), np.sin([0.0, 1.5]), atol=0.15)
+    pred = model.denormalise_y(mean.mean(0)).squeeze(-1)[:2]
+    np.testing.assert_allclose(pred.numpy(), np.sin([-1.5, -0.6]), atol=0.15)
 
 
 def test_mppi_finds_the_optimum_of_a_known_quadratic():
@@ -85,7 +88,7 @@ def test_particles_are_tied_to_members_and_evaluated_in_one_batch():
     with torch.no_grad():
         out = step(s, a)
         mean, _ = model(torch.cat([s, a], -1).reshape(1, -1, 3).expand(2, -1, -1))
-    expect = mean * model.y_std + model.y_mean  # member k applied to everything
+    expect = model.denormalise_y(mean)  # member k applied to everything
     for m in range(4):
         np.testing.assert_allclose(out[:, m], expect[m % 2].view(3, 4, 2)[:, m], atol=1e-5)
     with pytest.raises(ValueError, match="multiple"):
@@ -187,7 +190,7 @@ def test_deterministic_network_fits_with_mse():
         mean, logvar = model(x)
         zero_noise = model.sample(x, eps=torch.zeros_like(mean))
         noisy = model.sample(x, torch.Generator().manual_seed(1))
-    assert float(out) == pytest.approx(float(mean * model.y_std + model.y_mean)), "the mean, in raw units"
+    assert float(out) == pytest.approx(float(model.denormalise_y(mean))), "the mean, in raw units"
     assert float(out) == float(zero_noise), "a deterministic prediction is the sample without noise"
     assert float(noisy) != float(out), "a stochastic sample adds noise (its std is exp(logvar / 2) > 0)"
     assert abs(float(out) - np.sin(1.5)) < 0.15
@@ -250,10 +253,11 @@ def test_open_loop_error_falls_with_a_fitted_model():
 def test_rbc_nudges_thermostats_and_holds_other_controls():
     from thesislib.agents.building_runs import RBC
 
-    class TwoZonesOneAHU:  # 2 thermostats in [16, 26] C, one AHU temperature in [10, 40] C
+    class TwoZonesOneAHU:  # 2 thermostats in [16, 26] C, one AHU temperature in Energym's [10, 30] C
         thermostats = np.array([True, True, False])
-        lo, hi = np.array([16.0, 16.0, 10.0]), np.array([26.0, 26.0, 40.0])
-        initial_setpoints = np.array([20.0, 20.0, 38.4])
+        lo, hi = np.array([16.0, 16.0, 10.0]), np.array([26.0, 26.0, 30.0])
+        initial_setpoints = np.array([20.0, 20.0, 38.4])  # the IDF's value, outside Energym's bounds
+        default_setpoints = np.array([20.0, 20.0, 20.0])  # Energym's defaults
 
         def thermostat_temperatures(self, T):
             return np.array([T[0], T[1:].mean()])  # the second thermostat serves two zones
@@ -262,7 +266,7 @@ def test_rbc_nudges_thermostats_and_holds_other_controls():
     a = rbc.act({"zone_temperatures": np.array([20.0, 23.0, 23.0])})
     sp = 16 + (a[:2] + 1) / 2 * 10
     np.testing.assert_allclose(sp, [22.5, 21.5])
-    assert 10 + (a[2] + 1) / 2 * 30 == pytest.approx(38.4), "the AHU keeps the model's own setpoint"
+    assert 10 + (a[2] + 1) / 2 * 20 == pytest.approx(20.0), "the AHU is held at Energym's default"
 
 
 def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch):
@@ -422,8 +426,111 @@ def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch):
 
     class Building:
         obs_dim, action_dim = 40, 18
-        layout = {"zone_temperatures": slice(0, 18), "energy_kwh": 38, "carbon": 37}
+        layout = {"zone_temperatures": slice(0, 18), "energy_kwh": 38, "carbon": 37, "clock": ((30, 31, 144.0),)}
+        obs_bounds = (np.full(40, -5.0), np.full(40, 5.0))
 
     with pytest.raises(RuntimeError, match="no CUDA GPU"):
         BR._agent(BR.VARIANTS["pearl"], Building(), _tiny_cfg(), 0, "cuda")
     assert BR._agent(BR.VARIANTS["pearl"], Building(), _tiny_cfg(), 0, "cpu").device == torch.device("cpu")
+
+
+# ------------------------------------------------------------------ fixed-bound model (issue: blind after commissioning)
+def _toy_building_obs(T, solar, hour, doy, energy):
+    """An observation of a 2-zone building laid out as every Chapter 5 building's."""
+    from thesislib.envs.buildings import interface
+
+    return interface.observation(T, [40.0, 40.0], 8.0, 70.0, solar, hour, doy, 600.0, energy, 0.0)
+
+
+def _toy_building_step(T, a, solar):
+    """Zones relax towards their setpoints (16-26 C), warmed by the sun; energy follows the effort."""
+    sp = 16 + (np.asarray(a) + 1) / 2 * 10
+    T2 = T + 0.2 * (sp - T) + 0.002 * solar
+    return T2, float(0.5 * np.abs(sp - T).sum())
+
+
+def _night_commissioned_agent(seed=0):
+    from thesislib.envs.buildings import interface
+
+    low, high = interface.obs_bounds(2, outdoor_t=(-10.0, 40.0), peak_kw=60.0, gas_peak_kw=60.0)
+    lay = interface.layout(2)
+    cfg = PEARLConfig(horizon_minutes=10, history=0, epochs=25, candidates=8, particles=2, mppi_iterations=2,
+                      layers=3, width=64, ensemble=2, system_id_minutes=180)
+    agent = P.PEARL(len(low), 2, lambda s, a: -s[..., 0], cfg, obs_low=low, obs_high=high, clock=lay["clock"],
+                    seed=seed)
+    rng = np.random.default_rng(seed)
+    T, energy = np.array([18.0, 19.0]), 0.0
+    for k in range(18):  # 00:00-03:00 on 1 January: no sun, the date features never move
+        obs = _toy_building_obs(T, 0.0, k / 6, 1, energy)
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        T, energy = _toy_building_step(T, a, 0.0)
+        agent.observe(obs, a, _toy_building_obs(T, 0.0, (k + 1) / 6, 1, energy))
+    return agent, lay
+
+
+def test_after_a_night_of_commissioning_noon_predictions_still_depend_on_the_action():
+    """The regression test of the 'blind model': commissioned on 3 night hours (solar 0,
+    constant date features), the model's one-step predictions at noon on day 10 still
+    differ across actions by a clearly non-zero amount (the true spread is ~2 C)."""
+    torch.set_num_threads(1)
+    agent, lay = _night_commissioned_agent()
+    assert not agent.commissioning
+    noon = _toy_building_obs(np.array([20.0, 20.0]), 600.0, 12.0, 10, 2.0)
+    rng = np.random.default_rng(1)
+    actions = torch.as_tensor(rng.uniform(-1, 1, (64, 1, 2)), dtype=torch.float32).expand(64, 2, 2)
+    s0 = torch.as_tensor(agent.state(noon)).expand(64, 2, -1)
+    with torch.no_grad():
+        nxt = agent._step_fn(torch.Generator().manual_seed(0))(s0, actions)
+    T = nxt[..., lay["zone_temperatures"]].mean(1)  # particle mean, per candidate and zone
+    spread = (T.max(0).values - T.min(0).values).min()
+    assert float(spread) > 0.3, f"predictions at noon barely depend on the action (spread {float(spread):.4f} C)"
+    # the prediction moves with the setpoint in the right direction
+    lo_hi = torch.tensor([[[-1.0, -1.0]], [[1.0, 1.0]]]).expand(2, 2, 2)
+    with torch.no_grad():
+        pair = agent._step_fn(torch.Generator().manual_seed(0))(s0[:2], lo_hi)[..., lay["zone_temperatures"]]
+    assert float(pair[1].mean() - pair[0].mean()) > 0.3
+
+
+def test_calendar_is_advanced_analytically_and_states_stay_in_bounds():
+    """The calendar columns are not learned: the model predicts every other column, and a
+    rollout rotates the (sin, cos) pairs by 2 pi / period per step; sampled states are
+    clipped to the observation bounds."""
+    torch.set_num_threads(1)
+    agent, lay = _night_commissioned_agent()
+    clock_cols = [c for i, j, _ in lay["clock"] for c in (i, j)]
+    assert agent.model.d_out == agent.obs_dim - 4 and not set(clock_cols) & set(agent.learned.tolist())
+    obs = _toy_building_obs(np.array([20.0, 20.0]), 300.0, 12.0, 10, 2.0)
+    s = torch.as_tensor(agent.state(obs)).expand(3, 2, -1)
+    a = torch.zeros(3, 2, 2)
+    step = agent._step_fn(torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for _ in range(6):  # one hour
+            s = step(s, a)
+    expect = _toy_building_obs(np.array([20.0, 20.0]), 300.0, 13.0, 10, 2.0)
+    np.testing.assert_allclose(s[0, 0, clock_cols[:2]].numpy(), expect[clock_cols[:2]], atol=1e-5)
+    np.testing.assert_allclose(s[0, 0, clock_cols[2:]].numpy(), expect[clock_cols[2:]], atol=1e-3)
+    with torch.no_grad():  # huge noise: samples must still land inside the bounds
+        agent.model.min_logvar.fill_(5.0), agent.model.max_logvar.fill_(6.0)
+        wild = agent._step_fn(torch.Generator().manual_seed(0))(s, a)[0]
+    low, high = torch.as_tensor(agent.obs_low), torch.as_tensor(agent.obs_high)
+    assert torch.all(wild >= low - 1e-6) and torch.all(wild <= high + 1e-6)
+    assert float((wild[:, agent.learned] == high[agent.learned]).float().mean()) > 0.1, "some samples were clipped"
+
+
+def test_open_loop_error_does_not_depend_on_earlier_evaluations():
+    """Each system-ID snapshot draws its particle noise from its own seeded generator."""
+    torch.set_num_threads(1)
+    agent = P.PEARL(2, 2, lambda s, a: s.sum(-1), _tiny_cfg(history=0), seed=0)
+    _drive(agent, 6)
+    obs = np.cumsum(np.full((20, 2), 0.05, np.float32), 0)
+    act = np.zeros((19, 2), np.float32)
+    first = agent.open_loop_error(obs, act, horizon=3, dims=slice(0, 2), every=2, seed=5)
+    agent.open_loop_error(obs, act, horizon=3, dims=slice(0, 2), every=2, seed=6)  # another snapshot between
+    assert agent.open_loop_error(obs, act, horizon=3, dims=slice(0, 2), every=2, seed=5) == first
+
+
+def test_no_change_error_is_the_mean_absolute_change_over_the_horizon():
+    obs = np.arange(10, dtype=np.float32)[:, None] * np.array([[1.0, 2.0]], np.float32)
+    # from every start, the changes over a 2-step horizon are 1, 2 (column 0) and 2, 4 (column 1)
+    assert P.persistence_error(obs, horizon=2, dims=[0, 1], every=3) == pytest.approx((1 + 2 + 2 + 4) / 4)
+    assert P.persistence_error(obs, horizon=2, dims=[0], every=1, history=2) == pytest.approx(1.5)

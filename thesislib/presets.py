@@ -125,6 +125,26 @@ class FBConfig:
     context_length_backward: int = 8
     transformer_heads: int = 4
     transformer_dim: int = 32
+    # ---- FB with memory (Chapter 4; Appendix C "FB With Memory", "Context Lengths")
+    memory: str = "none"
+    """Memory model of agent ``fbm`` ("gru", "transformer", "s4d"); "none" means a GRU there.
+    ``fb`` is always memory-free and ``fb_stack`` always stacks frames."""
+    memory_route: str = "all"
+    """Which networks get memory: "all", "b_only" or "f_pi_only" (Fig. chapter4/memory-models)."""
+    memory_layers: int = 1
+    """Layers of the GRU / transformer / S4d memory core."""
+    s4d_dim: int = 32
+    """S4d model dimension (Table "Hyperparameters for FB and USF": 32)."""
+    s4d_state: int = 32
+    """S4d states per channel (32 x 32 = 1024 numbers of hidden state)."""
+    memory_state_size: int | None = None
+    """Equal hidden-state size for the memory-model comparison (the thesis: 32**2 = 1024):
+    the GRU's width and S4d's dim x states; None: ``gru_hidden[-1]`` and ``s4d_state``."""
+    stack_frames: int = 4
+    """FB-stack: the most recent (observation, action) pairs stacked (Mnih et al. 2015)."""
+    eval_window: int | None = None
+    """None: the actor's hidden state is carried through the episode from zeros (the
+    thesis); an int w: the last w steps are re-encoded from zeros at every step."""
     eval_every: int = 20_000
     eval_episodes: int = 10
     dataset_transitions: int | None = None
@@ -204,6 +224,61 @@ class DatasetsConfig:
     explore_update_every: int = 8
     """One RND/DIAYN update every this many environment steps, all environments counted
     (URLB: 2 with one environment; 8 with 8 environments = one update per lock-step)."""
+
+
+# --------------------------------------------------------------------------------------
+# Chapter 3: conservative zero-shot RL from low-quality data
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ConservativeConfig:
+    """What the Chapter 3 notebook trains, on which data, at a preset's size.
+
+    The thesis's protocol (Chapter 3, "Experiments"): 4 domains x 3 ExORL datasets, each
+    sub-sampled to 100k transitions and in full, 5 seeds, 1M learning steps, every method.
+    Without an ExORL download the package collects one *base* collection per (domain,
+    dataset) and sub-samples the 100k sets from it, as the thesis's 100k sets are uniform
+    sub-samples of ExORL's long collections.
+    """
+
+    settings: tuple[tuple[str, str, tuple[str, ...]], ...] = tuple(
+        (d, a, ("fb", "vcfb", "mcfb", "dvcfb", "vcsf", "sf_lap", "gciql", "cql", "td3"))
+        for d in ("walker", "quadruped", "point_mass_maze", "jaco") for a in ("rnd", "diayn", "random"))
+    """(domain, dataset, methods) trained on the ``transitions``-sized sub-samples: the main results."""
+    transitions: int = 100_000
+    """Size of the sub-sampled sets (the thesis's 100k; seed 42, SPEC)."""
+    base_episodes: tuple[tuple[str, str, int], ...] = ()
+    """(domain, dataset, episodes) of the base collections the package collects when no
+    ExORL download is found; unlisted pairs get ``default_base_episodes``."""
+    default_base_episodes: int = 10_000
+    full_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb")
+    """Methods trained on the whole base collections (Table chapter3/full-dataset-summary)."""
+    full_settings: tuple[tuple[str, str], ...] | None = None
+    """(domain, dataset) pairs trained in full; None: every pair of ``settings``."""
+    sizes: tuple[int, ...] = (100_000, 1_000_000, 10_000_000)
+    """RND sizes of Fig. "dataset size performance" (sub-samples of the same base set; a size
+    at or above the base collection's means the whole collection)."""
+    size_domains: tuple[str, ...] = ("walker", "quadruped", "point_mass_maze", "jaco")
+    size_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb")
+    overestimate_sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000, 10_000_000)
+    """Dataset sizes of Fig. chapter3/overestimate (FB on the maze, RND and RANDOM)."""
+    didactic_methods: tuple[str, ...] = ("fb", "vcfb")
+    didactic_tasks: tuple[str, ...] = ("point_mass_maze_reach_top_right", "point_mass_maze_reach_bottom_left")
+    """The didactic example's two goals (start: the top-left room; no action moves left)."""
+    fb: FBConfig | None = None
+    """FB-family config of every Chapter 3 run; None: the preset's ``fb``."""
+    offline: OfflineBaselineConfig | None = None
+    """CQL / TD3 / GC-IQL config; None: the preset's ``offline``."""
+    max_episode_steps: int | None = None
+    """Cut evaluation episodes short (smoke only: the tasks' own time limits otherwise)."""
+    workers: int = 2
+    """Runs trained at once by the local executor (one thread each)."""
+
+    def __post_init__(self):
+        for domain, algo, methods in self.settings:
+            if not methods:
+                raise ValueError(f"setting ({domain}, {algo}) lists no methods")
+        if self.transitions <= 0 or any(n <= 0 for n in (*self.sizes, *self.overestimate_sizes)):
+            raise ValueError("dataset sizes must be positive")
 
 
 # --------------------------------------------------------------------------------------
@@ -289,8 +364,10 @@ class BuildingsConfig:
     ``BUILDINGS`` parameter overrides this list with its own)."""
     climates: tuple[str, ...] = ("mediterranean", "cold")
     """Climates of the default building (Sinergym's OfficeMedium), always run."""
-    controllers: tuple[str, ...] = ("rbc", "ppo", "sac", "mpc_dnn", "pearl")
-    """Run ``runs`` times in every building (the Oracle is run ``oracle_runs`` times)."""
+    controllers: tuple[str, ...] = ("constant", "random", "rbc", "ppo", "sac", "mpc_dnn", "pearl")
+    """Run ``runs`` times in every building (the Oracle is run ``oracle_runs`` times);
+    ``constant`` (every action at mid-range) and ``random`` (uniform actions) are the
+    sanity baselines every learner must beat."""
     oracle_runs: int = 1
     """The thesis's Oracle "has converged on a policy prior to deployment with multiple
     runs showing the same performance"."""
@@ -323,6 +400,8 @@ class Preset:
     offline: OfflineBaselineConfig
     buildings: BuildingsConfig
     datasets: DatasetsConfig = field(default_factory=DatasetsConfig)
+    conservative: ConservativeConfig = field(default_factory=ConservativeConfig)
+    """Chapter 3's experiment grid."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Training seeds of the Chapter 3-4 experiments (the thesis uses 5)."""
 
@@ -371,6 +450,25 @@ def _smoke() -> Preset:
             critic_hidden=(32, 32), actor_hidden=(32, 32), learning_steps=50, batch_size=64
         ),
         datasets=DatasetsConfig(episodes=2, explore_hidden=32, explore_batch=32),
+        conservative=ConservativeConfig(
+            settings=(("point_mass_maze", "rnd", ("fb", "vcfb", "mcfb", "dvcfb", "cql")),
+                      ("point_mass_maze", "random", ("fb", "vcfb", "mcfb", "cql")),
+                      ("walker", "rnd", ("fb", "vcfb", "cql"))),
+            transitions=2_000,
+            base_episodes=(("point_mass_maze", "rnd", 3), ("point_mass_maze", "random", 3), ("walker", "rnd", 3)),
+            default_base_episodes=3,
+            full_settings=(("point_mass_maze", "rnd"),),
+            sizes=(1_000, 2_000, 10_000),
+            size_domains=("point_mass_maze",),
+            overestimate_sizes=(1_000, 2_000, 10_000),
+            fb=FBConfig(d=8, d_maze=8, forward_hidden=(32, 32), backward_hidden=(32, 32),
+                        preprocessor_hidden=(32,), preprocessor_out=32, actor_hidden=(32,),
+                        learning_steps=40, batch_size=64, z_inference_labels=256, eval_every=20,
+                        eval_episodes=1),
+            offline=OfflineBaselineConfig(critic_hidden=(32, 32), actor_hidden=(32, 32), learning_steps=40,
+                                          batch_size=64),
+            max_episode_steps=60,
+        ),
         buildings=BuildingsConfig(
             simulated_days=2,
             runs=1,
@@ -410,8 +508,30 @@ def _default() -> Preset:
         offline=OfflineBaselineConfig(
             critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512
         ),
+        conservative=ConservativeConfig(
+            settings=(("point_mass_maze", "rnd", ("fb", "vcfb", "mcfb", "dvcfb", "cql")),
+                      ("point_mass_maze", "random", ("fb", "vcfb", "mcfb", "dvcfb", "cql")),
+                      ("walker", "rnd", ("fb", "vcfb", "mcfb", "cql"))),
+            transitions=100_000,
+            base_episodes=(("point_mass_maze", "rnd", 300), ("point_mass_maze", "random", 300),
+                           ("walker", "rnd", 150)),
+            default_base_episodes=150,
+            full_settings=(("point_mass_maze", "rnd"), ("point_mass_maze", "random")),
+            sizes=(10_000, 30_000, 100_000, 300_000),
+            size_domains=("point_mass_maze",),
+            overestimate_sizes=(10_000, 30_000, 100_000, 300_000),
+            # narrower networks, fewer steps and N = 1 penalty samples per source than the
+            # thesis (Appendix C): what makes the grid fit an hour on 2 cores (README)
+            fb=FBConfig(d=32, d_maze=32, forward_hidden=(128, 128), backward_hidden=(128, 128),
+                        preprocessor_hidden=(128,), preprocessor_out=128, actor_hidden=(128,),
+                        learning_steps=2_000, batch_size=256, lr=3e-4, actor_lr_conservative=1e-4,
+                        z_inference_labels=5_000, eval_every=1_000, eval_episodes=3,
+                        ood_action_samples=1),
+            offline=OfflineBaselineConfig(critic_hidden=(128, 128), actor_hidden=(128, 128), learning_steps=2_000,
+                                          batch_size=256, lr=3e-4),
+        ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
-                                  system_id_runs=1, system_id_refit_every=6),
+                                  system_id_runs=2, system_id_refit_every=6),
         seeds=(0, 1, 2),
     )
 

@@ -4,7 +4,8 @@ Metrics (Chapter 5, "Results"): cumulative emissions (tCO2), the daily mean buil
 temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total and
 daily reward, and the controller's latency per action.
 
-Controllers: ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
+Controllers: the sanity baselines ``constant`` (every action at mid-range, 0 in [-1, 1])
+and ``random`` (uniform in [-1, 1], seeded), ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
 :mod:`.model_free`), ``pearl`` and the agent-decomposition variants of
 Table "agent decomposition" — {deterministic, probabilistic} network x {random shooting,
 MPPI} planner — where ``mpc_dnn`` is deterministic + random shooting (Ding et al.).
@@ -38,7 +39,9 @@ VARIANTS = {
     "prob_rs": {"probabilistic": True, "planner": "random_shooting", "system_id": "max_variance"},
 }
 MODEL_FREE = ("sac", "ppo", "oracle")
-CONTROLLERS = ("rbc", *VARIANTS, *MODEL_FREE)
+#: sanity baselines: no learning, no model
+SANITY = ("constant", "random")
+CONTROLLERS = ("rbc", *SANITY, *VARIANTS, *MODEL_FREE)
 #: RBC and model-based runs checkpoint every this many simulated days (a year of PEARL is
 #: hours of CPU); a resumed run replays the stored actions in EnergyPlus, then continues
 CHECKPOINT_DAYS = 7
@@ -90,16 +93,20 @@ def _agent(variant: dict, building, pearl: PEARLConfig, seed: int, device: str =
     from .pearl import PEARL
 
     cfg = dataclasses.replace(pearl, **variant)
+    low, high = building.obs_bounds
     return PEARL(building.obs_dim, building.action_dim, torch_reward(building.layout), cfg,
+                 obs_low=low, obs_high=high, clock=building.layout["clock"],
                  step_minutes=60 // STEPS_PER_HOUR, seed=seed, device=run_device(device))
 
 
 class RBC:
-    """The Appendix C rule on each thermostat; other controls (AHUs) at the model's values."""
+    """The Appendix C rule on each thermostat; the other controls (Mixed-Use's AHU flow
+    rates and temperatures) held at Energym's defaults (flow 1, 20 C), which lie inside
+    Energym's bounds (``building.default_setpoints``)."""
 
     def __init__(self, building):
         self.b = building
-        self.setpoints = np.where(building.thermostats, 22.0, building.initial_setpoints).astype(float)
+        self.setpoints = np.where(building.thermostats, 22.0, building.default_setpoints).astype(float)
 
     def act(self, info: dict) -> np.ndarray:
         b, th = self.b, self.b.thermostats
@@ -107,6 +114,21 @@ class RBC:
         self.setpoints[th] = np.clip(rbc_action(self.setpoints[th], T), np.broadcast_to(b.lo, th.shape)[th],
                                      np.broadcast_to(b.hi, th.shape)[th])
         return np.clip(2 * (self.setpoints - b.lo) / (b.hi - b.lo) - 1, -1, 1)
+
+
+class Sanity:
+    """Sanity baselines: ``constant`` holds every action at mid-range (0 in [-1, 1]);
+    ``random`` draws each action uniformly from [-1, 1] with a generator seeded by ``seed``."""
+
+    def __init__(self, kind: str, action_dim: int, seed: int):
+        if kind not in SANITY:
+            raise ValueError(f"unknown sanity baseline {kind!r}; choose from {SANITY}")
+        self.kind, self.action_dim, self.rng = kind, action_dim, np.random.default_rng(seed)
+
+    def act(self, info: dict) -> np.ndarray:
+        if self.kind == "constant":
+            return np.zeros(self.action_dim, np.float32)
+        return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
 
 
 def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
@@ -127,6 +149,8 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
     agent = rbc = None
     if cfg.controller == "rbc":
         rbc = RBC(building)
+    elif cfg.controller in SANITY:
+        rbc = Sanity(cfg.controller, building.action_dim, cfg.seed)
     else:
         agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed, cfg.device)
     infos, latency, actions = [], [], []
@@ -135,8 +159,10 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
         obs, info, infos, latency, actions = _replay(building, resumed[0], cfg)
         if agent is not None:
             agent.load_state_dict(resumed[0]["agent"])
-        else:
+        elif isinstance(rbc, RBC):
             rbc.setpoints = resumed[0]["rbc"].copy()
+        else:
+            rbc.rng.bit_generator.state = resumed[0]["rbc"]
     done = False
     per_day = 24 * STEPS_PER_HOUR
     while not done:
@@ -154,7 +180,8 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
             if not done and len(infos) % (CHECKPOINT_DAYS * per_day) == 0:
                 ctx.checkpoint({"actions": np.array(actions), "infos": infos, "latency": latency,
                                 "agent": agent.state_dict() if agent is not None else None,
-                                "rbc": rbc.setpoints.copy() if rbc is not None else None}, len(infos))
+                                "rbc": None if rbc is None else rbc.setpoints.copy() if isinstance(rbc, RBC)
+                                else rbc.rng.bit_generator.state}, len(infos))
     evaluation = slice(_commissioning_steps(cfg), None)
     return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
 
@@ -174,8 +201,9 @@ def _replay(building, state: dict, cfg: BuildingRunConfig):
 
 
 def _record(info: dict, reward: float) -> dict:
-    """What the metrics need from one step (kept small: it is checkpointed)."""
-    return {"zone_temperatures": np.asarray(info["zone_temperatures"]), "energy_kwh": info["energy_kwh"],
+    """What the metrics need from one step (kept small: it is checkpointed); the zone
+    temperatures are the comfort zones' (:mod:`thesislib.envs.buildings.interface`)."""
+    return {"comfort_temperatures": np.asarray(info["comfort_temperatures"]), "energy_kwh": info["energy_kwh"],
             "gas_kwh": info.get("gas_kwh", 0.0), "emissions_g": info["emissions_g"], "reward": reward}
 
 
@@ -189,7 +217,7 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
     from ..envs.buildings.reward import T_HIGH, T_LOW
 
     per_day = 24 * STEPS_PER_HOUR
-    temps = np.array([float(i["zone_temperatures"].mean()) for i in infos])
+    temps = np.array([float(np.mean(i["comfort_temperatures"])) for i in infos])  # building mean, comfort zones
     energy = np.array([i["energy_kwh"] + i.get("gas_kwh", 0.0) for i in infos])
     emissions = np.array([i["emissions_g"] for i in infos])
     rewards = np.array([i["reward"] for i in infos])
@@ -248,8 +276,9 @@ class SystemIDConfig:
 def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
     """Commission for ``max(hours)`` hours with ``strategy`` (model refit as in PEARL's
     commissioning), keeping a copy of the model at each duration; then run the RBC for
-    ``holdout_days`` and report each copy's planning error (mean absolute error of zone
-    temperature over PEARL's planning horizon, open loop under the RBC's actions)."""
+    ``holdout_days`` and report each copy's planning error (mean absolute error of the
+    comfort zones' temperature over PEARL's planning horizon, open loop under the RBC's
+    actions), and the error of predicting "no change" from the same starts."""
     import torch
 
     if cfg.strategy not in ("max_variance", "random_walk"):
@@ -287,11 +316,15 @@ def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
         hold_obs.append(obs)
         hold_act.append(a)
         done = term or trunc
-    horizon = agent.planner.cfg.horizon
+    from .pearl import persistence_error
+
+    horizon, dims = agent.planner.cfg.horizon, building.layout["zone_temperatures"]
     errors = {}
     for h, state in snapshots.items():
         agent.model.load_state_dict(state)
-        errors[h] = agent.open_loop_error(np.array(hold_obs), np.array(hold_act), horizon=horizon,
-                                          dims=building.layout["zone_temperatures"])
-    return {"hours": list(errors), "planning_error_c": list(errors.values()), "horizon_steps": horizon,
-            "holdout_steps": len(hold_act)}
+        # each snapshot's particle noise from its own generator, seeded by (run seed, hours)
+        errors[h] = agent.open_loop_error(np.array(hold_obs), np.array(hold_act), horizon=horizon, dims=dims,
+                                          seed=10_000 * cfg.seed + h)
+    no_change = persistence_error(np.array(hold_obs), horizon=horizon, dims=dims, history=cfg.pearl.history)
+    return {"hours": list(errors), "planning_error_c": list(errors.values()), "no_change_error_c": no_change,
+            "horizon_steps": horizon, "holdout_steps": len(hold_act)}

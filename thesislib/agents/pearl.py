@@ -64,14 +64,22 @@ def soft_clamp(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.
 class ProbabilisticEnsemble(nn.Module):
     """K Gaussian MLPs ``(x) -> (mean, log variance)`` over the next normalised state.
 
+    Normalisation uses *fixed* bounds, never statistics of the training data (SPEC,
+    "Normalisation in the reference code"; Appendix C): inputs are mapped from
+    ``x_bounds`` to [-1, 1], targets from ``y_bounds`` to [-1, 1], so a commissioning set
+    in which some input never moves (night-time solar radiation) cannot blow it up
+    later. ``bounded``: the mean is ``tanh`` of the network's output, i.e. the sigmoid
+    scaled to the target bounds, and samples are clipped to them. Bounds default to
+    [-1, 1] (data already normalised).
+
     ``generator``: the CPU generator the initial weights are drawn from (torch's global
     one if None); ``device``: where the parameters and buffers live."""
 
     def __init__(self, d_in: int, d_out: int, *, members: int = 5, layers: int = 5, width: int = 200,
                  activation: type[nn.Module] = nn.Tanh, generator: torch.Generator | None = None,
-                 device: torch.device | str | None = None):
+                 device: torch.device | str | None = None, x_bounds=None, y_bounds=None, bounded: bool = True):
         super().__init__()
-        self.members, self.d_in, self.d_out = members, d_in, d_out
+        self.members, self.d_in, self.d_out, self.bounded = members, d_in, d_out, bounded
         dims = [d_in] + [width] * (layers - 1)
         self.hidden = nn.ModuleList([StackedLinear(members, a, b, generator=generator)
                                      for a, b in zip(dims[:-1], dims[1:])])
@@ -79,52 +87,61 @@ class ProbabilisticEnsemble(nn.Module):
         self.act = activation()
         self.max_logvar = nn.Parameter(torch.full((d_out,), 0.5))
         self.min_logvar = nn.Parameter(torch.full((d_out,), -10.0))
-        self.register_buffer("x_mean", torch.zeros(d_in))
-        self.register_buffer("x_std", torch.ones(d_in))
-        self.register_buffer("y_mean", torch.zeros(d_out))
-        self.register_buffer("y_std", torch.ones(d_out))
+        for name, d, bounds in (("x", d_in, x_bounds), ("y", d_out, y_bounds)):
+            low, high = (-np.ones(d), np.ones(d)) if bounds is None else bounds
+            low, high = np.broadcast_to(np.asarray(low, np.float32), (d,)), np.broadcast_to(
+                np.asarray(high, np.float32), (d,))
+            if not np.all(high > low):
+                raise ValueError(f"{name} bounds must have high > low in every column")
+            self.register_buffer(f"{name}_low", torch.as_tensor(low.copy()))
+            self.register_buffer(f"{name}_high", torch.as_tensor(high.copy()))
         if device is not None:
             self.to(device)
 
     @property
     def device(self) -> torch.device:
-        return self.x_mean.device
+        return self.x_low.device
 
-    def set_normaliser(self, x: np.ndarray, y: np.ndarray) -> None:
-        for name, arr in (("x", x), ("y", y)):
-            arr = torch.as_tensor(arr, dtype=torch.float32, device=self.device)
-            getattr(self, f"{name}_mean").copy_(arr.mean(0))
-            getattr(self, f"{name}_std").copy_(arr.std(0).clamp_min(1e-6))
+    def normalise_y(self, y: torch.Tensor) -> torch.Tensor:
+        return 2 * (y - self.y_low) / (self.y_high - self.y_low) - 1
+
+    def denormalise_y(self, y: torch.Tensor) -> torch.Tensor:
+        return self.y_low + (y + 1) / 2 * (self.y_high - self.y_low)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (K, N, d_in) raw inputs -> mean, logvar: (K, N, d_out) in normalised units."""
-        h = (x - self.x_mean) / self.x_std
+        h = 2 * (x - self.x_low) / (self.x_high - self.x_low) - 1
         for layer in self.hidden:
             h = self.act(layer(h))
         mean, logvar = self.head(h).chunk(2, dim=-1)
+        if self.bounded:
+            mean = torch.tanh(mean)
         return mean, soft_clamp(logvar, self.min_logvar, self.max_logvar)
 
     def sample(self, x: torch.Tensor, gen: torch.Generator | None = None, *, deterministic: bool = False,
                eps: torch.Tensor | None = None) -> torch.Tensor:
         """A sample of the next state (the mean if ``deterministic``), in raw units, for
-        each (member, row); ``eps`` gives the standard-normal noise (else it is drawn)."""
+        each (member, row), clipped to ``y_bounds`` if ``bounded``; ``eps`` gives the
+        standard-normal noise (else it is drawn)."""
         mean, logvar = self(x)
-        if deterministic:
-            return mean * self.y_std + self.y_mean
-        if eps is None:
-            eps = torch.randn(mean.shape, generator=gen, device=mean.device)
-        return (mean + eps * (0.5 * logvar).exp()) * self.y_std + self.y_mean
+        if not deterministic:
+            if eps is None:
+                eps = torch.randn(mean.shape, generator=gen, device=mean.device)
+            mean = mean + eps * (0.5 * logvar).exp()
+        if self.bounded:
+            mean = mean.clamp(-1, 1)
+        return self.denormalise_y(mean)
 
     def mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Mean squared error of the means per member (a deterministic network's loss)."""
         mean, _ = self(x)
-        return ((mean - (y - self.y_mean) / self.y_std) ** 2).mean(dim=(1, 2))
+        return ((mean - self.normalise_y(y)) ** 2).mean(dim=(1, 2))
 
     def nll(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Gaussian negative log-likelihood per member (constants dropped), plus the
-        small penalty on the log-variance bounds that PETS uses."""
+        """Gaussian negative log-likelihood per member (Eq. "loss", constants dropped), plus
+        the small penalty on the log-variance bounds that PETS uses."""
         mean, logvar = self(x)
-        target = (y - self.y_mean) / self.y_std
+        target = self.normalise_y(y)
         nll = (((mean - target) ** 2) * torch.exp(-logvar) + logvar).mean(dim=(1, 2))
         return nll + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum()) / self.d_out
 
@@ -132,11 +149,11 @@ class ProbabilisticEnsemble(nn.Module):
 def fit_ensemble(model: ProbabilisticEnsemble, x: np.ndarray, y: np.ndarray, *, epochs: int = 25,
                  batch_size: int = 32, lr: float = 3e-4, rng: np.random.Generator | None = None,
                  optimizer: torch.optim.Optimizer | None = None, deterministic: bool = False) -> list[float]:
-    """Train every member on its own bootstrap resample of (x, y); returns the mean NLL of
-    each epoch (Appendix C: Adam 3e-4, 25 epochs, batch 32). ``deterministic``: MSE on the
-    means instead (MPC-DNN's network)."""
+    """Train every member on its own bootstrap resample of (x, y) (raw units: the model's
+    fixed bounds normalise them); returns the mean NLL of each epoch (Appendix C: Adam
+    3e-4, 25 epochs, batch 32). ``deterministic``: MSE on the means instead (MPC-DNN's
+    network)."""
     rng = rng or np.random.default_rng(0)
-    model.set_normaliser(x, y)
     dev = model.device
     X, Y = torch.as_tensor(x, dtype=torch.float32, device=dev), torch.as_tensor(y, dtype=torch.float32, device=dev)
     n, K = len(X), model.members
@@ -284,8 +301,14 @@ class PEARL:
     preset's :class:`~thesislib.presets.PEARLConfig` (Appendix C table).
 
     The model input is the current observation, the previous ``history`` observations and
-    the action; it predicts the change to the next observation (``predict_delta``, as in
-    Chua et al.'s trajectory sampling, which PEARL follows) or the next observation itself. ``reward_fn(next_obs, action)`` is the
+    the action. It predicts the next observation (or, with ``predict_delta``, its change)
+    of every *learned* column: the columns of ``clock`` — ``(sin column, cos column,
+    period in steps)`` pairs of calendar features — are known in advance and advanced
+    analytically by a rotation of ``2 pi / period`` per step, never learned (SPEC,
+    "Normalisation in the reference code"). Inputs and targets are normalised with the
+    fixed bounds ``obs_low``/``obs_high`` (actions are already in [-1, 1]); the mean is
+    bounded and sampled states are clipped to the bounds (:class:`ProbabilisticEnsemble`).
+    Bounds default to [-1, 1] per column. ``reward_fn(next_obs, action)`` is the
     ground-truth reward on batches (the agent knows the reward function).
 
     ``device``: where the ensemble, the planner and every tensor they make live (a
@@ -294,9 +317,11 @@ class PEARL:
     """
 
     def __init__(self, obs_dim: int, action_dim: int, reward_fn: RewardFn, cfg: PEARLConfig,
-                 *, step_minutes: int = 10, seed: int = 0, device: torch.device | str = "cpu"):
+                 *, obs_low=None, obs_high=None, clock: tuple = (), step_minutes: int = 10, seed: int = 0,
+                 device: torch.device | str = "cpu"):
         self.cfg, self.obs_dim, self.action_dim, self.reward_fn = cfg, obs_dim, action_dim, reward_fn
         self.device = torch.device(device)
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator(device=self.device).manual_seed(seed)
         if cfg.planner not in ("mppi", "random_shooting"):
@@ -306,13 +331,29 @@ class PEARL:
         if cfg.system_id == "max_variance" and not cfg.probabilistic:
             raise ValueError("max-variance system identification needs the probabilistic ensemble's variance; "
                              "use system_id='random_walk' with a deterministic network")
+        low = np.full(obs_dim, -1.0, np.float32) if obs_low is None else np.asarray(obs_low, np.float32)
+        high = np.full(obs_dim, 1.0, np.float32) if obs_high is None else np.asarray(obs_high, np.float32)
+        if low.shape != (obs_dim,) or high.shape != (obs_dim,) or not np.all(high > low):
+            raise ValueError(f"obs_low/obs_high must be ({obs_dim},) arrays with high > low")
+        self.obs_low, self.obs_high = low, high
+        self.clock = tuple((int(i), int(j), float(period)) for i, j, period in clock)
+        known = {c for i, j, _ in self.clock for c in (i, j)}
+        self.learned = np.array([c for c in range(obs_dim) if c not in known])
         d_state = obs_dim * (cfg.history + 1)
+        x_low = np.r_[np.tile(low, cfg.history + 1), -np.ones(action_dim, np.float32)]
+        x_high = np.r_[np.tile(high, cfg.history + 1), np.ones(action_dim, np.float32)]
+        span = (high - low)[self.learned]
+        y_bounds = (-span / 2, span / 2) if cfg.predict_delta else (low[self.learned], high[self.learned])
         # a deterministic network (MPC-DNN) is an ensemble of one trained on MSE
         self.deterministic = not cfg.probabilistic
-        self.model = ProbabilisticEnsemble(d_state + action_dim, obs_dim,
+        self.model = ProbabilisticEnsemble(d_state + action_dim, len(self.learned),
                                            members=1 if self.deterministic else cfg.ensemble,
                                            layers=cfg.layers, width=cfg.width,
-                                           generator=torch.Generator().manual_seed(seed), device=self.device)
+                                           generator=torch.Generator().manual_seed(seed), device=self.device,
+                                           x_bounds=(x_low, x_high), y_bounds=y_bounds)
+        self._low = torch.as_tensor(low, device=self.device)
+        self._high = torch.as_tensor(high, device=self.device)
+        self._learned = torch.as_tensor(self.learned, device=self.device, dtype=torch.long)
         self.walk = np.zeros(action_dim)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
@@ -333,18 +374,33 @@ class PEARL:
         past = [past[0]] * (self.cfg.history + 1 - len(past)) + past
         return np.concatenate(past[::-1]).astype(np.float32)
 
-    def _step_fn(self):
-        obs_dim = self.obs_dim
+    def advance_clock(self, obs: torch.Tensor) -> torch.Tensor:
+        """The calendar columns one step later: each (sin, cos) pair rotated by 2 pi / period."""
+        out = obs.clone()
+        for i, j, period in self.clock:
+            c, s = math.cos(2 * math.pi / period), math.sin(2 * math.pi / period)
+            out[..., i] = obs[..., i] * c + obs[..., j] * s
+            out[..., j] = obs[..., j] * c - obs[..., i] * s
+        return out
+
+    def _step_fn(self, gen: torch.Generator | None = None):
+        """A particle step: learned columns from the ensemble (plus the current value with
+        ``predict_delta``) clipped to the observation bounds, calendar columns rotated,
+        history window shifted. ``gen``: the noise generator (the agent's if None)."""
+        obs_dim, learned = self.obs_dim, self._learned
 
         def make_input(s, a):
             return torch.cat([s, a], -1)
 
-        advance = ensemble_step(self.model, make_input, self.gen, deterministic=self.deterministic)
+        advance = ensemble_step(self.model, make_input, self.gen if gen is None else gen,
+                                deterministic=self.deterministic)
 
         def step(s, a):
-            nxt = advance(s, a)  # next observation, or its change from the current one
-            if self.cfg.predict_delta:
-                nxt = s[..., :obs_dim] + nxt
+            current = s[..., :obs_dim]
+            out = advance(s, a)  # learned columns: next value, or change from the current one
+            nxt = self.advance_clock(current)
+            value = current[..., learned] + out if self.cfg.predict_delta else out
+            nxt[..., learned] = torch.minimum(torch.maximum(value, self._low[learned]), self._high[learned])
             return torch.cat([nxt, s[..., :-obs_dim]], -1)  # shift the history window
 
         return step
@@ -375,8 +431,8 @@ class PEARL:
         """Add (s_t, a_t, s_{t+1}); refit after every commissioning step, then daily
         (``refit`` overrides that schedule)."""
         self.X.append(np.r_[self.state(obs), action])
-        target = np.asarray(next_obs, np.float32)
-        self.Y.append(target - np.asarray(obs, np.float32) if self.cfg.predict_delta else target)
+        target = np.asarray(next_obs, np.float32)[self.learned]
+        self.Y.append(target - np.asarray(obs, np.float32)[self.learned] if self.cfg.predict_delta else target)
         self.history.append(np.asarray(obs, np.float32))
         self.history = self.history[-self.cfg.history:] if self.cfg.history else []
         self.t += 1
@@ -404,7 +460,7 @@ class PEARL:
         return {"model": self.model.state_dict(), "opt": self.opt.state_dict(),
                 "rng": self.rng.bit_generator.state, "gen": self.gen.get_state(),
                 "planner_gen": self.planner.gen.get_state(), "planner_mean": self.planner.mean.clone(),
-                "t": self.t, "X": stack(self.X, self.model.d_in), "Y": stack(self.Y, self.obs_dim),
+                "t": self.t, "X": stack(self.X, self.model.d_in), "Y": stack(self.Y, len(self.learned)),
                 "history": stack(self.history, self.obs_dim), "model_losses": [float(v) for v in self.model_losses],
                 "walk": torch.as_tensor(self.walk, dtype=torch.float64)}
 
@@ -426,16 +482,19 @@ class PEARL:
     # ------------------------------------------------------------- diagnostics
     @torch.no_grad()
     def open_loop_error(self, observations: np.ndarray, actions: np.ndarray, *, horizon: int,
-                        dims: slice | list[int], every: int = 6) -> float:
+                        dims: slice | list[int], every: int = 6, seed: int | None = None) -> float:
         """The model's *planning error* on a held-out trajectory (Chapter 5, system ID):
         from every ``every``-th step, roll the model forward ``horizon`` steps under the
         trajectory's own actions (particles as in planning) and average the absolute error
         of the particle-mean prediction of ``observations[:, dims]`` over the horizon.
-        ``observations`` has one more row than ``actions``."""
+        ``observations`` has one more row than ``actions``. The particles' noise comes from
+        a generator seeded with ``seed`` (the agent's seed if None), made afresh for this
+        call: the error does not depend on what was evaluated before."""
         obs, act = np.asarray(observations, np.float32), np.asarray(actions, np.float32)
         if len(obs) != len(act) + 1:
             raise ValueError("observations must have one more row than actions")
-        step = self._step_fn()
+        gen = torch.Generator(device=self.device).manual_seed(self.seed if seed is None else seed)
+        step = self._step_fn(gen)
         M = 1 if self.deterministic else self.cfg.particles
         h = self.cfg.history
         starts = list(range(h, len(act) - horizon + 1, every))
@@ -453,3 +512,14 @@ class PEARL:
                 err.append(np.abs(pred[dims] - obs[t0 + t + 1][dims]).mean())
             errors.append(np.mean(err))
         return float(np.mean(errors))
+
+
+def persistence_error(observations: np.ndarray, *, horizon: int, dims: slice | list[int], every: int = 6,
+                      history: int = 0) -> float:
+    """The "no change" predictor's error on the same starts and horizon as
+    :meth:`PEARL.open_loop_error`: every future observation predicted equal to the start's."""
+    obs = np.asarray(observations, np.float32)
+    starts = list(range(history, len(obs) - 1 - horizon + 1, every))
+    if not starts:
+        raise ValueError(f"trajectory of {len(obs) - 1} steps is shorter than the horizon {horizon}")
+    return float(np.mean([np.abs(obs[t0 + 1:t0 + horizon + 1][:, dims] - obs[t0][dims]).mean() for t0 in starts]))

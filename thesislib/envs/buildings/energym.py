@@ -13,12 +13,19 @@ points at another copy instead (an Energym checkout's ``simulation/energyplus`` 
 any folder holding the ``.idf`` and ``.epw`` files; they are found recursively). A file
 missing from the folder in use is an error: there is no fallback from one folder to another.
 
-Controls (Energym's FMU inputs; the thesis's action spaces): zone thermostat setpoints
-in [16, 26] C (Energym's bounds), the Mixed-Use AHUs' outdoor-air fraction in [0, 1]
-and supply/water temperature setpoints in [10, 40] C (a range holding the model's own
-initial values, 18 and 38.4 C). The Offices' heating and cooling availability switches
-stay on (the thesis's Offices action space is its 14 thermostats), and the Seminar
-Centre's grid-CO2 input is fed the grid carbon intensity.
+Controls (Energym's FMU inputs; the thesis's action spaces), with Energym's bounds and
+defaults (:func:`control_range`, :func:`control_default`): zone thermostat setpoints in
+[16, 26] C (default 20), the Mixed-Use AHUs' flow-rate setpoints in [0, 1] (default 1)
+and temperature setpoints in [10, 30] C (default 20; the IDF's own initial values, 18
+and 38.4 C, are not used: 38.4 lies outside Energym's bounds). The Offices' heating and
+cooling availability switches stay on (the thesis's Offices action space is its 14
+thermostats), and the Seminar Centre's grid-CO2 input is fed the grid carbon intensity.
+
+Comfort zones (reward and infraction metric): the zones named after a thermostat
+control, as Energym's controlled-zone temperature outputs (:func:`.interface.comfort_zones`):
+Mixed-Use's 8 (TZ2-TZ5, TZ8-TZ11 for Z02-Z05, Z08-Z11; TZ1, TZ12 and TZ6, TZ7 share the
+Z03 and Z05 thermostats and TZ6/TZ7 have no Energym output), all 14 Offices zones and all
+18 Seminar Centre zones (one thermostat each).
 
 Building-specific edits the transition makes, each reported in :attr:`EnergymBuilding.report`:
 
@@ -63,6 +70,12 @@ class EnergymSpec:
     """FMU inputs held at a value (not part of the action)."""
     carbon_input: str | None = None
     """FMU input fed the grid carbon intensity every step."""
+    outdoor_t: tuple[float, float] = (-10.0, 40.0)
+    """Bounds of the outdoor temperature (Energym's Ext_T for Athens)."""
+    peak_kw: float = 100.0
+    """Upper bound of the building's electricity draw, kW (an observation bound, see
+    :func:`.interface.obs_bounds`; Mixed-Use: twice Energym's 50 kW Fa_Pw_All bound, as
+    the plant's electricity is added here)."""
 
 
 BUILDINGS = {
@@ -70,7 +83,7 @@ BUILDINGS = {
     "offices": EnergymSpec("Offices_Thermostat.idf", "GRC_Athens.167160_IWEC.epw", "GR",
                            fixed_inputs=(("Bd_Heating_onoff_sp", 1.0), ("Bd_Cooling_onoff_sp", 1.0))),
     "seminar_centre": EnergymSpec("Seminarcenter_Thermostat.idf", "DNK_BILLUND_061040-IW2.epw", "DK",
-                                  carbon_input="Grid_CO2_sp"),
+                                  carbon_input="Grid_CO2_sp", outdoor_t=(-30.0, 40.0), peak_kw=200.0),
 }
 
 
@@ -80,8 +93,14 @@ def control_range(fmu_name: str) -> tuple[float, float]:
     if re.fullmatch(r"Bd_Fl_AHU\d_sp", fmu_name):
         return 0.0, 1.0
     if re.fullmatch(r"Bd_T_AHU\d_sp", fmu_name):
-        return 10.0, 40.0
+        return 10.0, 30.0
     raise ValueError(f"no range known for the Energym input {fmu_name!r}")
+
+
+def control_default(fmu_name: str) -> float:
+    """Energym's default value of an input (its INPUTS_SPECS): 20 C setpoints, flow 1."""
+    control_range(fmu_name)  # an unknown input is an error
+    return 1.0 if re.fullmatch(r"Bd_Fl_AHU\d_sp", fmu_name) else 20.0
 
 
 def _source(path: str | os.PathLike | None) -> tuple[Path, str]:
@@ -212,6 +231,8 @@ class EnergymBuilding:
         self.zones = sorted({z for zs in served.values() for z in zs}, key=_natural)
         self._served = [[self.zones.index(z) for z in zs] for zs in served.values()]
         self.initial_setpoints = np.array([inputs[k]["initial"] for k in self.controls])
+        self.default_setpoints = np.array([control_default(k) for k in self.controls])
+        self.comfort = interface.comfort_zones(self.zones, [k for k, t in zip(self.controls, self.thermostats) if t])
         if carbon is None:
             from .carbon import carbon_intensity
 
@@ -243,7 +264,12 @@ class EnergymBuilding:
 
     @property
     def layout(self) -> dict:
-        return interface.layout(len(self.zones))
+        return interface.layout(len(self.zones), self.comfort, step_minutes=60 // STEPS_PER_HOUR)
+
+    @property
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return interface.obs_bounds(len(self.zones), outdoor_t=self.spec.outdoor_t, peak_kw=self.spec.peak_kw,
+                                    gas_peak_kw=self.spec.peak_kw, step_minutes=60 // STEPS_PER_HOUR)
 
     def setpoints(self, action: np.ndarray) -> np.ndarray:
         return interface.scale_action(action, self.lo, self.hi, self.action_dim,
@@ -288,7 +314,7 @@ class EnergymBuilding:
         self._t += 1
         obs, info = self._observe(raw)
         self._carbon_now = info["carbon"]
-        r, info = interface.score(info, self.phi, sp)
+        r, info = interface.score(info, self.phi, sp, self.comfort)
         truncated = self._t >= self.steps
         if truncated:
             self.sim.close()

@@ -5,6 +5,17 @@ Observation (``n`` comfort zones): zone air temperatures (n), zone relative humi
 (n), outdoor temperature, humidity and direct solar radiation, sin/cos of the hour and
 of the day of year, grid carbon intensity, and the last step's electricity and natural
 gas in kWh — what a model needs to predict the reward.
+
+Comfort is scored (reward and infraction metric) over each building's *comfort zones*:
+the zones a thermostat control is named after (Energym's controlled-zone temperature
+outputs; for Mixed-Use Z02-Z05 and Z08-Z11, not the four zones that only share a
+thermostat or have none). Every zone's temperature stays in the observation.
+
+Every observation has fixed physical bounds (:func:`obs_bounds`, Energym's variable
+bounds where Energym states them): model-based controllers normalise with them (SPEC,
+"Normalisation in the reference code"), never with statistics of the data collected
+so far. The four calendar features are sin/cos pairs that advance by a known angle per
+step (``layout()["clock"]``), so a planner can advance them analytically.
 """
 
 from __future__ import annotations
@@ -18,10 +29,52 @@ def obs_dim(n_zones: int) -> int:
     return 2 * n_zones + 3 + 4 + 3
 
 
-def layout(n_zones: int) -> dict:
-    """Where the reward's inputs sit in the observation (for model-based planners)."""
+#: Energym's bounds of zone air temperature (Zxx_T), relative humidity (Zxx_RH, Ext_RH)
+#: and direct solar irradiance (Ext_Irr, W/m2)
+ZONE_T_BOUNDS, RH_BOUNDS, SOLAR_BOUNDS = (10.0, 40.0), (0.0, 100.0), (0.0, 1000.0)
+#: grid carbon intensity, gCO2/kWh (the shipped GR and DK 2017 series peak at ~1080)
+CARBON_BOUNDS = (0.0, 1200.0)
+
+
+def layout(n_zones: int, comfort: list[int] | None = None, *, step_minutes: int = 10) -> dict:
+    """Where the reward's inputs sit in the observation (for model-based planners).
+
+    ``zone_temperatures``: the comfort zones' temperature columns (all zones if
+    ``comfort`` is None); ``all_zone_temperatures``: every zone's; ``clock``:
+    ``(sin column, cos column, period in steps)`` of the hour-of-day and day-of-year
+    features."""
     n = n_zones
-    return {"zone_temperatures": slice(0, n), "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8, "gas_kwh": 2 * n + 9}
+    comfort = list(range(n)) if comfort is None else [int(i) for i in comfort]
+    per_day = 24 * 60 // step_minutes
+    return {"zone_temperatures": comfort, "all_zone_temperatures": slice(0, n),
+            "clock": ((2 * n + 3, 2 * n + 4, per_day), (2 * n + 5, 2 * n + 6, 365 * per_day)),
+            "carbon": 2 * n + 7, "energy_kwh": 2 * n + 8, "gas_kwh": 2 * n + 9}
+
+
+def obs_bounds(n_zones: int, *, outdoor_t: tuple[float, float], peak_kw: float, gas_peak_kw: float,
+               step_minutes: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of every observation: Energym's bounds for zone and weather variables,
+    ``outdoor_t`` for the outdoor temperature (Energym's [-10, 40] C for Athens), [-1, 1]
+    for the calendar features, :data:`CARBON_BOUNDS`, and ``[0, peak * step]`` kWh for
+    the electricity and gas of one step."""
+    n, h = n_zones, step_minutes / 60
+    rows = ([ZONE_T_BOUNDS] * n + [RH_BOUNDS] * n + [outdoor_t, RH_BOUNDS, SOLAR_BOUNDS] + [(-1.0, 1.0)] * 4
+            + [CARBON_BOUNDS, (0.0, peak_kw * h), (0.0, gas_peak_kw * h)])
+    arr = np.array(rows, np.float32)
+    return arr[:, 0].copy(), arr[:, 1].copy()
+
+
+def comfort_zones(zones: list[str], thermostats: list[str]) -> list[int]:
+    """Indices of the zones named like a thermostat control (``Z05_T_Thermostat_sp`` ->
+    the zone numbered 5: ``TZ5``, ``TZ_05``): Energym's controlled-zone outputs."""
+    import re
+
+    number = lambda s: int(re.findall(r"\d+", s)[0])  # noqa: E731
+    wanted = {number(t) for t in thermostats}
+    found = [i for i, z in enumerate(zones) if re.search(r"\d+", z) and number(z) in wanted]
+    if len(found) != len(wanted):
+        raise ValueError(f"thermostats {thermostats} do not each name one of the zones {zones}")
+    return found
 
 
 def scale_action(action, lo, hi, dim: int, expected: str) -> np.ndarray:
@@ -48,10 +101,15 @@ def observation(temps, hums, t_out, rh_out, solar, hour: float, day_of_year: int
                  energy_kwh, gas_kwh].astype(np.float32)
 
 
-def score(info: dict, phi: float, setpoints: np.ndarray) -> tuple[float, dict]:
-    """The Appendix A reward of one step and the step's metrics, added to ``info``."""
+def score(info: dict, phi: float, setpoints: np.ndarray, comfort_zones: list[int] | None = None
+          ) -> tuple[float, dict]:
+    """The Appendix A reward of one step and the step's metrics, added to ``info``; the
+    comfort term sums over ``comfort_zones`` (all zones if None), whose temperatures are
+    ``info["comfort_temperatures"]``."""
+    T = np.asarray(info["zone_temperatures"])
+    info["comfort_temperatures"] = T if comfort_zones is None else T[list(comfort_zones)]
     e = float(emissions_term(info["energy_kwh"], info["carbon"], phi, info["gas_kwh"]))
-    comfort = float(temperature_term(info["zone_temperatures"]))
+    comfort = float(temperature_term(info["comfort_temperatures"]))
     grams = float(emissions_g(info["energy_kwh"], info["carbon"], info["gas_kwh"]))
     info |= {"emissions_g": grams, "comfort_term": comfort, "emissions_term": e, "setpoints": setpoints}
     return e + comfort, info

@@ -43,6 +43,8 @@ CLIMATES = {
     "cold": "SWE_Stockholm.Arlanda.024600_IWEC.epw",
 }
 STEPS_PER_HOUR = 6
+#: outdoor-temperature bounds per climate (Energym's [-10, 40] C for Athens)
+OUTDOOR_T = {"mediterranean": (-10.0, 40.0), "cold": (-30.0, 35.0)}
 
 
 class EnergyPlusMissingError(RuntimeError):
@@ -125,7 +127,9 @@ class OfficeBuilding:
         self.action_dim = len(ZONES)
         self.zones = ZONES
         self.thermostats = np.ones(self.action_dim, bool)
-        self.initial_setpoints = np.full(self.action_dim, 22.0)
+        self.initial_setpoints = self.default_setpoints = np.full(self.action_dim, 22.0)
+        self.comfort = list(range(len(ZONES)))  # one thermostat per zone: every zone
+        self.climate = climate
 
     # --------------------------------------------------------------------- helpers
     def setpoints(self, action: np.ndarray) -> np.ndarray:
@@ -156,7 +160,15 @@ class OfficeBuilding:
 
     @property
     def layout(self) -> dict:
-        return interface.layout(len(ZONES))
+        return interface.layout(len(ZONES), self.comfort, step_minutes=60 // STEPS_PER_HOUR)
+
+    @property
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Energym-style bounds (:func:`.interface.obs_bounds`); the 4,982 m2 OfficeMedium
+        draws up to ~60 kW of HVAC electricity and ~65 kW of gas on random setpoints in
+        January, bounded here by 150 and 300 kW."""
+        return interface.obs_bounds(len(ZONES), outdoor_t=OUTDOOR_T[self.climate], peak_kw=150.0,
+                                    gas_peak_kw=300.0, step_minutes=60 // STEPS_PER_HOUR)
 
     def reset(self):
         if self._closed:
@@ -170,7 +182,7 @@ class OfficeBuilding:
         raw_action[0::2], raw_action[1::2] = sp - self.deadband / 2, sp + self.deadband / 2
         raw, _, terminated, truncated, _ = self._env.step(raw_action)
         obs, info = self._observe(raw)
-        r, info = interface.score(info, self.phi, sp)
+        r, info = interface.score(info, self.phi, sp, self.comfort)
         return obs, r, bool(terminated), bool(truncated), info
 
     _closed = False
