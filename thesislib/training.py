@@ -143,6 +143,11 @@ class TrainRun:
     """Reward-labelled states used for zero-shot task inference."""
     dataset_tag: str = ""
     """Names the data source (e.g. "exorl" or "collected:<preset>") so different data never share a key."""
+    root: str | None = None
+    """ExORL-layout root holding ``<domain>/<algo>/buffer``; None: ``$THESISLIB_EXORL_ROOT``."""
+    keep: str = ""
+    """A named transition filter applied before sub-sampling (:data:`thesislib.data.dataset.FILTERS`,
+    e.g. ``"no_left"``: the didactic example's dataset without actions that move left)."""
     max_episode_steps: int | None = None
     device: str = "cpu"
     """Where the agent trains (part of the key: CPU and CUDA numbers differ in the last digits)."""
@@ -177,23 +182,26 @@ def task_labels(dataset, task: str, k: int, seed: int = 0):
 def load_run_dataset(run: TrainRun):
     from .data import exorl
 
-    data = exorl.load(run.domain, run.algo)
+    data = exorl.load(run.domain, run.algo, root=run.root)
+    if run.keep:
+        from .data.dataset import keep_transitions
+
+        data = keep_transitions(data, run.keep)
     if run.transitions is not None and run.transitions < len(data):
         data = data.subsample(run.transitions, seed=run.subsample_seed)
     return data
 
 
-# make() imports the agent modules by name, which the code fingerprint cannot see
-@depends_on("thesislib.agents.fb", "thesislib.agents.sf", "thesislib.agents.offline")
-def train_run(run: TrainRun, ctx: RunContext) -> dict:
-    """Train ``run.method`` on the run's dataset and score every task (cached run).
+def fit(run: TrainRun, ctx: RunContext):
+    """Train ``run.method`` on the run's dataset with the thesis's evaluation protocol.
 
-    Returns the evaluation steps, per-step returns ``{task: steps x seeds x R}``, task
-    scores ``steps x seeds x tasks``, the best step and the scores there, the training
-    metrics log and the mean predicted Q of the dataset batches (FB family).
+    Returns ``(agent, history, tasks, data)``: the trained agent, :func:`train`'s history,
+    the evaluated tasks and the training data (relabelled for a single-task baseline).
+    :func:`train_run` turns this into a cached result; other run functions (the didactic
+    example's trajectories) use the agent itself.
     """
     from . import agents
-    from .evaluation import Evaluator, scores_array, select
+    from .evaluation import Evaluator
     from .utils import run_device
 
     tasks = run.tasks or domain_tasks(run.domain)
@@ -215,6 +223,21 @@ def train_run(run: TrainRun, ctx: RunContext) -> dict:
                      eval_every=run.eval_every, evaluate=evaluator, ctx=ctx, progress=ctx.progress)
     finally:
         evaluator.close()
+    return agent, hist, tuple(tasks), data
+
+
+# make() imports the agent modules by name, which the code fingerprint cannot see
+@depends_on("thesislib.agents.fb", "thesislib.agents.sf", "thesislib.agents.offline")
+def train_run(run: TrainRun, ctx: RunContext) -> dict:
+    """Train ``run.method`` on the run's dataset and score every task (cached run).
+
+    Returns the evaluation steps, per-step returns ``{task: steps x seeds x R}``, task
+    scores ``steps x seeds x tasks``, the best step and the scores there, the training
+    metrics log and the mean predicted Q of the dataset batches (FB family).
+    """
+    from .evaluation import scores_array, select
+
+    _, hist, tasks, _ = fit(run, ctx)
     scores = scores_array(hist["evaluations"], tasks)
     k, best = select(scores)
     return {

@@ -153,3 +153,26 @@ class OfflineDataset:
         reward = (np.concatenate([e["reward"] for e in episodes])
                   if all("reward" in e for e in episodes) else None)
         return cls(**cat, reward=reward, episode_start=start, name=name)
+
+
+#: Named transition filters: name -> (description, predicate on the actions of the transitions).
+FILTERS = {
+    "no_left": ("every transition whose action moves left (a_x < 0) removed: the didactic "
+                "example of Chapter 3 (Fig. chapter3/didactic), so a_x in [0, 1], a_y in [-1, 1]",
+                lambda action: action[:, 0] >= 0),
+}
+
+
+def keep_transitions(data: OfflineDataset, name: str) -> OfflineDataset:
+    """``data`` with only the transitions that filter ``name`` (:data:`FILTERS`) keeps.
+
+    Episodes stay whole (a kept transition's history and future states are unchanged);
+    only the rows a batch may be drawn from shrink.
+    """
+    if name not in FILTERS:
+        raise DatasetError(f"unknown transition filter {name!r}; filters: {', '.join(FILTERS)}")
+    _, keep = FILTERS[name]
+    rows = data.transitions[keep(data.action[data.transitions])]
+    if len(rows) == 0:
+        raise DatasetError(f"{data.name}: filter {name!r} removes every transition")
+    return dataclasses.replace(data, transitions=rows, name=f"{data.name}|{name}")

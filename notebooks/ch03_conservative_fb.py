@@ -1,0 +1,406 @@
+# %% [markdown]
+# # Chapter 3 — Zero-shot RL from low-quality data: conservative forward-backward representations
+#
+# Chapter 3 of *On Zero-Shot Reinforcement Learning* asks what happens to zero-shot RL
+# methods when the pre-training data are small or of low quality, and proposes two
+# conservative variants of forward-backward representations (FB):
+#
+# * **VC-FB** (value-conservative, Eq. VC-FB loss): CQL's penalty on $F(s,a,z)^\top z$, for
+#   every task vector $z$ at once;
+# * **MC-FB** (measure-conservative, Eq. MC-FB loss): the same penalty on the successor
+#   measure $F(s,a,z)^\top B(s_+)$;
+# * **DVC-FB** (the directed variant of the appendix table): VC-FB with $z = B(s_g)$ of
+#   dataset goal states.
+#
+# The notebook trains them beside FB and the baselines on ExORL-style datasets, and
+# regenerates the chapter's figures and tables: the overestimation figure, the didactic
+# example, aggregate and per-dataset performance (normalised to CQL), performance vs
+# dataset size, the full-dataset table, the DVC-FB table and the learning curves. Each
+# headline claim gets a verdict computed from this run's own numbers with the rule
+# stated; a claim that fails at this preset is reported as failing.
+#
+# **Protocol** (Chapter 3, "Evaluation Protocol"): at every evaluation step each task is
+# rolled out $R$ times and scored by the IQM of the returns; a run's task scores are those
+# of the step where its seed-averaged all-task IQM is highest; aggregates are IQMs over
+# seeds × tasks with 95% stratified-bootstrap CIs (rliable's protocol, `thesislib.stats`).
+# Every "A > B" verdict is decided by the probability of improvement $P(A > B)$: the claim
+# holds when its 95% CI lies above ½.
+
+# %% tags=["parameters"]
+PRESET = "default"
+DEVICE = "auto"
+EXECUTOR = "local"
+EXECUTOR_OPTIONS = {}  # submitit options (--slurm-* of regenerate), with EXECUTOR = "submitit"
+OUT_DIR = None  # None: _build/direct/<preset>/chNN/; regenerate --preset default: figures/chNN/
+RESULTS_DIR = None  # None: $THESISLIB_RESULTS, else results/ (relative paths: from the repo root)
+PROGRESS = True
+
+# %%
+import time
+
+import numpy as np
+import pandas as pd
+from IPython.display import display
+
+from thesislib.data.coverage import coverage_figure, coverage_fraction
+from thesislib.experiments import ch03 as X
+from thesislib.experiments import ch03_figures as FIG
+from thesislib.plotting import set_style
+from thesislib.presets import get_preset
+from thesislib.reference import thesis_reported
+from thesislib.regenerate import notebook_paths
+from thesislib.report import Report
+from thesislib.results import RunStore
+from thesislib.sweep import make_executor
+from thesislib.utils import resolve_device
+
+t_start = time.perf_counter()
+preset = get_preset(PRESET)
+cc = preset.conservative
+fb_cfg = cc.fb or preset.fb
+device = resolve_device(DEVICE, EXECUTOR)
+OUT_DIR, RESULTS_DIR = notebook_paths(3, PRESET, OUT_DIR, RESULTS_DIR)
+store = RunStore(RESULTS_DIR)
+pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", max_workers=cc.workers, **EXECUTOR_OPTIONS)
+sweep = dict(executor=pool, store=store, progress=PROGRESS)
+report = Report(OUT_DIR, chapter=3, preset=PRESET)
+set_style()
+L = X.METHOD_LABELS
+thesis = thesis_reported(chapter=3)
+
+
+def thesis_value(artefact, setting, method, metric="iqm_score"):
+    """The thesis's number for one cell (None where it reports none)."""
+    row = thesis[(thesis["artefact"] == artefact) & (thesis["setting"] == setting)
+                 & (thesis["method"] == method) & (thesis["metric"] == metric)]
+    return float(row["value"].iloc[0]) if len(row) else None
+
+
+def poi_text(poi):
+    return f"P = {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
+
+
+print(f"preset {preset.name!r}: seeds {preset.seeds}; device {device}; "
+      f"{fb_cfg.learning_steps:,} learning steps, batch {fb_cfg.batch_size}, F/B widths "
+      f"{fb_cfg.forward_hidden}/{fb_cfg.backward_hidden}, d = {fb_cfg.d} (maze {fb_cfg.d_maze}), "
+      f"R = {fb_cfg.eval_episodes} rollouts per task every {fb_cfg.eval_every:,} steps")
+print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
+
+# %% [markdown]
+# ## 1. Datasets
+#
+# The thesis trains on ExORL's RND, DIAYN and RANDOM datasets, sub-sampled uniformly to
+# 100k transitions with a fixed seed (Appendix B). With an ExORL download under
+# `$THESISLIB_EXORL_ROOT` the notebook uses it; otherwise it collects one long **base
+# collection** per (domain, dataset) with the package's lock-step RND/DIAYN collector and
+# sub-samples the 100k sets from it, as ExORL's 100k sets keep a long exploration run's
+# coverage. The base collections are cached runs (re-collected only when the collector's
+# code or config changes) and are shared with Chapter 4.
+
+# %%
+sources = X.data_sources(preset, store, progress=PROGRESS)
+src_table = X.sources_frame(sources, store, preset)
+display(src_table)
+for (domain, algo), s in sources.items():
+    print(f"{domain}/{algo}: {'ExORL download' if not s.collected else 'collected by the package'} "
+          f"({s.transitions:,} transitions)")
+    report.value(f"data.{domain}.{algo}.transitions", s.transitions)
+report.table(src_table.set_index(["domain", "dataset"]), "datasets",
+             caption="Datasets of this run: source and size (transitions)")
+
+# %% [markdown]
+# **Coverage** (the thesis's appendix heat map): the maze's state visitation for the base
+# collections and their 100k sub-samples. A goal in a room the data never enter cannot be
+# learnt by any method, so the number of rooms reached is a property of the data, not of
+# the agents.
+
+# %%
+cover = {}
+for algo in ("rnd", "random"):
+    if (X.MAZE, algo) not in sources:
+        continue
+    src = sources[(X.MAZE, algo)]
+    cover[f"{X.DATASET_LABELS[algo]} base ({src.transitions:,})"] = X.maze_positions(src)
+    if cc.transitions < src.transitions:
+        cover[f"{X.DATASET_LABELS[algo]} {cc.transitions:,}"] = X.maze_positions(src, cc.transitions)
+coverage_rows = []
+for name, pos in cover.items():
+    rooms = X.rooms_reached(pos)
+    coverage_rows.append({"dataset": name, "cells visited (30x30)": coverage_fraction(pos), "rooms": len(rooms),
+                          "rooms reached": ", ".join(rooms)})
+    report.value(f"coverage.{name}", coverage_fraction(pos), note=f"rooms reached: {', '.join(rooms)}")
+coverage_table = pd.DataFrame(coverage_rows).set_index("dataset")
+display(coverage_table)
+report.table(coverage_table, "maze_coverage", caption="Maze state coverage of the base collections and 100k sets")
+report.figure(coverage_figure(cover), "maze_coverage")
+
+# %% [markdown]
+# ## 2. Training every run
+#
+# One cached run per (method, domain, dataset, size): the main results on the
+# 100k-style sub-samples, the full base collections, the RND size sweep and FB on the
+# maze at several sizes of RND and RANDOM (runs shared between experiments are trained
+# once). CQL and TD3 are single-task: one agent per task, trained on that task's
+# relabelled rewards. Beside them, two **sanity baselines** scored with the same
+# protocol: uniform-random actions and all-zero actions. A learnt agent that does not beat
+# them has learnt nothing.
+
+# %%
+grid, results = X.run_all(preset, sources, device=device, desc="Chapter 3 runs", **sweep)
+domains = sorted({d for d, _, _ in cc.settings})
+sanity = X.sanity_scores(preset, domains, desc="sanity baselines", **sweep)
+main = X.scores_frame(grid, results, "main")
+train_minutes = sum(r["train_seconds"] for r in results.values()) / 60
+print(f"{len(results)} training runs; {train_minutes:.1f} min of training (sum over runs)")
+report.value("runs.count", len(results))
+
+# %% [markdown]
+# ## 3. FB overestimates values as data shrink and worsen (Fig. chapter3/overestimate)
+#
+# The thesis: FB's predicted $Q$ grows as the dataset gets smaller and lower in quality
+# (RANDOM < RND), while the rollout returns stay low.
+
+# %%
+q = X.q_frame(grid, results, "overestimate")
+over_curves = X.curves_frame(grid, results, "overestimate")
+sizes = {(d, s): s for d, s in zip(q["dataset"], q["size"])}
+report.figure(FIG.overestimate_figure(q, over_curves, sizes), "overestimate")
+# the predicted Q of a run: the mean over the last quarter of its logged steps
+last = q[q["step"] > 0.75 * q["step"].max()].groupby(["dataset", "size"])["q"].mean().unstack("dataset")
+final_return = (X.scores_frame(grid, results, "overestimate").groupby(["dataset", "size"])["score"].mean()
+                .unstack("dataset"))
+over_table = pd.concat({"predicted Q": last, "return (best step)": final_return}, axis=1)
+display(over_table)
+report.table(over_table, "overestimate", caption="FB on the maze: predicted Q (last quarter of training) and score")
+q_shrinks = all(np.all(np.diff(last[a].to_numpy()) < 0) for a in last.columns)
+q_worse = bool(np.all(last["random"].to_numpy() > last["rnd"].to_numpy())) if {"random", "rnd"} <= set(last) else False
+report.claim("overestimate.q_grows_as_data_shrink", q_shrinks,
+             "FB's predicted Q grows as the dataset shrinks (maze, RND and RANDOM)",
+             "; ".join(f"{a}: " + ", ".join(f"{n:,}: {v:.3g}" for n, v in last[a].items()) for a in last.columns),
+             rule="holds if, for both datasets, the predicted Q (mean over the last quarter of training) "
+                  "strictly decreases with every increase of dataset size")
+report.claim("overestimate.q_grows_as_quality_drops", q_worse,
+             "FB's predicted Q is higher on RANDOM than on RND at every size",
+             ", ".join(f"{n:,}: {last['random'][n]:.3g} vs {last['rnd'][n]:.3g}" for n in last.index)
+             if q_worse or {"random", "rnd"} <= set(last) else "missing dataset",
+             rule="holds if RANDOM's predicted Q exceeds RND's at every size")
+
+# %% [markdown]
+# ## 4. The didactic example (Fig. chapter3/didactic)
+#
+# RND maze data with every action that moves left removed ($a_x \in [0, 1]$): the data
+# hold what is needed to reach both goals from the top-left room, but no left action is
+# ever seen. The thesis: FB overestimates the unseen actions and reaches neither goal;
+# VC-FB reaches both.
+
+# %%
+from thesislib.data import exorl
+from thesislib.data.dataset import keep_transitions
+from thesislib.sweep import RunSpec, run_grid
+
+did_runs = X.didactic_runs(preset, sources, device)
+did = dict(zip(cc.didactic_methods, run_grid([RunSpec(X.didactic_run, r) for r in did_runs],
+                                            desc="didactic", **sweep)))
+src = sources[(X.MAZE, "rnd")]
+no_left = keep_transitions(exorl.load(X.MAZE, "rnd", root=src.root), "no_left")
+if cc.transitions < len(no_left):
+    no_left = no_left.subsample(cc.transitions, seed=42)
+field = X.mean_action_field(no_left)
+report.figure(FIG.didactic_figure(field, did, cc.didactic_tasks), "didactic")
+did_rows = []
+for m, res in did.items():
+    for t in cc.didactic_tasks:
+        paths, rets = np.asarray(res["paths"][t]), np.asarray(res["path_returns"][t])
+        did_rows.append({"method": L[m], "task": t.split("reach_")[-1], "best return": rets.max(),
+                         "mean return": rets.mean(), "seeds reaching the goal":
+                         sum(X.reached(p, t) for p in paths), "seeds": len(rets)})
+did_table = pd.DataFrame(did_rows).set_index(["method", "task"])
+display(did_table)
+report.table(did_table, "didactic", caption="Didactic example: rollouts from the top-left room, no-left data")
+solved = {m: all(did_table.loc[(L[m], t.split("reach_")[-1]), "seeds reaching the goal"] > 0
+                 for t in cc.didactic_tasks) for m in cc.didactic_methods}
+if {"fb", "vcfb"} <= set(did):
+    report.claim("didactic.vcfb_reaches_both_fb_neither", solved["vcfb"] and not any(
+        did_table.loc[(L["fb"], t.split("reach_")[-1]), "seeds reaching the goal"] > 0 for t in cc.didactic_tasks),
+        "On the no-left maze data VC-FB reaches both goals and FB neither",
+        "; ".join(f"{L[m]}: " + ", ".join(f"{t.split('reach_')[-1]} {did_table.loc[(L[m], t.split('reach_')[-1]), 'seeds reaching the goal']}"
+                                         f"/{len(did[m]['seeds'])}" for t in cc.didactic_tasks) for m in did),
+        rule="a seed reaches a goal when its rollout ends within twice the target's radius (0.03) of it; "
+             "holds if some VC-FB seed reaches each goal and no FB seed reaches either")
+
+# %% [markdown]
+# ## 5. Aggregate performance on the 100k datasets (Figs. chapter3/all-task-performance, dataset-domain-performance)
+#
+# IQM over every seed × task of the main grid, normalised to CQL's IQM (the thesis's
+# baseline; the CI is the method's CI divided by CQL's IQM), and performance profiles.
+
+# %%
+methods = [m for m in L if m in set(main["method"])]
+agg = X.iqm_table(main, methods)
+norm = X.normalised(agg, "cql") if "cql" in methods else agg
+profiles = X.profiles(main, methods, np.linspace(0, 1, 101))
+report.figure(FIG.all_task_figure(norm, profiles), "all_task_performance")
+shown = norm.assign(method=norm["method"].map(L)).set_index("method")
+shown["thesis"] = [thesis_value("fig:chapter3/all-task-performance", "exorl-100k/ALL/all-domains/all-tasks", m,
+                                "iqm_normalised_to_CQL") for m in shown.index]
+display(shown)
+report.table(shown, "all_task_performance", caption="IQM normalised to CQL (100k datasets), thesis beside")
+for m, row in shown.iterrows():
+    report.value(f"all_task.iqm_over_cql.{m}", row["IQM"], thesis=row["thesis"])
+
+by_setting = X.iqm_table(main, methods, by=["dataset", "domain"])
+report.figure(FIG.dataset_domain_figure(by_setting), "dataset_domain_performance")
+display(by_setting.assign(method=by_setting["method"].map(L)).set_index(["dataset", "domain", "method"]))
+report.table(by_setting.assign(method=by_setting["method"].map(L)).set_index(["dataset", "domain", "method"]),
+             "dataset_domain_performance", caption="IQM score per dataset and domain (100k), 95% CIs")
+
+metrics = X.aggregate_metrics(main, methods)
+display(metrics)
+report.table(metrics, "aggregate_metrics", caption="rliable aggregates (scores / 1000): median, IQM, mean, "
+             "optimality gap, 95% CIs")
+report.table(X.per_task_table(main, methods), "per_task_100k", caption="Per-task score (mean over seeds), 100k")
+
+# %% [markdown]
+# **Sanity first**: every method against uniform-random and zero actions on each domain
+# it was trained on. Then the thesis's claims about the 100k datasets.
+
+# %%
+sanity_table = X.sanity_table(main, sanity, methods)
+display(sanity_table)
+report.table(sanity_table, "sanity", caption="Each method vs uniform-random and zero actions (P(improvement), 95% CI)")
+beats_all = {L[m]: bool(sanity_table.xs(L[m], level="method")["beats"].all()) for m in methods}
+report.check("sanity.every_method_beats_random_and_zero", all(beats_all.values()),
+             "Every learnt method beats uniform-random and zero actions on every domain",
+             ", ".join(f"{m}: {'yes' if b else 'NO'}" for m, b in beats_all.items()),
+             rule="per domain, the 95% CI of P(method > baseline) lies above 1/2, for both baselines")
+
+claims_100k = [("vcfb", "fb", "main.vcfb_beats_fb", "VC-FB > FB on the 100k datasets"),
+               ("mcfb", "fb", "main.mcfb_beats_fb", "MC-FB > FB on the 100k datasets"),
+               ("vcfb", "cql", "main.vcfb_beats_cql", "VC-FB > CQL on the 100k datasets (120% of CQL's IQM)"),
+               ("mcfb", "cql", "main.mcfb_beats_cql", "MC-FB > CQL on the 100k datasets (111% of CQL's IQM)")]
+for x, y, key, text in claims_100k:
+    if {x, y} <= set(methods):
+        poi = X.compare(main, x, y)
+        report.claim(key, X.better(poi), text, f"{poi_text(poi)}; IQM {L[x]} "
+                     f"{agg.set_index('method').loc[x, 'IQM']:.0f} vs {L[y]} {agg.set_index('method').loc[y, 'IQM']:.0f}",
+                     rule="holds if the 95% stratified-bootstrap CI of P(A > B) over every seed x task lies above 1/2")
+for m in ("vcfb", "mcfb"):
+    if {m, "fb"} <= set(methods):
+        a = agg.set_index("method")["IQM"]
+        report.value(f"ratio_to_FB.{L[m]}", a[m] / a["fb"] if a["fb"] > 0 else float("nan"),
+                     thesis=thesis_value("text:chapter3/results", "exorl-100k/ALL", L[m], "ratio_to_FB_iqm"))
+rnd_main = main[main["dataset"] == "rnd"]
+if {"vcfb", "fb"} <= set(rnd_main["method"]):
+    poi = X.compare(rnd_main, "vcfb", "fb")
+    report.claim("main.rnd_gap_largest", X.better(poi),
+                 "On RND the conservative variants beat FB (the largest gap of the three datasets)", poi_text(poi),
+                 rule="holds if the 95% CI of P(VC-FB > FB) on the RND settings lies above 1/2")
+
+# %% [markdown]
+# **DVC-FB** (Table chapter/dvcfb-exposition): the thesis finds DVC-FB < MC-FB < VC-FB.
+
+# %%
+dvc_methods = [m for m in ("fb", "dvcfb", "mcfb", "vcfb") if m in methods]
+dvc = X.iqm_table(main, dvc_methods).assign(method=lambda t: t["method"].map(L)).set_index("method")
+dvc["thesis"] = [thesis_value("table:chapter/dvcfb-exposition", "exorl-100k/ALL/all-domains/all-tasks", m)
+                 for m in dvc.index]
+display(dvc)
+report.table(dvc, "dvcfb_exposition", caption="DVC-FB vs MC-FB vs VC-FB (IQM, 100k), thesis beside")
+if {"dvcfb", "mcfb", "vcfb"} <= set(methods):
+    p1, p2 = X.compare(main, "mcfb", "dvcfb"), X.compare(main, "vcfb", "mcfb")
+    report.claim("dvcfb.order", X.better(p1) and X.better(p2), "DVC-FB < MC-FB < VC-FB",
+                 f"MC-FB > DVC-FB {poi_text(p1)}; VC-FB > MC-FB {poi_text(p2)}",
+                 rule="holds if both 95% CIs of P(MC-FB > DVC-FB) and P(VC-FB > MC-FB) lie above 1/2")
+
+# %% [markdown]
+# ## 6. Full datasets (Table chapter3/full-dataset-summary)
+#
+# The conservative variants on the whole base collections. The thesis: they keep FB's
+# performance (FB ≈ VC-FB ≈ MC-FB). Here "full" is the package's base collection (see the
+# datasets table), far smaller than ExORL's ~10M transitions unless a download is used.
+
+# %%
+full = X.scores_frame(grid, results, "full")
+full_methods = [m for m in cc.full_methods if m in set(full["method"])]
+full_table = X.iqm_table(full, full_methods, by=["dataset"])
+full_all = X.iqm_table(full, full_methods).assign(dataset="ALL")
+full_table = pd.concat([full_table, full_all]).assign(method=lambda t: t["method"].map(L))
+full_table["thesis"] = [thesis_value("table:chapter3/full-dataset-summary",
+                                     f"exorl-full/{X.DATASET_LABELS.get(d, d)}/all-domains/all-tasks", m)
+                        for d, m in zip(full_table["dataset"], full_table["method"])]
+full_table = full_table.set_index(["dataset", "method"])
+display(full_table)
+report.table(full_table, "full_dataset_summary", caption="IQM on the full datasets, thesis beside")
+for m in ("vcfb", "mcfb"):
+    if {m, "fb"} <= set(full_methods):
+        poi = X.compare(full, m, "fb")
+        report.claim(f"full.{m}_matches_fb", X.similar(poi), f"{L[m]} ≈ FB on the full datasets", poi_text(poi),
+                     rule="holds if the 95% CI of P(A > FB) contains 1/2 (neither better nor worse)")
+
+# %% [markdown]
+# ## 7. Performance vs dataset size (Fig. "dataset size performance")
+#
+# The same RND base collection sub-sampled at growing sizes. The thesis: the advantage of
+# the conservative variants shrinks as the dataset grows.
+
+# %%
+size_scores = X.scores_frame(grid, results, "size")
+size_methods = [m for m in cc.size_methods if m in set(size_scores["method"])]
+size_table = X.iqm_table(size_scores, size_methods, by=["size"]).rename(columns={"size": "transitions"})
+report.figure(FIG.size_figure(size_table), "dataset_size_performance")
+display(size_table.assign(method=size_table["method"].map(L)).set_index(["transitions", "method"]))
+report.table(size_table.assign(method=size_table["method"].map(L)).set_index(["transitions", "method"]),
+             "dataset_size_performance", caption="IQM vs RND size")
+if "fb" in size_methods and len(set(size_scores["size"])) > 1:
+    small, large = min(size_scores["size"]), max(size_scores["size"])
+    parts = []
+    shrinks = True
+    for m in [m for m in size_methods if m != "fb"]:
+        p_small = X.compare(size_scores[size_scores["size"] == small], m, "fb")
+        p_large = X.compare(size_scores[size_scores["size"] == large], m, "fb")
+        shrinks &= p_small[1] > p_large[2]
+        parts.append(f"{L[m]}: {small:,} {poi_text(p_small)}, {large:,} {poi_text(p_large)}")
+    report.claim("size.gap_shrinks", shrinks, "The conservative advantage over FB shrinks as RND grows",
+                 "; ".join(parts),
+                 rule="holds if, for each conservative variant, the CI of P(variant > FB) at the smallest size "
+                      "lies wholly above its CI at the largest size")
+
+# %% [markdown]
+# ## 8. D4RL (Fig. chapter3/d4rl-performance)
+#
+# D4RL's Walker2d/HalfCheetah datasets are read from a local Minari store
+# (`thesislib.data.d4rl.load_minari`); nothing is downloaded. This preset's grid does not
+# include them (see the README: they need the Minari datasets and Gymnasium's MuJoCo
+# environments for evaluation).
+
+# %%
+import os
+
+minari = os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
+print(f"D4RL: not run at this preset (Minari store {minari} "
+      f"{'exists' if os.path.isdir(minari) else 'not found'}); the thesis's Q4 claims are left unchecked here")
+report.value("d4rl.run", 0, note="D4RL is not part of this preset's grid")
+
+# %% [markdown]
+# ## Appendix: learning curves
+
+# %%
+curves = X.curves_frame(grid, results, "main")
+report.figure(FIG.learning_curves_figure(curves), "learning_curves")
+
+# %% [markdown]
+# ## Verdicts
+#
+# Claims of the thesis first (with this run's evidence and the rule that decides them),
+# then checks of the implementation.
+
+# %%
+verdicts = report.claims_frame()
+display(verdicts)
+report.table(verdicts, "verdicts", caption="Chapter 3 claims checked at this preset")
+wall = (time.perf_counter() - t_start) / 60
+report.value("wall_time_minutes", wall, note="this execution (cached runs load instantly)")
+report.write()
+print(f"{(verdicts['holds'] == 'yes').sum()} of {len(verdicts)} verdicts hold at preset {PRESET!r}; "
+      f"{wall:.1f} min")
+pool.shutdown()

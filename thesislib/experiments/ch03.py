@@ -1,0 +1,449 @@
+"""Chapter 3, "From Low Quality Data": the run grid, its tidy results, tables and verdicts.
+
+What is trained is fixed by the preset's :class:`~thesislib.presets.ConservativeConfig`:
+
+* the main results -- every (domain, dataset, methods) of ``settings`` on the
+  ``transitions``-sized uniform sub-sample of the dataset (the thesis's 100k sets);
+* the full datasets (Table chapter3/full-dataset-summary) -- ``full_methods`` on the whole
+  collections of ``full_settings``;
+* performance vs RND size (Fig. "dataset size performance") and FB's predicted Q vs size
+  and quality (Fig. chapter3/overestimate) -- sub-samples of the same base collections;
+* the didactic example (Fig. chapter3/didactic) -- the maze's RND data with every action
+  that moves left removed (:data:`thesislib.data.dataset.FILTERS`).
+
+Each training run is a :class:`~thesislib.training.TrainRun` scored by the thesis's
+protocol (:mod:`thesislib.evaluation`); runs that several figures share (the 100k RND
+maze runs belong to the main results, the size sweep and the overestimation figure) have
+one config and so one cached result. Datasets come from a real ExORL download where
+``$THESISLIB_EXORL_ROOT`` holds them, otherwise from the package's own collector
+(:func:`collect_base`, itself a cached run, so the data follow the collector's code).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import stats
+from ..results import RunStore
+from ..sweep import RunSpec, run_grid
+from ..training import TrainRun, domain_tasks, train_run
+from ..data.base_collection import BaseCollection, collect_base, count_transitions
+from .ch03_runs import SanityRun, didactic_run, sanity_run
+
+METHOD_LABELS = {"fb": "FB", "vcfb": "VC-FB", "mcfb": "MC-FB", "dvcfb": "DVC-FB", "vcsf": "VC-SF",
+                 "sf_lap": "SF-LAP", "hilp": "HILP", "gciql": "GC-IQL", "cql": "CQL", "td3": "TD3"}
+DATASET_LABELS = {"rnd": "RND", "diayn": "DIAYN", "random": "RANDOM"}
+DOMAIN_LABELS = {"walker": "Walker", "quadruped": "Quadruped", "point_mass_maze": "Maze", "jaco": "Jaco",
+                 "cheetah": "Cheetah"}
+MAZE = "point_mass_maze"
+#: dm_control rewards lie in [0, 1] per step over 1,000 steps: scores lie in [0, 1000]
+MAX_SCORE = 1000.0
+
+
+# --------------------------------------------------------------------------------------
+# Datasets: a real ExORL download, else the package's base collections
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DataSource:
+    """Where one (domain, dataset) pair's data lives and how big it is."""
+
+    domain: str
+    algo: str
+    root: str
+    tag: str
+    """``"exorl"`` for a download, ``"collected:<run key>"`` for the package's collection."""
+    transitions: int
+    collected: bool
+
+
+def needed_pairs(preset) -> list[tuple[str, str]]:
+    """Every (domain, dataset) a preset's Chapter 3 grid reads."""
+    cc = preset.conservative
+    pairs = {(d, a) for d, a, _ in cc.settings} | set(full_settings(cc))
+    pairs |= {(d, "rnd") for d in cc.size_domains}
+    pairs |= {(MAZE, "rnd"), (MAZE, "random")} if cc.overestimate_sizes else set()
+    pairs |= {(MAZE, "rnd")} if cc.didactic_methods else set()
+    return sorted(pairs)
+
+
+def full_settings(cc) -> tuple[tuple[str, str], ...]:
+    return cc.full_settings if cc.full_settings is not None else tuple((d, a) for d, a, _ in cc.settings)
+
+
+def base_collections(preset, pairs: Iterable[tuple[str, str]]) -> dict[tuple[str, str], BaseCollection]:
+    cc, ds = preset.conservative, preset.datasets
+    episodes = {(d, a): n for d, a, n in cc.base_episodes}
+    return {(d, a): BaseCollection(d, a, episodes.get((d, a), cc.default_base_episodes),
+                                   explore_hidden=ds.explore_hidden, explore_batch=ds.explore_batch,
+                                   explore_envs=ds.explore_envs, explore_update_every=ds.explore_update_every)
+            for d, a in pairs}
+
+
+def data_sources(preset, store: RunStore | str | os.PathLike, *, exorl_root: str | os.PathLike | None = None,
+                 **sweep_kw) -> dict[tuple[str, str], DataSource]:
+    """The data of every pair the grid needs: ``exorl_root`` (default
+    ``$THESISLIB_EXORL_ROOT``) where it holds ``<domain>/<algo>/buffer/*.npz``, else a base
+    collection computed (or reused) now."""
+    from ..data import exorl
+
+    store = store if isinstance(store, RunStore) else RunStore(store)
+    exorl_root = exorl_root or os.environ.get(exorl.ROOT_ENV)
+    out, todo = {}, {}
+    for pair in needed_pairs(preset):
+        folder = Path(exorl_root) / pair[0] / pair[1] / "buffer" if exorl_root else None
+        if folder is not None and folder.is_dir() and any(folder.glob("*.npz")):
+            files = exorl.episode_files(exorl_root, *pair)
+            out[pair] = DataSource(*pair, root=str(Path(exorl_root).resolve()), tag="exorl",
+                                   transitions=count_transitions(files), collected=False)
+        else:
+            todo[pair] = None
+    cfgs = base_collections(preset, todo)
+    specs = [RunSpec(collect_base, cfgs[p]) for p in todo]
+    # collection is sequential (one collector uses both cores' worth of work already)
+    results = run_grid(specs, store=store, **(sweep_kw | {"executor": "serial"}))
+    for p, res in zip(todo, results):
+        run_dir = store.run_dir(collect_base, cfgs[p])
+        out[p] = DataSource(*p, root=str(run_dir / "exorl"), tag=f"collected:{run_dir.name}",
+                            transitions=int(res["transitions"]), collected=True)
+    return out
+
+
+def sources_frame(sources: dict[tuple[str, str], DataSource], store: RunStore | None = None,
+                  preset=None) -> pd.DataFrame:
+    rows = []
+    for (d, a), s in sources.items():
+        row = {"domain": DOMAIN_LABELS.get(d, d), "dataset": DATASET_LABELS.get(a, a),
+               "source": "ExORL download" if not s.collected else "collected here",
+               "transitions": s.transitions}
+        if s.collected and store is not None and preset is not None:
+            cfg = base_collections(preset, [(d, a)])[(d, a)]
+            res = store.load(collect_base, cfg)
+            if res is not None:
+                row["steps/s"] = res["steps_per_second"]
+                row["minutes"] = res["seconds"] / 60
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------
+# The run grid
+# --------------------------------------------------------------------------------------
+def agent_config(preset, method: str):
+    from ..agents import config_family
+
+    cc = preset.conservative
+    if config_family(method) == "fb":
+        return cc.fb or preset.fb
+    return cc.offline or preset.offline
+
+
+def make_runs(preset, method: str, src: DataSource, *, transitions: int | None, device: str,
+              keep: str = "", tasks: Sequence[str] | None = None) -> list[TrainRun]:
+    """The TrainRuns of one method on one dataset: one run for a zero-shot method, one per
+    task for a single-task baseline (CQL, TD3: trained on that task's rewards)."""
+    from ..agents import SINGLE_TASK
+
+    cfg = agent_config(preset, method)
+    fb = preset.conservative.fb or preset.fb
+    n = None if transitions is None or transitions >= src.transitions else int(transitions)
+    tasks = tuple(tasks or domain_tasks(src.domain))
+    base = TrainRun(method=method, domain=src.domain, algo=src.algo, config=cfg, seeds=tuple(preset.seeds),
+                    tasks=tasks, transitions=n, steps=cfg.learning_steps,
+                    eval_every=getattr(cfg, "eval_every", fb.eval_every),
+                    eval_episodes=getattr(cfg, "eval_episodes", fb.eval_episodes),
+                    labels=fb.z_inference_labels, dataset_tag=src.tag, root=src.root, keep=keep,
+                    max_episode_steps=preset.conservative.max_episode_steps, device=device)
+    if method in SINGLE_TASK:
+        return [dataclasses.replace(base, tasks=(t,)) for t in tasks]
+    return [base]
+
+
+@dataclass
+class Grid:
+    """Every training run of the chapter, by experiment; identical runs appear once."""
+
+    runs: dict[str, list[tuple[str, str, str, int, TrainRun]]]
+    """experiment -> [(method, domain, dataset, transitions trained on, run)]"""
+
+    def unique(self) -> list[TrainRun]:
+        seen: dict[TrainRun, None] = {}
+        for rows in self.runs.values():
+            for *_, run in rows:
+                seen.setdefault(run, None)
+        return list(seen)
+
+
+def build_grid(preset, sources: dict[tuple[str, str], DataSource], device: str = "cpu") -> Grid:
+    cc = preset.conservative
+    runs: dict[str, list] = {"main": [], "full": [], "size": [], "overestimate": []}
+
+    def add(exp, method, domain, algo, size):
+        src = sources[(domain, algo)]
+        for run in make_runs(preset, method, src, transitions=size, device=device):
+            n = src.transitions if run.transitions is None else run.transitions
+            runs[exp].append((method, domain, algo, n, run))
+
+    for domain, algo, methods in cc.settings:
+        for m in methods:
+            add("main", m, domain, algo, cc.transitions)
+    for domain, algo in full_settings(cc):
+        for m in cc.full_methods:
+            add("full", m, domain, algo, None)
+    for domain in cc.size_domains:
+        for size in cc.sizes:
+            for m in cc.size_methods:
+                add("size", m, domain, "rnd", size)
+    for algo in ("rnd", "random") if cc.overestimate_sizes else ():
+        for size in cc.overestimate_sizes:
+            add("overestimate", "fb", MAZE, algo, size)
+    return Grid(runs)
+
+
+def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:
+    """Train (or load) every run of the grid; returns the grid and ``{run: result}``."""
+    grid = build_grid(preset, sources, device)
+    unique = grid.unique()
+    results = run_grid([RunSpec(train_run, r) for r in unique], **sweep_kw)
+    return grid, dict(zip(unique, results))
+
+
+# --------------------------------------------------------------------------------------
+# Tidy frames
+# --------------------------------------------------------------------------------------
+def scores_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> pd.DataFrame:
+    """One row per (method, domain, dataset, size, seed, task): the task's score at the
+    run's best step (the thesis's protocol)."""
+    rows = []
+    for method, domain, algo, size, run in grid.runs[experiment]:
+        res = results[run]
+        best = np.asarray(res["best_scores"], float)  # seeds x tasks
+        for i, seed in enumerate(res["seeds"]):
+            for j, task in enumerate(res["tasks"]):
+                rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
+                             "seed": seed, "task": task, "score": best[i, j]})
+    return pd.DataFrame(rows)
+
+
+def curves_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> pd.DataFrame:
+    """Learning curves: one row per (method, domain, dataset, size, step, seed, task)."""
+    rows = []
+    for method, domain, algo, size, run in grid.runs[experiment]:
+        res = results[run]
+        scores = np.asarray(res["scores"], float)  # steps x seeds x tasks
+        for k, step in enumerate(res["eval_steps"]):
+            for i, seed in enumerate(res["seeds"]):
+                for j, task in enumerate(res["tasks"]):
+                    rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
+                                 "step": step, "seed": seed, "task": task, "score": scores[k, i, j]})
+    return pd.DataFrame(rows)
+
+
+def q_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str = "overestimate") -> pd.DataFrame:
+    """FB's mean predicted Q of the training batches (seed mean) against learning step."""
+    rows = []
+    for method, _, algo, size, run in grid.runs[experiment]:
+        log = results[run]["log"]
+        if "q" not in log:
+            continue
+        for step, q in zip(log["step"], log["q"]):
+            rows.append({"method": method, "dataset": algo, "size": size, "step": step, "q": q})
+    return pd.DataFrame(rows)
+
+
+def rooms_reached(positions: np.ndarray, margin: float = 0.05) -> list[str]:
+    """The maze rooms (quadrants) a dataset enters: a room counts once some state lies
+    more than ``margin`` inside it (past the doorways on the walls x = 0, y = 0)."""
+    x, y = np.asarray(positions, float)[:, 0], np.asarray(positions, float)[:, 1]
+    rooms = {"top_left": (x < -margin) & (y > margin), "top_right": (x > margin) & (y > margin),
+             "bottom_left": (x < -margin) & (y < -margin), "bottom_right": (x > margin) & (y < -margin)}
+    return [r for r, inside in rooms.items() if inside.any()]
+
+
+def maze_positions(src: DataSource, transitions: int | None = None, seed: int = 42) -> np.ndarray:
+    """(x, y) of every state of a maze dataset (or of its uniform sub-sample)."""
+    from ..data import exorl
+
+    data = exorl.load(src.domain, src.algo, root=src.root)
+    if transitions is not None and transitions < len(data):
+        data = data.subsample(transitions, seed=seed)
+    return data.observation[data.transitions, :2]
+
+
+# --------------------------------------------------------------------------------------
+# Aggregates and comparisons (IQM with stratified-bootstrap CIs, rliable's protocol)
+# --------------------------------------------------------------------------------------
+def score_matrix(scores: pd.DataFrame, method: str) -> np.ndarray:
+    """``seeds x tasks`` for one method, tasks = every (domain, dataset, size, task) of the
+    frame in a fixed order (the strata of the bootstrap). Scores are divided by 1,000 (the
+    maximum return), so thresholds and the optimality gap read in [0, 1]."""
+    sub = scores[scores["method"] == method]
+    if sub.empty:
+        raise KeyError(f"no scores for method {method!r}; methods: {sorted(scores['method'].unique())}")
+    wide = sub.pivot_table(index="seed", columns=["domain", "dataset", "size", "task"], values="score",
+                           dropna=False)
+    if wide.isna().any().any():
+        raise ValueError(f"{method}: some seeds miss some tasks")
+    return wide.sort_index(axis=1).to_numpy() / MAX_SCORE
+
+
+def _common(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
+    """Rows of the (domain, dataset, size) settings that every method in ``methods`` ran."""
+    keys = ["domain", "dataset", "size"]
+    sets = [set(map(tuple, scores[scores["method"] == m][keys].fillna(-1).drop_duplicates().to_numpy()))
+            for m in methods]
+    shared = set.intersection(*sets) if sets else set()
+    mask = scores[keys].fillna(-1).apply(tuple, axis=1).isin(shared) & scores["method"].isin(methods)
+    return scores[mask]
+
+
+def iqm_table(scores: pd.DataFrame, methods: Sequence[str], *, by: Sequence[str] = (), reps: int = 2000,
+              seed: int = 0) -> pd.DataFrame:
+    """IQM (x 1,000) with 95% CIs per method (and per ``by`` group) over the settings every
+    method ran."""
+    rows = []
+    groups = scores.groupby(list(by), dropna=False) if by else [((), scores)]
+    for key, g in groups:
+        present = [m for m in methods if m in set(g["method"])]
+        if not present:
+            continue
+        g = _common(g, present)
+        for k, m in enumerate(present):
+            p, lo, hi = stats.interval_estimate(score_matrix(g, m), reps=reps, rng=np.random.default_rng([seed, k]))
+            key = key if isinstance(key, tuple) else (key,)
+            rows.append({**dict(zip(by, key)), "method": m, "IQM": MAX_SCORE * p, "low": MAX_SCORE * lo,
+                         "high": MAX_SCORE * hi})
+    return pd.DataFrame(rows)
+
+
+def compare(scores: pd.DataFrame, x: str, y: str, *, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """P(x > y) with its 95% CI over the settings both ran (``stats.poi_interval``)."""
+    g = _common(scores, [x, y])
+    return stats.poi_interval(score_matrix(g, x), score_matrix(g, y), reps=reps, rng=seed)
+
+
+def better(poi: tuple[float, float, float]) -> bool:
+    """The verdict rule of every "A > B" claim: the 95% CI of P(A > B) lies above 1/2."""
+    return poi[1] > 0.5
+
+
+def similar(poi: tuple[float, float, float]) -> bool:
+    """The rule of every "A ≈ B" claim: the 95% CI of P(A > B) contains 1/2."""
+    return poi[1] <= 0.5 <= poi[2]
+
+
+def normalised(table: pd.DataFrame, baseline: str = "cql") -> pd.DataFrame:
+    """IQM and CI divided by the baseline's IQM (the thesis's "normalised to CQL")."""
+    base = table.loc[table["method"] == baseline, "IQM"]
+    if base.empty or float(base.iloc[0]) <= 0:
+        raise ValueError(f"cannot normalise: {baseline} has no positive IQM in this table")
+    out = table.copy()
+    for c in ("IQM", "low", "high"):
+        out[c] = out[c] / float(base.iloc[0])
+    return out
+
+
+def aggregate_metrics(scores: pd.DataFrame, methods: Sequence[str], reps: int = 2000) -> pd.DataFrame:
+    """Median, IQM, mean and optimality gap (scores / 1,000) with CIs, per method."""
+    g = _common(scores, methods)
+    return stats.aggregate_table({METHOD_LABELS[m]: score_matrix(g, m) for m in methods if m in set(g["method"])},
+                                 reps=reps)
+
+
+def profiles(scores: pd.DataFrame, methods: Sequence[str], taus: np.ndarray) -> pd.DataFrame:
+    """Performance profiles: the fraction of run x task scores (/1,000) above each tau."""
+    g = _common(scores, methods)
+    return pd.DataFrame({METHOD_LABELS[m]: stats.performance_profile(score_matrix(g, m), taus)
+                         for m in methods if m in set(g["method"])}, index=pd.Index(taus, name="tau"))
+
+
+def per_task_table(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
+    """The appendix's per-task table: mean over seeds of each task's score, per method."""
+    t = scores[scores["method"].isin(methods)].groupby(["domain", "dataset", "task", "method"])["score"]
+    wide = t.mean().unstack("method")
+    return wide[[m for m in methods if m in wide.columns]].rename(columns=METHOD_LABELS)
+
+
+# --------------------------------------------------------------------------------------
+# Sanity baselines: uniform-random and constant (zero) actions, scored like the agents
+# --------------------------------------------------------------------------------------
+def sanity_scores(preset, domains: Iterable[str], **sweep_kw) -> pd.DataFrame:
+    """Random/zero-action scores in the same long format as :func:`scores_frame`
+    (``dataset`` = "none"), for every domain of the grid."""
+    fb = preset.conservative.fb or preset.fb
+    specs = [RunSpec(sanity_run, SanityRun(d, p, tuple(preset.seeds), fb.eval_episodes,
+                                           preset.conservative.max_episode_steps))
+             for d in sorted(set(domains)) for p in ("random", "zero")]
+    rows = []
+    for spec, res in zip(specs, run_grid(specs, **sweep_kw)):
+        for i, seed in enumerate(res["seeds"]):
+            for j, task in enumerate(res["tasks"]):
+                rows.append({"method": f"{spec.config.policy} actions", "domain": spec.config.domain,
+                             "dataset": "none", "size": None, "seed": seed, "task": task,
+                             "score": res["scores"][i][j]})
+    return pd.DataFrame(rows)
+
+
+def sanity_table(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
+    """Each method against each sanity baseline, per domain: P(method > baseline) with its
+    95% CI over the method's seeds x (dataset, task) and the baseline's seeds x task (the
+    baseline's scores stand for every dataset of the domain), and whether it "beats" it
+    (:func:`better`)."""
+    rows = []
+    for domain in sorted(set(scores["domain"])):
+        sub, base = scores[scores["domain"] == domain], sanity[sanity["domain"] == domain]
+        for m in methods:
+            x = sub[sub["method"] == m].pivot_table(index="seed", columns=["dataset", "task"], values="score")
+            if x.empty:
+                continue
+            for b in sorted(set(base["method"])):
+                y = base[base["method"] == b].pivot_table(index="seed", columns="task", values="score")
+                y = y[[t for _, t in x.columns]]
+                poi = stats.poi_interval(x.to_numpy(), y.to_numpy(), rng=0)
+                rows.append({"domain": domain, "method": METHOD_LABELS.get(m, m), "baseline": b,
+                             "P(method > baseline)": poi[0], "low": poi[1], "high": poi[2], "beats": better(poi)})
+    return pd.DataFrame(rows).set_index(["domain", "method", "baseline"])
+
+
+# --------------------------------------------------------------------------------------
+# The didactic example (Fig. chapter3/didactic)
+# --------------------------------------------------------------------------------------
+def didactic_runs(preset, sources, device: str = "cpu") -> list[TrainRun]:
+    cc = preset.conservative
+    src = sources[(MAZE, "rnd")]
+    return [make_runs(preset, m, src, transitions=cc.transitions, device=device, keep="no_left",
+                      tasks=cc.didactic_tasks)[0] for m in cc.didactic_methods]
+
+
+def mean_action_field(data, bins: int = 12, arena: float = 0.3) -> dict:
+    """The didactic figure's quiver: the mean action of the transitions in each
+    ``bins x bins`` cell of the arena (NaN where the data never go)."""
+    rows = data.transitions
+    xy, a = data.observation[rows - 1, :2], data.action[rows]
+    edges = np.linspace(-arena, arena, bins + 1)
+    ix = np.clip(np.digitize(xy[:, 0], edges) - 1, 0, bins - 1)
+    iy = np.clip(np.digitize(xy[:, 1], edges) - 1, 0, bins - 1)
+    count = np.zeros((bins, bins))
+    total = np.zeros((bins, bins, 2))
+    np.add.at(count, (ix, iy), 1)
+    np.add.at(total, (ix, iy), a[:, :2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / count[..., None]
+    centres = (edges[:-1] + edges[1:]) / 2
+    return {"x": centres, "y": centres, "u": mean[..., 0], "v": mean[..., 1], "count": count}
+
+
+def reached(path: np.ndarray, task: str, radius: float | None = None) -> bool:
+    """Whether a maze path ends within the target's radius of the task's goal."""
+    from ..envs.tasks import MAZE_GOALS
+
+    goal = np.asarray(MAZE_GOALS[task.removeprefix(f"{MAZE}_")])
+    # twice the target's radius (0.015, point_mass_maze.xml): the reward there is still 0.1
+    radius = 0.03 if radius is None else radius
+    return bool(np.linalg.norm(np.asarray(path)[-1] - goal) <= radius)
