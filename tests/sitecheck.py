@@ -99,8 +99,11 @@ class Chromium:
         self.events: list[dict] = []
 
     def __enter__(self):
+        from contextlib import ExitStack
+
         from websockets.sync.client import connect
 
+        self.stack = ExitStack()
         self.profile = tempfile.mkdtemp(prefix="thesislib-chromium-")
         self.proc = subprocess.Popen(
             [self.binary, "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
@@ -119,14 +122,13 @@ class Chromium:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as resp:
             targets = json.load(resp)
         page = next(t for t in targets if t.get("type") == "page")
-        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=10)
+        self.ws = self.stack.enter_context(connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=10))
         for domain in ("Page", "Runtime", "Log", "Network"):
             self.send(f"{domain}.enable")
         return self
 
     def __exit__(self, *exc):
-        if getattr(self, "ws", None) is not None:
-            self.ws.close()
+        self.stack.close()  # the WebSocket
         if self.proc.poll() is None:
             self.proc.terminate()
             try:

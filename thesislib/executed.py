@@ -95,7 +95,7 @@ def clean_notebook(nb, *, figures_dir: Path, replacements: Sequence[tuple[str, s
     see the module docstring. ``figures_dir`` holds the figures the notebook saved."""
     import nbformat
 
-    kernel = nb.metadata.get("kernelspec", {})
+    kernel = nb.metadata.get("kernelspec") or {"name": "python3", "display_name": "Python 3", "language": "python"}
     nb.metadata = nbformat.from_dict({
         "kernelspec": {k: kernel[k] for k in ("display_name", "language", "name") if k in kernel},
         "language_info": {"name": nb.metadata.get("language_info", {}).get("name", "python")},

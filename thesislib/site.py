@@ -217,7 +217,7 @@ def latex_to_html(tex: str, numbers: dict[str, str] | None = None) -> str:
                 if i < n and tex[i] == "[":
                     i = tex.index("]", i) + 1
                 keys, i = _group(tex, i)
-                out.append(f'<span class="cite">[{html.escape(keys.replace(",", ", "))}]</span>')
+                out.append(f'<span class="cite">[{html.escape(", ".join(k.strip() for k in keys.split(",")))}]</span>')
             elif name in ("color", "textcolor"):
                 _, i = _group(tex, i)  # the colour; what follows is kept
             elif name == "colorbox":
@@ -507,7 +507,7 @@ class Site:
 
     def figure_block(self, ch: Chapter, name: str, *, anchor: bool = True) -> str:
         row = self.readme_row(ch.number, name)
-        readme = (f'<p class="readme-row">README: {_md_inline(row["artefact"])} — reproduced: '
+        readme = (f'<p class="readme-row">README (at <code>default</code>): {_md_inline(row["artefact"])} — reproduced: '
                   f'{_md_inline(row["reproduced"])}</p>') if row else ""
         ident = f' id="fig-{html.escape(name)}"' if anchor else ""
         return (f'<figure class="thesis-figure"{ident}><img src="{html.escape(name)}.png" alt="{html.escape(name)}">'
@@ -609,8 +609,8 @@ class Site:
             body.append(f'<h2 id="figures">Figures</h2><ul>{links}</ul>')
             body.extend(self.figure_block(ch, n) for n in ch.figures if n not in shown)
             if shown:
-                body.append('<p class="muted">Figures not listed above as blocks are shown where the notebook '
-                            "makes them, below.</p>")
+                body.append('<p class="muted">The figures not shown here are in the notebook below, where it makes '
+                            "them, each beside the thesis's caption (the links above go there).</p>")
         if ch.tables:
             body.append('<h2 id="tables">Tables</h2>')
             for t in ch.tables:
