@@ -2,6 +2,7 @@
 page loaded in headless Chromium."""
 
 import csv
+import os
 import re
 import shutil
 import time
@@ -186,20 +187,22 @@ def test_a_new_chapter_appears_without_changes_to_the_site(tmp_path, monkeypatch
 # ---------------------------------------------------------------------------------------
 # In a browser
 
-CHROMIUM = find_chromium()
-browser = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium installed (Debian: apt-get install chromium)")
-
-
 @pytest.fixture(scope="module")
 def chromium():
-    pytest.importorskip("websockets")
-    with Chromium(CHROMIUM) as c:
+    """A headless Chromium; the test is skipped where none is installed, unless
+    ``THESISLIB_REQUIRE_BROWSER`` is set (CI installs Debian's ``chromium``)."""
+    binary = find_chromium()
+    if binary is None:
+        message = "no Chromium found (Debian: apt-get install chromium; or set $CHROMIUM)"
+        if os.environ.get("THESISLIB_REQUIRE_BROWSER"):
+            pytest.fail(message + " and THESISLIB_REQUIRE_BROWSER is set")
+        pytest.skip(message)
+    with Chromium(binary) as c:
         yield c
 
 
 @pytest.mark.browser
-@browser
-def test_every_page_renders_in_headless_chromium(built_site, chromium):
+def test_every_page_renders_in_headless_chromium(chromium, built_site):
     site, figures, _ = built_site
     if SCREENSHOTS.exists():
         shutil.rmtree(SCREENSHOTS)
@@ -221,7 +224,6 @@ def test_every_page_renders_in_headless_chromium(built_site, chromium):
 
 
 @pytest.mark.browser
-@browser
 def test_the_browser_check_reports_missing_images_broken_links_and_errors(tmp_path, chromium):
     (tmp_path / "other.html").write_text('<!DOCTYPE html><html><body><p id="here">x</p></body></html>')
     bad = tmp_path / "bad.html"
