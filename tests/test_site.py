@@ -170,6 +170,15 @@ def test_site_shows_every_chapter_its_figures_captions_and_verdicts(built_site):
         assert not re.search(r"""<(script|link|img|iframe)[^>]+(src|href)=["']?(https?:)?//""", text), page
 
 
+def test_the_readme_links_into_the_site_resolve(built_site):
+    site, _, _ = built_site
+    links = re.findall(r"\]\(_build/site/([^)#]+)#([^)]+)\)", (REPO / "README.md").read_text(encoding="utf-8"))
+    assert len(links) >= 10
+    for path, anchor in links:
+        assert (site / path).is_file(), path
+        assert f'id="{anchor}"' in (site / path).read_text(encoding="utf-8"), (path, anchor)
+
+
 def test_a_new_chapter_appears_without_changes_to_the_site(tmp_path, monkeypatch):
     monkeypatch.setitem(RG.NOTEBOOKS, 9, "ch09_future_work")
     notebooks = tmp_path / "notebooks"
