@@ -123,3 +123,42 @@ def test_default_carbon_follows_the_climate(tmp_path):
     assert obs[b.layout["carbon"]] == pytest.approx(info["carbon"], rel=1e-6)
     assert obs[b.layout["energy_kwh"]] == pytest.approx(info["energy_kwh"], rel=1e-5)
     b.close()
+
+
+def test_comfort_zones_are_the_zones_named_after_a_thermostat():
+    from thesislib.envs.buildings import interface
+
+    zones = [f"TZ{k}" for k in range(1, 13)]
+    thermostats = [f"Z{k:02d}_T_Thermostat_sp" for k in (8, 2, 3, 4, 11, 10, 9, 5)]
+    assert [zones[i] for i in interface.comfort_zones(zones, thermostats)] == [
+        "TZ2", "TZ3", "TZ4", "TZ5", "TZ8", "TZ9", "TZ10", "TZ11"]
+    assert interface.comfort_zones(["TZ_01", "TZ_15"], ["Z15_T_Thermostat_sp", "Z01_T_Thermostat_sp"]) == [0, 1]
+    with pytest.raises(ValueError, match="do not each name"):
+        interface.comfort_zones(["TZ1"], ["Z02_T_Thermostat_sp"])
+    lay = interface.layout(12, [1, 2])
+    assert lay["zone_temperatures"] == [1, 2] and lay["all_zone_temperatures"] == slice(0, 12)
+    (s_h, c_h, per_day), (s_d, c_d, per_year) = lay["clock"]
+    assert (s_h, c_h, s_d, c_d, per_day, per_year) == (27, 28, 29, 30, 144, 365 * 144)
+
+
+def test_observation_bounds_follow_energym_and_hold_the_energy_of_a_peak_step():
+    from thesislib.envs.buildings import interface
+
+    low, high = interface.obs_bounds(2, outdoor_t=(-10.0, 40.0), peak_kw=60.0, gas_peak_kw=30.0)
+    assert low.shape == high.shape == (interface.obs_dim(2),) and np.all(high > low)
+    np.testing.assert_allclose(low[:2], 10.0), np.testing.assert_allclose(high[:2], 40.0)  # Energym's Zxx_T
+    lay = interface.layout(2)
+    assert high[lay["energy_kwh"]] == pytest.approx(10.0) and high[lay["gas_kwh"]] == pytest.approx(5.0)
+    assert (low[4], high[4]) == (-10.0, 40.0) and high[6] == 1000.0  # outdoor T, solar (Ext_Irr)
+
+
+def test_sanity_baselines():
+    from thesislib.agents.building_runs import Sanity
+
+    assert np.all(Sanity("constant", 5, 0).act({}) == 0), "mid-range"
+    draws = np.array([Sanity("random", 5, 3).act({}) for _ in range(2)])
+    assert np.all(np.abs(draws) <= 1) and np.array_equal(draws[0], draws[1]), "seeded"
+    r = Sanity("random", 5, 3)
+    assert not np.array_equal(r.act({}), r.act({}))
+    with pytest.raises(ValueError, match="unknown sanity"):
+        Sanity("zero", 5, 0)

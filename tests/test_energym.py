@@ -246,3 +246,27 @@ def test_registered_buildings_are_the_thesis_buildings():
     country = {"GRC": "GR", "DNK": "DK"}  # EnergyPlus weather files start with the ISO country
     for name, spec in BUILDINGS.items():
         assert spec.grid == country[spec.weather[:3]], name
+
+
+def test_mixed_use_scores_its_eight_controlled_zones_and_keeps_energyms_bounds(tmp_path):
+    """Comfort (reward and infraction metric) over Energym's 8 controlled-zone outputs
+    (Z02-Z05, Z08-Z11 -> TZ2-TZ5, TZ8-TZ11), every zone still observed; AHU controls in
+    Energym's bounds with Energym's defaults; observation bounds hold the observation."""
+    from thesislib.envs.buildings.reward import PHI, emissions_term, temperature_term
+
+    with EnergymBuilding("mixed_use", days=1, energym_dir=ENERGYM, workdir=tmp_path) as b:
+        assert [b.zones[i] for i in b.comfort] == ["TZ2", "TZ3", "TZ4", "TZ5", "TZ8", "TZ9", "TZ10", "TZ11"]
+        assert b.layout["zone_temperatures"] == b.comfort and len(b.zones) == 12
+        ahu = ~b.thermostats
+        assert {tuple(r) for r in b.ranges[ahu]} == {(0.0, 1.0), (10.0, 30.0)}
+        assert sorted(b.default_setpoints[ahu]) == [1.0, 1.0, 20.0, 20.0]
+        obs, info = b.reset()
+        obs, r, *_, info = b.step(np.zeros(b.action_dim))
+        assert info["comfort_temperatures"].shape == (8,)
+        expect = emissions_term(info["energy_kwh"], info["carbon"], PHI, info["gas_kwh"]) + temperature_term(
+            info["zone_temperatures"][b.comfort])
+        assert r == pytest.approx(float(expect))
+        low, high = b.obs_bounds
+        assert low.shape == obs.shape and np.all(obs >= low) and np.all(obs <= high)
+    with EnergymBuilding("offices", days=1, energym_dir=ENERGYM, workdir=tmp_path / "o") as b:
+        assert len(b.comfort) == len(b.zones) == 14, "one thermostat per Offices zone: every zone"

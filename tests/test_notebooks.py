@@ -143,9 +143,16 @@ def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
     assert values["values"]["decomposition.Probabilistic.MPPI"]["thesis"] == pytest.approx(float(dec["value"].iloc[0]))
     for tex in sorted(folder.glob("*.tex")):
         assert latex_problems(tex.read_text()) == [], tex.name
-    assert {"office_mediterranean.pearl_emits_less", "office_mediterranean.pearl_comfort", "pearl.latency",
-            "system_id.mv_beats_rw", "decomposition.mppi_matters_more"} <= set(values["claims"])
+    assert {"office_mediterranean.pearl_emits_less", "office_mediterranean.pearl_comfort",
+            "office_mediterranean.pearl_beats_random", "office_mediterranean.pearl_beats_constant",
+            "office_mediterranean.pearl_highest_reward", "office_mediterranean.pearl_emits_least_of_learners",
+            "system_id.mv_beats_rw", "system_id.mv_beats_untrained", "system_id.mv_beats_no_change",
+            "decomposition.mppi_matters_more"} <= set(values["claims"])
     assert {"mixed_use.pearl_emits_less", "mixed_use.pearl_comfort"} <= set(values["claims"])
+    assert "pearl.latency" not in values["claims"], "latency is a measurement, not a verdict"
+    for ctrl in ("Constant", "Random"):  # the sanity baselines are in every results table
+        assert math.isfinite(values["values"][f"mixed_use.{ctrl}.reward"]["value"])
+    assert values["values"]["system_id.no_change_c"]["value"] > 0
 
 
 def test_ch05_building_with_missing_files_is_an_error(tmp_path, monkeypatch):

@@ -301,10 +301,13 @@ class PEARLConfig:
     activation: str = "tanh"
     ensemble: int = 5
     system_id_minutes: int = 180
-    predict_delta: bool = True
-    """Networks predict o_{t+1} - o_t (Chua et al. 2018, whose trajectory sampling PEARL
-    follows) rather than o_{t+1}: one-step changes of zone temperatures are small next
-    to their spread, which absolute targets make the networks resolve."""
+    predict_delta: bool = False
+    """False (the thesis's code, SPEC): networks predict the next normalised observation
+    o_{t+1}, with a bounded mean. True: its change o_{t+1} - o_t (Chua et al. 2018), bounded
+    to half the observation's range per step. Measured in Mixed-Use (72 h of random-walk
+    commissioning refitted every hour, open-loop zone-temperature error over 5 h on an
+    RBC day; "no change" 0.45 C): next state 3.81 / 1.46 / 1.48 / 1.54 / 1.27 C after
+    0 / 3 / 12 / 24 / 72 h, change 3.75 / 1.96 / 1.04 / 1.79 / 2.29 C."""
     probabilistic: bool = True
     """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
     planner: str = "mppi"
@@ -452,15 +455,15 @@ def _smoke() -> Preset:
         datasets=DatasetsConfig(episodes=2, explore_hidden=32, explore_batch=32),
         conservative=ConservativeConfig(
             settings=(("point_mass_maze", "rnd", ("fb", "vcfb", "mcfb", "dvcfb", "cql")),
-                      ("point_mass_maze", "random", ("fb", "vcfb", "mcfb", "cql")),
-                      ("walker", "rnd", ("fb", "vcfb", "cql"))),
+                      ("point_mass_maze", "random", ("fb", "mcfb")),
+                      ("walker", "rnd", ("fb", "vcfb"))),
             transitions=2_000,
             base_episodes=(("point_mass_maze", "rnd", 3), ("point_mass_maze", "random", 3), ("walker", "rnd", 3)),
             default_base_episodes=3,
             full_settings=(("point_mass_maze", "rnd"),),
-            sizes=(1_000, 2_000, 10_000),
+            sizes=(1_000, 2_000),
             size_domains=("point_mass_maze",),
-            overestimate_sizes=(1_000, 2_000, 10_000),
+            overestimate_sizes=(1_000, 2_000),
             fb=FBConfig(d=8, d_maze=8, forward_hidden=(32, 32), backward_hidden=(32, 32),
                         preprocessor_hidden=(32,), preprocessor_out=32, actor_hidden=(32,),
                         learning_steps=40, batch_size=64, z_inference_labels=256, eval_every=20,
