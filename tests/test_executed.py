@@ -100,7 +100,7 @@ def test_executed_notebook_is_kept_deterministic_and_replaced_only_on_success(tm
 
     # a failing notebook leaves the kept one (and its figures) as they were
     failing = _regenerate(tmp_path, out_a, tmp_path / "build-a",
-                          FAKE.replace('df = pd.DataFrame', 'raise RuntimeError("on purpose")\ndf = pd.DataFrame'))
+                          FAKE.replace("import sys, warnings", 'raise RuntimeError("on purpose")'))
     assert failing.status == "failed"
     assert kept.read_text() == text
     # a changed notebook replaces it

@@ -179,6 +179,19 @@ def test_the_readme_links_into_the_site_resolve(built_site):
         assert f'id="{anchor}"' in (site / path).read_text(encoding="utf-8"), (path, anchor)
 
 
+def test_the_builder_replaces_only_a_site_it_made(tmp_path):
+    precious = tmp_path / "not-a-site"
+    precious.mkdir()
+    (precious / "keep.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="not a site built here"):
+        S.build_site(precious, figures=tmp_path / "none", notebooks=tmp_path / "none")
+    assert (precious / "keep.txt").read_text() == "mine"
+    site = S.build_site(tmp_path / "site", figures=tmp_path / "none", notebooks=tmp_path / "none")
+    (site / "stale.html").write_text("from an earlier build")
+    S.build_site(site, figures=tmp_path / "none", notebooks=tmp_path / "none")
+    assert not (site / "stale.html").exists() and (site / "index.html").is_file()
+
+
 def test_a_new_chapter_appears_without_changes_to_the_site(tmp_path, monkeypatch):
     monkeypatch.setitem(RG.NOTEBOOKS, 9, "ch09_future_work")
     notebooks = tmp_path / "notebooks"

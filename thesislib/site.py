@@ -637,7 +637,12 @@ class Site:
             "<!--thesislib-before-->", before).replace("<!--thesislib-after-->", after)
 
     def build(self) -> Path:
-        if self.out.exists():
+        if self.out.exists() and any(self.out.iterdir()):
+            # only a folder this builder made is replaced (never, say, figures/ by mistake)
+            if not ((self.out / "index.html").is_file() and (self.out / "style.css").is_file()) or \
+                    self.figures_dir.resolve().is_relative_to(self.out.resolve()):
+                raise FileExistsError(f"{self.out} is not empty and is not a site built here; "
+                                      "choose an empty or new folder")
             shutil.rmtree(self.out)
         self.out.mkdir(parents=True)
         (self.out / "style.css").write_text(CSS, encoding="utf-8")
