@@ -98,8 +98,12 @@ def rollout_returns(agent, tasks_z: torch.Tensor, env_batch: EnvBatch, episodes:
     if len(env_batch.envs) != S * episodes:
         raise ValueError(f"env_batch has {len(env_batch.envs)} environments, need seeds x episodes = {S * episodes}")
 
+    memory = agent.start_episode(episodes) if getattr(agent, "recurrent", False) else None
+
     def policy(obs: np.ndarray) -> np.ndarray:
         o = torch.as_tensor(obs, device=agent.device).reshape(S, episodes, -1)
+        if memory is not None:  # FB-M: the hidden state is carried through the episode (Appendix C)
+            return agent.act_step(o, tasks_z, memory, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
         return agent.act(o, tasks_z, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
 
     return env_batch.rollout(policy, max_steps).reshape(S, episodes)
@@ -112,8 +116,17 @@ class TaskLabels:
     obs: np.ndarray | None = None  # k x obs_dim
     rewards: np.ndarray | None = None  # k
     goal: np.ndarray | None = None  # obs_dim
+    trajectories: dict[str, np.ndarray] | None = None
+    """Chapter 4: the windows ending at each labelled state (``seq_obs`` k x W x obs_dim,
+    ``seq_prev_action`` k x W x action_dim), for agents whose B has memory."""
 
     def infer(self, agent) -> torch.Tensor:
+        if getattr(agent, "needs_trajectories", False):
+            if self.trajectories is None or self.rewards is None:
+                raise ValueError("this agent's B has memory: its task labels need reward-labelled trajectories "
+                                 "(task_labels(..., context=agent.label_context))")
+            return agent.infer_task_from_trajectories(self.trajectories["seq_obs"],
+                                                      self.trajectories["seq_prev_action"], self.rewards)
         if self.goal is not None:
             return agent.infer_task_from_goal(self.goal)
         if self.obs is None or self.rewards is None:

@@ -55,8 +55,13 @@ def _check(metrics: dict[str, float], method: str, step: int, ctx: RunContext | 
 def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
           eval_every: int | None = None, evaluate: Callable[[Any], dict] | None = None,
           ctx: RunContext | None = None, progress: bool = False, log_every: int = 100,
-          on_step: Callable[[int, dict], None] | None = None) -> dict:
+          on_step: Callable[[int, dict], None] | None = None, views: dict | None = None) -> dict:
     """Train ``agent`` for ``steps`` updates; evaluate every ``eval_every`` steps and at the end.
+
+    An agent with a ``sequence_length`` (FB-M, FB-stack) trains on trajectory windows
+    (:mod:`thesislib.data.sequences`); ``views`` (``observation`` and/or
+    ``backward_observation`` arrays, Chapter 4's partially observed views) are what the
+    windows read, and with them a memory-free agent also gets window batches (2 steps).
 
     Returns ``{"eval_steps": [...], "evaluations": [evaluate(agent), ...], "log": {...}}``
     where ``log`` holds the metrics every ``log_every`` steps (means over seeds).
@@ -80,6 +85,10 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
             rng.bit_generator.state = s
         state = saved["history"]
     future_gamma = getattr(agent, "future_gamma", None)
+    views = dict(views or {})
+    seq_len = getattr(agent, "sequence_length", 0) or (2 if views else 0)
+    if seq_len:
+        from .data.sequences import sample_stacked_sequences
     eval_at = set(range(eval_every, steps + 1, eval_every)) if eval_every else set()
     eval_at.add(steps)
 
@@ -88,7 +97,8 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
     bar = tqdm(total=steps, initial=start, desc=method, disable=not progress, leave=False, mininterval=1.0)
     t0 = time.perf_counter()
     for step in range(start + 1, steps + 1):
-        batch = sample_stacked(dataset, rngs, batch_size, future_gamma)
+        batch = (sample_stacked_sequences(dataset, rngs, batch_size, seq_len, **views) if seq_len
+                 else sample_stacked(dataset, rngs, batch_size, future_gamma))
         metrics = agent.update(batch, step)
         _check(metrics, method, step, ctx)
         if on_step is not None:
@@ -159,9 +169,14 @@ def domain_tasks(domain: str) -> tuple[str, ...]:
     return tuple(f"{domain}_{t}" for t in registry()[domain])
 
 
-def task_labels(dataset, task: str, k: int, seed: int = 0):
+def task_labels(dataset, task: str, k: int, seed: int = 0, *, context: int = 0,
+                observation: np.ndarray | None = None):
     """How ``task`` is revealed: a goal state on the point-mass maze (``z = B(g)`` with
-    ``g = (x, y, 0, 0)``, the reference protocol), else ``k`` reward-labelled dataset states."""
+    ``g = (x, y, 0, 0)``, the reference protocol), else ``k`` reward-labelled dataset states.
+
+    ``context > 0`` (an agent whose B has memory, ``agent.label_context``) adds the
+    reward-labelled trajectories of Chapter 4: the ``context``-step windows ending at each
+    labelled state; ``observation`` is the view they (and the labelled states) read."""
     from .evaluation import TaskLabels
 
     from .envs import split_name
@@ -176,7 +191,14 @@ def task_labels(dataset, task: str, k: int, seed: int = 0):
     rows = np.sort(np.random.default_rng(seed).choice(dataset.transitions, min(k, len(dataset)), replace=False))
     sub = dataclasses.replace(dataset, transitions=rows)
     rewards = relabel(sub, task)[rows]
-    return TaskLabels(obs=dataset.observation[rows], rewards=rewards)
+    obs = dataset.observation if observation is None else observation
+    if context:
+        from .data.sequences import windows
+
+        w = windows(dataset, rows, max(int(context), 2), observation=observation)
+        return TaskLabels(obs=obs[rows], rewards=rewards,
+                          trajectories={key: w[key] for key in ("seq_obs", "seq_prev_action")})
+    return TaskLabels(obs=obs[rows], rewards=rewards)
 
 
 def load_run_dataset(run: TrainRun):

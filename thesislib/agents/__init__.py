@@ -14,6 +14,9 @@ fb        forward-backward representations             :mod:`.fb`
 vcfb      value-conservative FB                        :mod:`.fb` (``conservative="value"``)
 mcfb      measure-conservative FB                      :mod:`.fb` (``conservative="measure"``)
 dvcfb     directed value-conservative FB               :mod:`.fb` (``conservative="directed"``)
+fbm       FB with memory (FB-M, Chapter 4)             :mod:`.fb` (``memory=config.memory``, GRU by default)
+fb_stack  FB on the 4 most recent (obs, action) pairs  :mod:`.fb` (``memory="stack"``)
+oracle    FB on the fully observed MDP (Chapter 4)     :mod:`.fb` (FB; the name marks the runs)
 vcsf      value-conservative USF (Laplacian features)  :mod:`.sf`
 sf_lap    USF with Laplacian-eigenfunction features    :mod:`.sf`
 hilp      USF with HILP features                       :mod:`.sf`
@@ -41,6 +44,9 @@ AGENTS: dict[str, tuple[str, str, dict, str]] = {
     "vcfb": (".fb", "FB", {"conservative": "value"}, "fb"),
     "mcfb": (".fb", "FB", {"conservative": "measure"}, "fb"),
     "dvcfb": (".fb", "FB", {"conservative": "directed"}, "fb"),
+    "fbm": (".fb", "FB", {"memory": "auto"}, "fb"),
+    "fb_stack": (".fb", "FB", {"memory": "stack"}, "fb"),
+    "oracle": (".fb", "FB", {"conservative": "none"}, "fb"),
     "vcsf": (".sf", "SF", {"features": "laplacian", "conservative": "value"}, "fb"),
     "sf_lap": (".sf", "SF", {"features": "laplacian", "conservative": "none"}, "fb"),
     "hilp": (".sf", "SF", {"features": "hilp", "conservative": "none"}, "fb"),

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
@@ -32,28 +33,80 @@ from torch import nn
 
 from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
+from .memory import MEMORY_MODELS, State, encoder_for
 from .networks import StackedMLP, TwinHeads, normalise_rows
 
 Conservative = Literal["none", "value", "measure", "directed"]
 CONSERVATIVE = ("none", "value", "measure", "directed")
+#: FB-M's memory models (Chapter 4); "none" is memory-free FB, "stack" is FB-stack
+MEMORY = ("none", *MEMORY_MODELS)
+#: which networks get a memory model (Chapter 4 failure-mode / memory-model figures)
+MEMORY_ROUTES = ("all", "b_only", "f_pi_only")
+
+
+@dataclass
+class Prefix:
+    """F's memory after the window's first ``L - 1`` (observation, action) tokens, and the
+    latest observation: F's memory reads the last token ``(o_t, a)`` for any action ``a``
+    from here, so the data action and the actor's action share the prefix (Eq. FB with
+    memory: ``F(f_F(tau_t^L), z)``)."""
+
+    state: State
+    obs: torch.Tensor
+
+    def detach(self) -> "Prefix":
+        return Prefix(tuple(t.detach() for t in self.state), self.obs.detach())
+
+
+@dataclass
+class EpisodeMemory:
+    """The actor's carried memory during a rollout (Appendix C, "Context Lengths": the
+    hidden state is carried through the whole episode from zeros): the core's state, the
+    previous action (zero at the first step) and, with ``eval_window``, the recent tokens."""
+
+    state: State | None
+    prev_action: torch.Tensor
+    window: torch.Tensor | None = None
 
 
 class ForwardNet(nn.Module):
-    """``F(s, a, z)``: preprocessors of ``(s, a)`` and ``(s, z)`` -> twin heads -> ``S x 2 x n x d``."""
+    """``F(s, a, z)``: preprocessors of ``(s, a)`` and ``(s, z)`` -> twin heads -> ``S x 2 x n x d``.
 
-    def __init__(self, obs_dim: int, action_dim: int, d: int, cfg, gens, device):
+    With ``memory`` (FB-M, Eq. FB with memory) the ``(s, a)`` preprocessor is a memory
+    encoder over the window of ``(o, a)`` tokens; the ``(s, z)`` branch reads the latest
+    observation (SPEC, FB-M).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, d: int, cfg, gens, device, *, memory: str | None = None,
+                 context: int = 1):
         super().__init__()
         pre = dict(input_norm=True, output_activation="relu", device=device)
-        self.sa = StackedMLP(obs_dim + action_dim, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
+        self.memory = memory
+        if memory is None:
+            self.sa = StackedMLP(obs_dim + action_dim, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
+        else:
+            self.sa = encoder_for(memory, obs_dim + action_dim, cfg, gens, device, context=context)
         self.sz = StackedMLP(obs_dim + d, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
         self.heads = TwinHeads(2 * cfg.preprocessor_out, cfg.forward_hidden, d, gens, device=device)
 
     def embed_sz(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return self.sz(torch.cat([obs, z], -1))
 
-    def from_sz(self, obs: torch.Tensor, action: torch.Tensor, h_sz: torch.Tensor) -> torch.Tensor:
+    def prefix(self, tokens: torch.Tensor, obs: torch.Tensor) -> Prefix:
+        """Run F's memory over ``tokens`` (``S x n x (L-1) x (obs+action)``) from zeros."""
+        _, state = self.sa(tokens)
+        return Prefix(state, obs)
+
+    def embed_sa(self, x, action: torch.Tensor) -> torch.Tensor:
+        """The ``(s, a)`` embedding: ``x`` is the observation (memory-free) or a :class:`Prefix`."""
+        if self.memory is None:
+            return self.sa(torch.cat([x, action], -1))
+        y, _ = self.sa(torch.cat([x.obs, action], -1).unsqueeze(2), x.state, need_state=False)
+        return y[:, :, 0]
+
+    def from_sz(self, x, action: torch.Tensor, h_sz: torch.Tensor) -> torch.Tensor:
         """F with a precomputed ``(s, z)`` embedding (broadcast over action samples)."""
-        h_sa = self.sa(torch.cat([obs, action], -1))
+        h_sa = self.embed_sa(x, action)
         return self.heads(torch.cat([h_sa, h_sz.expand_as(h_sa)], -1))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -61,30 +114,52 @@ class ForwardNet(nn.Module):
 
 
 class BackwardNet(nn.Module):
-    """``B(s)``, scaled to norm sqrt(d) (Appendix C)."""
+    """``B(s)``, scaled to norm sqrt(d) (Appendix C); with ``memory``, ``B(f_B(tau^L))``
+    over a window of ``(o, previous action)`` tokens ending at the state (Eq. FB with memory)."""
 
-    def __init__(self, obs_dim: int, d: int, cfg, gens, device):
+    def __init__(self, obs_dim: int, d: int, cfg, gens, device, *, memory: str | None = None,
+                 action_dim: int = 0, context: int = 1):
         super().__init__()
-        self.net = StackedMLP(obs_dim, cfg.backward_hidden, d, gens, input_norm=True, device=device)
+        self.memory = None
+        in_dim = obs_dim
+        if memory is not None:
+            self.memory = encoder_for(memory, obs_dim + action_dim, cfg, gens, device, context=context)
+            in_dim = cfg.preprocessor_out
+        self.net = StackedMLP(in_dim, cfg.backward_hidden, d, gens, input_norm=True, device=device)
         self.radius = math.sqrt(d)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return normalise_rows(self.net(obs), self.radius)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x``: observations ``S x n x obs_dim``, or (memory) tokens ``S x n x L x (obs+action)``."""
+        if self.memory is not None:
+            y, _ = self.memory(x, need_state=False)
+            x = y[:, :, -1]
+        return normalise_rows(self.net(x), self.radius)
 
 
 class Actor(nn.Module):
-    """``π(s, z)``: preprocessors of ``s`` and ``(s, z)`` -> MLP -> tanh (Appendix C)."""
+    """``π(s, z)``: preprocessors of ``s`` and ``(s, z)`` -> MLP -> tanh (Appendix C); with
+    ``memory`` the ``s`` preprocessor is a memory encoder over ``(o, previous action)``
+    tokens, ``π(f_π(tau^L), z)`` (Eq. FB with memory)."""
 
-    def __init__(self, obs_dim: int, action_dim: int, d: int, cfg, gens, device):
+    def __init__(self, obs_dim: int, action_dim: int, d: int, cfg, gens, device, *, memory: str | None = None,
+                 context: int = 1):
         super().__init__()
         pre = dict(input_norm=True, output_activation="relu", device=device)
-        self.s = StackedMLP(obs_dim, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
+        self.memory = memory
+        if memory is None:
+            self.s = StackedMLP(obs_dim, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
+        else:
+            self.s = encoder_for(memory, obs_dim + action_dim, cfg, gens, device, context=context)
         self.sz = StackedMLP(obs_dim + d, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
         self.head = StackedMLP(2 * cfg.preprocessor_out, cfg.actor_hidden, action_dim, gens,
                                input_norm=False, output_activation="tanh", device=device)
 
+    def from_embedding(self, h_s: torch.Tensor, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """π from a precomputed ``s`` (or memory) embedding and the latest observation."""
+        return self.head(torch.cat([h_s, self.sz(torch.cat([obs, z], -1))], -1))
+
     def forward(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return self.head(torch.cat([self.s(obs), self.sz(torch.cat([obs, z], -1))], -1))
+        return self.from_embedding(self.s(obs), obs, z)
 
 
 def _q(F: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -119,29 +194,42 @@ def action_samples(agent, obs, next_obs, z) -> tuple[torch.Tensor, torch.Tensor]
 
 
 class FB(StackedAgent):
-    """FB, VC-FB, MC-FB or DVC-FB (``conservative``), for ``len(seeds)`` seeds at once.
+    """FB, VC-FB, MC-FB or DVC-FB (``conservative``), for ``len(seeds)`` seeds at once;
+    with ``memory`` FB with memory (FB-M, Chapter 4) or FB-stack.
 
     ``cfg`` is a :class:`thesislib.presets.FBConfig` already resolved for the domain
     (``cfg.d``, ``cfg.discount``; see :func:`thesislib.agents.for_domain`).
+
+    ``memory``: ``"none"`` (memory-free), one of :data:`~.memory.MEMORY_MODELS` or
+    ``"auto"`` (``cfg.memory``, a GRU if that is ``"none"``). ``cfg.memory_route`` says
+    which networks get a memory model (``all``, ``b_only``, ``f_pi_only``); F and π read
+    ``cfg.context_length`` steps, B ``cfg.context_length_backward`` (FB-stack: both
+    ``cfg.stack_frames``). A memory agent trains on window batches
+    (:mod:`thesislib.data.sequences`, ``sequence_length`` steps), acts through
+    :meth:`start_episode` / :meth:`act_step` when π has memory (``recurrent``) and infers
+    tasks from reward-labelled trajectories when B has memory (``needs_trajectories``).
     """
 
     _modules = ("F", "B", "actor", "F_target", "B_target")
     _optimisers = ("fb_opt", "actor_opt")
 
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, conservative: Conservative = "none",
-                 seeds: Sequence[int] = (0,), device="cpu"):
+                 memory: str = "none", seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
         if conservative not in CONSERVATIVE:
             raise AgentConfigError(f"conservative must be one of {CONSERVATIVE}, not {conservative!r}")
         if cfg.penalty_samples not in ("thesis", "reference"):
             raise AgentConfigError(f"penalty_samples must be 'thesis' or 'reference', not {cfg.penalty_samples!r}")
         self.cfg, self.conservative, self.d = cfg, conservative, int(cfg.d)
+        self._setup_memory(memory)
         g, dev = self.generators, self.device
-        self.F = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev)
-        self.B = BackwardNet(obs_dim, self.d, cfg, g, dev)
-        self.actor = Actor(obs_dim, action_dim, self.d, cfg, g, dev)
-        self.F_target = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev)
-        self.B_target = BackwardNet(obs_dim, self.d, cfg, g, dev)
+        fm, bm = dict(memory=self._f_mem, context=self.context_forward), \
+            dict(memory=self._b_mem, action_dim=action_dim, context=self.context_backward)
+        self.F = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev, **fm)
+        self.B = BackwardNet(obs_dim, self.d, cfg, g, dev, **bm)
+        self.actor = Actor(obs_dim, action_dim, self.d, cfg, g, dev, **fm)
+        self.F_target = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev, **fm)
+        self.B_target = BackwardNet(obs_dim, self.d, cfg, g, dev, **bm)
         self.F_target.load_state_dict(self.F.state_dict())
         self.B_target.load_state_dict(self.B.state_dict())
         for p in [*self.F_target.parameters(), *self.B_target.parameters()]:
@@ -157,44 +245,148 @@ class FB(StackedAgent):
             self._tensors = ("log_alpha",)
         self._amp = bool(cfg.amp)
 
+    def _setup_memory(self, memory: str) -> None:
+        """Which networks get which memory model, their context lengths and the window
+        length of the batches (Chapter 4, "Zero-Shot RL Methods with Memory")."""
+        cfg = self.cfg
+        kind = memory
+        if memory == "auto":
+            kind = getattr(cfg, "memory", "none")
+            kind = "gru" if kind == "none" else kind
+        if kind not in MEMORY:
+            raise AgentConfigError(f"memory must be one of {MEMORY} or 'auto', not {memory!r}")
+        route = getattr(cfg, "memory_route", "all") if kind not in ("none", "stack") else "all"
+        if route not in MEMORY_ROUTES:
+            raise AgentConfigError(f"memory_route must be one of {MEMORY_ROUTES}, not {route!r}")
+        if kind != "none" and self.conservative != "none":
+            raise AgentConfigError("FB-M / FB-stack are unregularised FB (Chapter 4): conservative must be 'none'")
+        self.memory = kind
+        on = kind != "none"
+        self._f_mem = kind if on and route in ("all", "f_pi_only") else None
+        self._b_mem = kind if on and route in ("all", "b_only") else None
+        if kind == "stack":
+            self.context_forward = self.context_backward = int(cfg.stack_frames)
+        else:
+            self.context_forward, self.context_backward = int(cfg.context_length), int(cfg.context_length_backward)
+        if on and min(self.context_forward, self.context_backward) < 1:
+            raise AgentConfigError("context lengths must be >= 1")
+        #: steps per training window (0: transition batches); the window covers t-W+2..t+1
+        self.sequence_length = max(self.context_forward + 1, self.context_backward, 2) if on else 0
+        #: π carries a hidden state through an episode (evaluate with start_episode/act_step)
+        self.recurrent = self._f_mem is not None
+        #: B reads trajectories: tasks are inferred from reward-labelled windows
+        self.needs_trajectories = self._b_mem is not None
+        #: window length of the reward-labelled trajectories task inference needs
+        self.label_context = self.context_backward if self.needs_trajectories else 0
+
     # ------------------------------------------------------------------ z sampling
-    def sample_z(self, obs: torch.Tensor) -> torch.Tensor:
+    def sample_z(self, obs: torch.Tensor, b_batch: torch.Tensor | None = None) -> torch.Tensor:
         """Appendix C, task sampling distribution: uniform on the sqrt(d) sphere, each
-        replaced with probability ``z_mix_ratio`` by B(s) of a shuffled batch state."""
-        S, n, _ = obs.shape
+        replaced with probability ``z_mix_ratio`` by B(s) of a shuffled batch state
+        (``b_batch``: B of the batch already computed, ``S x n x d``, as FB-M passes)."""
+        S, n = obs.shape[:2]
         z = normalise_rows(self.randn(n, self.d), math.sqrt(self.d))
         mix = self.rand(n) < self.cfg.z_mix_ratio
         perm = self.randperm(n)
         with torch.no_grad():
-            zb = self.B(torch.gather(obs, 1, perm.unsqueeze(-1).expand_as(obs)))
+            if b_batch is None:
+                zb = self.B(torch.gather(obs, 1, perm.unsqueeze(-1).expand_as(obs)))
+            else:
+                zb = torch.gather(b_batch.detach().float(), 1, perm.unsqueeze(-1).expand(S, n, self.d))
         return torch.where(mix.unsqueeze(-1), zb, z)
 
     # ------------------------------------------------------------------ update
     def update(self, batch, step: int = 0) -> dict[str, float]:
-        """One gradient step of F, B (+ α) and the actor on a ``S x n`` batch (Algorithm VC-FB)."""
+        """One gradient step of F, B (+ α) and the actor on a ``S x n`` batch (Algorithm VC-FB).
+
+        A batch with windows (``seq_obs``, ``seq_action``, ``seq_prev_action`` and
+        optionally B's own view ``seq_obs_backward``, :mod:`thesislib.data.sequences`)
+        trains the memory networks; a memory agent needs one."""
         b = self.batch_tensors(batch)
-        metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"])
+        seq = self._sequence_tensors(batch)
+        if seq is None and self.memory != "none":
+            raise AgentConfigError(f"FB with memory {self.memory!r} trains on windows of {self.sequence_length} "
+                                   "steps: sample them with thesislib.data.sequences.sample_stacked_sequences")
+        metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"], seq)
         return mean_metrics(metrics)
+
+    def _sequence_tensors(self, batch) -> dict[str, torch.Tensor] | None:
+        get = batch.get if isinstance(batch, dict) else lambda k, d=None: getattr(batch, k, d)
+        if get("seq_obs") is None:
+            return None
+        out = {}
+        for key, dim in (("seq_obs", self.obs_dim), ("seq_action", self.action_dim),
+                         ("seq_prev_action", self.action_dim), ("seq_obs_backward", self.obs_dim)):
+            value = get(key)
+            if value is None:
+                if key == "seq_obs_backward":
+                    continue
+                raise AgentConfigError(f"a window batch needs {key!r}")
+            t = torch.as_tensor(value, dtype=torch.float32, device=self.device)
+            if t.dim() == 3:
+                t = t.unsqueeze(0).expand(self.S, *t.shape)
+            if t.dim() != 4 or t.shape[0] != self.S or t.shape[-1] != dim:
+                raise AgentConfigError(f"{key} must be S x n x W x {dim}, got {tuple(t.shape)}")
+            out[key] = t
+        if self.memory != "none" and out["seq_obs"].shape[2] < self.sequence_length:
+            raise AgentConfigError(f"windows of {out['seq_obs'].shape[2]} steps are shorter than the "
+                                   f"{self.sequence_length} this agent needs")
+        return out
+
+    def _inputs(self, seq: dict[str, torch.Tensor]):
+        """What each network reads from a window batch: F's memory prefix (online and
+        target), π's embeddings at t and t+1, B's tokens (or latest observations for the
+        memory-free networks). Window position ``W-2`` is t, ``W-1`` is t+1."""
+        o_f = seq["seq_obs"]
+        o_b = seq.get("seq_obs_backward", o_f)
+        W = o_f.shape[2]
+        t, Lf, Lb = W - 2, self.context_forward, self.context_backward
+        obs, next_obs = o_f[:, :, t], o_f[:, :, t + 1]
+        if self._b_mem is not None:  # B(f_B(tau_+)): (o, previous action) tokens ending at t+1
+            b_in = torch.cat([o_b, seq["seq_prev_action"]], -1)[:, :, W - Lb:]
+        else:
+            b_in = o_b[:, :, t + 1]
+        if self._f_mem is None:
+            return obs, next_obs, obs, next_obs, None, None, b_in
+        tok_f = torch.cat([o_f, seq["seq_action"]], -1)  # (o_tau, a_tau) tokens
+        f_now = self.F.prefix(tok_f[:, :, t - Lf + 1:t], obs)  # first L-1 tokens, from zeros
+        with torch.no_grad():  # target window: t-L+2 .. t, then (o_{t+1}, a') at the end
+            f_next = self.F_target.prefix(tok_f[:, :, t - Lf + 2:t + 1], next_obs)
+        # π reads (o_tau, a_{tau-1}) from t-L+1: one pass gives its embeddings at t and t+1
+        h_pi, _ = self.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - Lf + 1:], need_state=False)
+        return obs, next_obs, f_now, f_next, h_pi[:, :, -2], h_pi[:, :, -1].detach(), b_in
+
+    def _pi(self, h_s, obs, z):
+        return self.actor(obs, z) if h_s is None else self.actor.from_embedding(h_s, obs, z)
 
     def _autocast(self):
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._amp)
 
-    def _update(self, obs, action, next_obs, discount) -> dict[str, torch.Tensor]:
+    def _update(self, obs, action, next_obs, discount, seq=None) -> dict[str, torch.Tensor]:
         cfg = self.cfg
         S, n, _ = obs.shape
-        z = self.sample_z(obs)
+        Bn = None
+        if seq is None:  # transitions: every network reads the observations
+            f_now, f_next, pi_now, pi_next, b_in = obs, next_obs, None, None, next_obs
+            z = self.sample_z(obs)
+        else:  # windows (Eq. FB with memory); z's B(s) mixture reuses this batch's B
+            with self._autocast():
+                obs, next_obs, f_now, f_next, pi_now, pi_next, b_in = self._inputs(seq)
+                Bn = self.B(b_in)
+            z = self.sample_z(obs, Bn)
         noise = self.randn(2, n, self.action_dim)  # target-policy and actor smoothing noise
         with self._autocast():
             # ---- FB update, Eq. (FB loss)
             with torch.no_grad():
-                next_a = noisy_action(self.actor(next_obs, z), noise[:, 0], cfg.policy_noise_std,
+                next_a = noisy_action(self._pi(pi_next, next_obs, z), noise[:, 0], cfg.policy_noise_std,
                                       cfg.policy_noise_clip)
-                tF = self.F_target(next_obs, next_a, z)  # S x 2 x n x d
-                tB = self.B_target(next_obs)  # S x n x d
+                tF = self.F_target.from_sz(f_next, next_a, self.F_target.embed_sz(next_obs, z))  # S x 2 x n x d
+                tB = self.B_target(b_in)  # S x n x d
                 tM = torch.minimum(*(tF @ tB.unsqueeze(1).transpose(-2, -1)).float().unbind(1))  # S x n x n
             h_sz = self.F.embed_sz(obs, z)
-            Fo = self.F.from_sz(obs, action, h_sz)  # S x 2 x n x d
-            Bn = self.B(next_obs)  # S x n x d
+            Fo = self.F.from_sz(f_now, action, h_sz)  # S x 2 x n x d
+            if Bn is None:
+                Bn = self.B(b_in)  # S x n x d
             M = (Fo @ Bn.unsqueeze(1).transpose(-2, -1)).float()  # S x 2 x n x n
             gamma = (cfg.discount * discount).unsqueeze(1)  # S x 1 x n
             fb = losses.fb_measure_loss(M, tM.unsqueeze(1), gamma).sum(1)  # S
@@ -217,13 +409,16 @@ class FB(StackedAgent):
 
         # ---- actor update: maximise min(F_1^T z, F_2^T z)
         with self._autocast():
-            a = noisy_action(self.actor(obs, z), noise[:, 1], cfg.policy_noise_std, cfg.policy_noise_clip)
-            Q = _q(self.F.from_sz(obs, a, h_sz.detach()).float(), z)  # S x 2 x n
+            a = noisy_action(self._pi(pi_now, obs, z), noise[:, 1], cfg.policy_noise_std, cfg.policy_noise_clip)
+            f_pi = f_now.detach() if isinstance(f_now, Prefix) else f_now
+            Q = _q(self.F.from_sz(f_pi, a, h_sz.detach()).float(), z)  # S x 2 x n
             pi_loss = losses.actor_loss(Q[:, 0], Q[:, 1])  # S
         params = list(self.actor.parameters())
         grads = torch.autograd.grad(pi_loss.sum(), params)  # no gradient into F's weights
         for p, g in zip(params, grads):
-            p.grad = g
+            # autograd.grad keeps no layout contract (S4d's complex parameters get strided
+            # views), and the fused Adam kernel reads a gradient as if laid out like its parameter
+            p.grad = g.contiguous()
         self.actor_opt.step()
 
         # ---- Polyak targets
@@ -264,6 +459,8 @@ class FB(StackedAgent):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def act(self, obs, task, eval: bool = True) -> torch.Tensor:
+        if self.recurrent:
+            raise AgentConfigError("this agent's policy has memory: roll it out with start_episode() and act_step()")
         o = self.tensor(obs, self.obs_dim, "obs")
         mu = self.actor(o, self.task_tensor(task, o.shape[1]))
         if eval:
@@ -274,18 +471,87 @@ class FB(StackedAgent):
     def infer_task(self, obs, rewards) -> torch.Tensor:
         """``z = sqrt(d) normalise(E[r B(s)])`` from reward-labelled states (Chapter 3
         preliminaries); ``obs`` ``n x obs_dim`` (or per seed), ``rewards`` ``n``."""
+        if self.needs_trajectories:
+            raise AgentConfigError("B has memory: infer tasks from reward-labelled trajectories "
+                                   "(infer_task_from_trajectories)")
         o = self.tensor(obs, self.obs_dim, "obs")
         r = torch.as_tensor(rewards, dtype=torch.float32, device=self.device).reshape(-1, o.shape[1])
         return losses.fb_task(self.B(o), r.expand(self.S, -1))
 
     @torch.no_grad()
+    def infer_task_from_trajectories(self, seq_obs, seq_prev_action, rewards, chunk: int = 2048) -> torch.Tensor:
+        """Chapter 4's task inference, ``z = E[R(s) B(f_B(tau^L))]`` over reward-labelled
+        trajectories, normalised to sqrt(d) like Eq. (z inference).
+
+        ``seq_obs`` ``k x W x obs_dim`` and ``seq_prev_action`` ``k x W x action_dim``
+        (or per seed) end at the labelled state (zero-padded before its episode's start,
+        :func:`thesislib.data.sequences.windows`); B reads the last
+        ``context_backward`` steps. A memory-free B reads the last observation."""
+        o = torch.as_tensor(seq_obs, dtype=torch.float32, device=self.device)
+        a = torch.as_tensor(seq_prev_action, dtype=torch.float32, device=self.device)
+        if o.dim() == 3:
+            o, a = o.unsqueeze(0).expand(self.S, *o.shape), a.unsqueeze(0).expand(self.S, *a.shape)
+        if o.shape[-1] != self.obs_dim or a.shape[-1] != self.action_dim or o.shape[:3] != a.shape[:3]:
+            raise AgentConfigError(f"trajectories must be k x W x {self.obs_dim} and k x W x {self.action_dim}, "
+                                   f"got {tuple(o.shape)} and {tuple(a.shape)}")
+        r = torch.as_tensor(rewards, dtype=torch.float32, device=self.device).reshape(-1, o.shape[1])
+        if self._b_mem is not None and o.shape[2] < self.context_backward:
+            raise AgentConfigError(f"B reads {self.context_backward} steps; the trajectories have {o.shape[2]}")
+        parts = []
+        for i in range(0, o.shape[1], chunk):
+            if self._b_mem is None:
+                parts.append(self.B(o[:, i:i + chunk, -1]))
+            else:
+                tokens = torch.cat([o[:, i:i + chunk], a[:, i:i + chunk]], -1)[:, :, -self.context_backward:]
+                parts.append(self.B(tokens))
+        return losses.fb_task(torch.cat(parts, 1), r.expand(self.S, -1))
+
+    # ------------------------------------------------------------------ rollouts with memory
+    def start_episode(self, n: int) -> EpisodeMemory:
+        """Zero memory for ``n`` environments per seed at the start of an episode."""
+        prev = torch.zeros(self.S, n, self.action_dim, device=self.device)
+        if self._f_mem is None:
+            return EpisodeMemory(None, prev)
+        window = torch.zeros(self.S, n, 0, self.obs_dim + self.action_dim, device=self.device)
+        return EpisodeMemory(self.actor.s.zero_state(self.S, n), prev, window)
+
+    @torch.no_grad()
+    def act_step(self, obs, task, memory: EpisodeMemory, eval: bool = True) -> torch.Tensor:
+        """One rollout step of π with memory: reads the token ``(o_t, a_{t-1})``, carries the
+        hidden state in ``memory`` (updated in place) and returns ``S x n x action_dim``.
+
+        ``cfg.eval_window`` ``None``: the state is carried through the whole episode from
+        zeros (the thesis's evaluation); an int ``w``: the last ``w`` tokens are
+        re-encoded from zeros each step (the training windows' view)."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        if self._f_mem is None:
+            mu = self.actor(o, self.task_tensor(task, o.shape[1]))
+        else:
+            token = torch.cat([o, memory.prev_action], -1).unsqueeze(2)
+            w = getattr(self.cfg, "eval_window", None)
+            if w:
+                memory.window = torch.cat([memory.window, token], 2)[:, :, -int(w):]
+                y, _ = self.actor.s(memory.window, need_state=False)
+            else:
+                y, memory.state = self.actor.s(token, memory.state)
+            mu = self.actor.from_embedding(y[:, :, -1], o, self.task_tensor(task, o.shape[1]))
+        a = mu if eval else noisy_action(mu, self.randn(*mu.shape[1:]), self.cfg.policy_noise_std,
+                                         self.cfg.policy_noise_clip)
+        memory.prev_action = a
+        return a
+
+    @torch.no_grad()
     def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
         """``z = B(g)`` for a goal state (the maze protocol of the reference code)."""
+        if self.needs_trajectories:
+            raise AgentConfigError("B has memory: a goal needs a trajectory (infer_task_from_trajectories)")
         return self.B(self.goal_tensor(goal_obs))[:, 0]
 
     @torch.no_grad()
     def q_value(self, obs, action, task) -> torch.Tensor:
         """Predicted ``Q = min(F_1, F_2)^T z`` (``S x n``): the overestimation figure's y-axis."""
+        if self._f_mem is not None:
+            raise AgentConfigError("F has memory: its Q needs a trajectory, not a state")
         o = self.tensor(obs, self.obs_dim, "obs")
         a = self.tensor(action, self.action_dim, "action")
         z = self.task_tensor(task, o.shape[1])
