@@ -507,8 +507,8 @@ class Site:
 
     def figure_block(self, ch: Chapter, name: str, *, anchor: bool = True) -> str:
         row = self.readme_row(ch.number, name)
-        readme = (f'<p class="readme-row">README (at <code>default</code>): {_md_inline(row["artefact"])} — reproduced: '
-                  f'{_md_inline(row["reproduced"])}</p>') if row else ""
+        readme = (f'<p class="readme-row"><a href="../index.html#figures-table">README</a> (at <code>default</code>): '
+                  f'{_md_inline(row["artefact"])} — reproduced: {_md_inline(row["reproduced"])}</p>') if row else ""
         ident = f' id="fig-{html.escape(name)}"' if anchor else ""
         return (f'<figure class="thesis-figure"{ident}><img src="{html.escape(name)}.png" alt="{html.escape(name)}">'
                 f"<figcaption>{self.thesis_ref(ch, name, 'figure')}"
