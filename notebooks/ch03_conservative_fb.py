@@ -237,7 +237,12 @@ if {"fb", "vcfb"} <= set(did):
 # %%
 methods = [m for m in L if m in set(main["method"])]
 agg = X.iqm_table(main, methods)
-norm = X.normalised(agg, "cql") if "cql" in methods else agg
+cql_iqm = agg.set_index("method")["IQM"].get("cql", 0.0)
+if cql_iqm > 0:
+    norm = X.normalised(agg, "cql")
+else:  # nothing to normalise by: the raw IQM is shown (and said so)
+    print(f"CQL's IQM is {cql_iqm:.3g}: the figure shows raw IQM scores, not scores normalised to CQL")
+    norm = agg
 profiles = X.profiles(main, methods, np.linspace(0, 1, 101))
 report.figure(FIG.all_task_figure(norm, profiles), "all_task_performance")
 shown = norm.assign(method=norm["method"].map(L)).set_index("method")
@@ -246,7 +251,10 @@ shown["thesis"] = [thesis_value("fig:chapter3/all-task-performance", "exorl-100k
 display(shown)
 report.table(shown, "all_task_performance", caption="IQM normalised to CQL (100k datasets), thesis beside")
 for m, row in shown.iterrows():
-    report.value(f"all_task.iqm_over_cql.{m}", row["IQM"], thesis=row["thesis"])
+    if cql_iqm > 0:
+        report.value(f"all_task.iqm_over_cql.{m}", row["IQM"], thesis=row["thesis"])
+    else:
+        report.value(f"all_task.iqm.{m}", row["IQM"], note="raw IQM: CQL's IQM is 0, nothing to normalise by")
 
 by_setting = X.iqm_table(main, methods, by=["dataset", "domain"])
 report.figure(FIG.dataset_domain_figure(by_setting), "dataset_domain_performance")
@@ -287,8 +295,9 @@ for x, y, key, text in claims_100k:
 for m in ("vcfb", "mcfb"):
     if {m, "fb"} <= set(methods):
         a = agg.set_index("method")["IQM"]
-        report.value(f"ratio_to_FB.{L[m]}", a[m] / a["fb"] if a["fb"] > 0 else float("nan"),
-                     thesis=thesis_value("text:chapter3/results", "exorl-100k/ALL", L[m], "ratio_to_FB_iqm"))
+        report.value(f"ratio_to_FB.{L[m]}", a[m] / a["fb"] if a["fb"] > 0 else None,
+                     thesis=thesis_value("text:chapter3/results", "exorl-100k/ALL", L[m], "ratio_to_FB_iqm"),
+                     note="IQM ratio (None: FB's IQM is 0)")
 rnd_main = main[main["dataset"] == "rnd"]
 if {"vcfb", "fb"} <= set(rnd_main["method"]):
     poi = X.compare(rnd_main, "vcfb", "fb")

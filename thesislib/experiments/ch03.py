@@ -286,8 +286,7 @@ def score_matrix(scores: pd.DataFrame, method: str) -> np.ndarray:
     sub = scores[scores["method"] == method]
     if sub.empty:
         raise KeyError(f"no scores for method {method!r}; methods: {sorted(scores['method'].unique())}")
-    wide = sub.pivot_table(index="seed", columns=["domain", "dataset", "size", "task"], values="score",
-                           dropna=False)
+    wide = sub.pivot_table(index="seed", columns=["domain", "dataset", "size", "task"], values="score")
     if wide.isna().any().any():
         raise ValueError(f"{method}: some seeds miss some tasks")
     return wide.sort_index(axis=1).to_numpy() / MAX_SCORE

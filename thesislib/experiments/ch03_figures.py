@@ -46,7 +46,7 @@ def overestimate_figure(q: pd.DataFrame, curves: pd.DataFrame, sizes: Mapping) -
         n = sizes[(d, s)]
         style = dict(color=base.get(d, "k"), alpha=shade[n], label=f"{DATASET_LABELS.get(d, d)} {n:,}")
         g = q[(q["dataset"] == d) & (q["size"].fillna(-1) == s)]
-        ax_q.plot(g["step"], np.maximum(g["q"].to_numpy(float), 1e-3), **style)
+        ax_q.plot(g["step"], np.maximum(g["q"].to_numpy(float), 1e-3), marker=".", **style)
         c = curve[(curve["dataset"] == d) & (curve["size"] == s)]
         ax_r.plot(c["step"], c["score"], marker="o", **style)
     ax_q.set(yscale="log", xlabel="learning step", ylabel="predicted Q (batch mean)",

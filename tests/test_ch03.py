@@ -1,0 +1,213 @@
+"""Chapter 3's experiment layer: data filters, the run grid, aggregates and verdict rules,
+sanity baselines, and the notebook at the smoke preset."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from thesislib import regenerate as RG
+from thesislib.data.dataset import DatasetError, OfflineDataset, keep_transitions
+from thesislib.experiments import ch03 as X
+from thesislib.presets import get_preset
+
+
+def _dataset(actions: np.ndarray, positions: np.ndarray | None = None) -> OfflineDataset:
+    """One episode whose transition t has action ``actions[t]`` (row 0 a dummy)."""
+    T = len(actions)
+    obs = np.zeros((T + 1, 4), np.float32) if positions is None else np.c_[positions, np.zeros((T + 1, 2))]
+    return OfflineDataset(observation=obs, action=np.vstack([np.zeros((1, 2)), actions]),
+                          physics=np.zeros((T + 1, 4)), discount=np.ones(T + 1), episode_start=np.array([0]),
+                          name="toy")
+
+
+# ------------------------------------------------------------------------------ data
+def test_no_left_filter_removes_exactly_the_left_actions():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-1, 1, size=(500, 2)).astype(np.float32)
+    data = _dataset(a)
+    kept = keep_transitions(data, "no_left")
+    assert len(kept) == int((a[:, 0] >= 0).sum())
+    assert (kept.action[kept.transitions, 0] >= 0).all()
+    # sampled batches never contain a left action; episodes (observations) are untouched
+    batch = kept.sample(256, np.random.default_rng(1))
+    assert (batch.action[:, 0] >= 0).all()
+    assert kept.observation is data.observation
+
+
+def test_unknown_or_empty_filter_is_a_clear_error():
+    data = _dataset(-np.ones((10, 2), np.float32))
+    with pytest.raises(DatasetError, match="unknown transition filter 'no_up'.*no_left"):
+        keep_transitions(data, "no_up")
+    with pytest.raises(DatasetError, match="removes every transition"):
+        keep_transitions(data, "no_left")
+
+
+def test_rooms_reached_and_mean_action_field():
+    pos = np.array([[-0.2, 0.2], [0.2, 0.2], [-0.01, -0.2], [0.2, -0.01]])
+    # the third and fourth points sit in doorways, not inside a room
+    assert X.rooms_reached(pos) == ["top_left", "top_right"]
+    # every transition from the left half pushes right (+x), from the right half up (+y)
+    positions = np.array([[-0.2, 0.0]] * 3 + [[0.2, 0.0]] * 3 + [[0.2, 0.0]], np.float32)
+    actions = np.array([[1, 0], [0.5, 0], [0, 0], [0, 1], [0, 0.5], [0, 0]], np.float32)
+    field = X.mean_action_field(_dataset(actions, positions), bins=2)
+    # transition t starts at position t (its observation row t); y = 0 falls in the upper bin
+    assert field["count"][0, 1] == 3 and field["count"][1, 1] == 3 and field["count"][:, 0].sum() == 0
+    assert field["u"][0, 1] == pytest.approx(0.5) and field["v"][0, 1] == pytest.approx(0.0)
+    assert field["u"][1, 1] == pytest.approx(0.0) and field["v"][1, 1] == pytest.approx(0.5)
+    assert np.isnan(field["u"][0, 0])  # never visited: no arrow
+
+
+# ------------------------------------------------------------------------ aggregates
+def _scores(methods: dict[str, float], seeds=5, tasks=4, noise=1.0, seed=0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for m, level in methods.items():
+        for s in range(seeds):
+            for t in range(tasks):
+                rows.append({"method": m, "domain": "walker", "dataset": "rnd", "size": 100, "seed": s,
+                             "task": f"t{t}", "score": level + 10 * t + noise * rng.normal()})
+    return pd.DataFrame(rows)
+
+
+def test_compare_and_verdict_rules():
+    df = _scores({"vcfb": 600.0, "fb": 300.0, "twin": 300.0})
+    assert X.better(X.compare(df, "vcfb", "fb"))
+    assert not X.better(X.compare(df, "fb", "vcfb"))
+    poi = X.compare(df, "twin", "fb")
+    assert X.similar(poi) and not X.better(poi)
+
+
+def test_iqm_table_matches_the_closed_form_and_normalises():
+    df = _scores({"cql": 200.0, "fb": 400.0}, noise=0.0)
+    t = X.iqm_table(df, ["fb", "cql"]).set_index("method")
+    # no noise: the IQM of {level + 0, 10, 20, 30} x 5 seeds is level + 15
+    assert t.loc["fb", "IQM"] == pytest.approx(415.0)
+    assert t.loc["cql", "IQM"] == pytest.approx(215.0)
+    norm = X.normalised(t.reset_index(), "cql").set_index("method")
+    assert norm.loc["cql", "IQM"] == pytest.approx(1.0)
+    assert norm.loc["fb", "IQM"] == pytest.approx(415 / 215)
+    with pytest.raises(ValueError, match="cql has no positive IQM"):
+        X.normalised(X.iqm_table(_scores({"cql": 0.0}, tasks=1, noise=0.0), ["cql"]), "cql")
+
+
+def test_aggregates_only_use_settings_every_method_ran():
+    a = _scores({"fb": 100.0, "cql": 100.0}, noise=0.0)
+    extra = _scores({"fb": 900.0}, noise=0.0).assign(domain="jaco")
+    t = X.iqm_table(pd.concat([a, extra]), ["fb", "cql"]).set_index("method")
+    assert t.loc["fb", "IQM"] == pytest.approx(t.loc["cql", "IQM"])
+
+
+def test_sanity_table_flags_a_method_that_does_not_beat_random():
+    df = _scores({"fb": 500.0, "vcfb": 5.0}, noise=1.0)
+    sanity = _scores({"random actions": 10.0}, noise=1.0, seed=1).assign(dataset="none", size=None)
+    t = X.sanity_table(df, sanity, ["fb", "vcfb"])
+    assert bool(t.loc[("walker", "FB", "random actions"), "beats"])
+    assert not bool(t.loc[("walker", "VC-FB", "random actions"), "beats"])
+
+
+def test_sanity_run_scores_random_and_zero_actions(tmp_path):
+    from thesislib.experiments.ch03_runs import SanityRun, sanity_run
+    from thesislib.results import RunStore
+
+    store = RunStore(tmp_path)
+    res = store.run(sanity_run, SanityRun("point_mass_maze", "zero", seeds=(0, 1), episodes=2, max_episode_steps=20))
+    assert np.asarray(res["scores"]).shape == (2, 4)
+    # zero actions from the top-left room never reach the other rooms' goals in 20 steps
+    tasks = res["tasks"]
+    far = [j for j, t in enumerate(tasks) if not t.endswith("top_left")]
+    assert np.all(np.asarray(res["scores"])[:, far] == 0)
+    with pytest.raises(ValueError, match="unknown sanity policy"):
+        store.run(sanity_run, SanityRun("point_mass_maze", "greedy"))
+
+
+# ------------------------------------------------------------------------------ grid
+def _sources(preset):
+    return {p: X.DataSource(*p, root="/nowhere", tag="test", transitions=3_000, collected=True)
+            for p in X.needed_pairs(preset)}
+
+
+def test_grid_shares_identical_runs_and_splits_single_task_baselines():
+    preset = get_preset("smoke")
+    grid = X.build_grid(preset, _sources(preset))
+    unique = grid.unique()
+    total = sum(len(v) for v in grid.runs.values())
+    assert len(unique) < total  # e.g. FB on the 2,000-transition RND maze set: main, size, overestimate
+    main = grid.runs["main"]
+    cql = [run for m, d, a, n, run in main if m == "cql"]
+    assert sorted(r.tasks[0] for r in cql) == sorted(f"point_mass_maze_{t}" for t in
+                                                      ("reach_top_left", "reach_top_right", "reach_bottom_left",
+                                                       "reach_bottom_right"))
+    # a size at or above the collection trains on all of it, under the same key as "full"
+    full = {run for *_, run in grid.runs["full"]}
+    assert all(run.transitions is None for run in full)
+    assert all(n == 3_000 for *_, n, _ in grid.runs["full"])
+
+
+def test_needed_pairs_cover_every_experiment():
+    preset = get_preset("default")
+    pairs = X.needed_pairs(preset)
+    assert ("point_mass_maze", "rnd") in pairs and ("point_mass_maze", "random") in pairs
+    assert ("walker", "rnd") in pairs
+    cfgs = X.base_collections(preset, pairs)
+    assert cfgs[("point_mass_maze", "rnd")].episodes == 300
+
+
+def test_default_grid_covers_what_the_issue_requires():
+    cc = get_preset("default").conservative
+    settings = {(d, a): set(m) for d, a, m in cc.settings}
+    assert settings[("point_mass_maze", "rnd")] >= {"fb", "vcfb", "mcfb", "dvcfb", "cql"}
+    assert settings[("point_mass_maze", "random")] >= {"fb", "vcfb", "mcfb", "dvcfb", "cql"}
+    assert settings[("walker", "rnd")] >= {"fb", "vcfb", "mcfb", "cql"}
+    assert len(get_preset("default").seeds) >= 3
+
+
+def test_conservative_config_rejects_bad_sizes():
+    cc = get_preset("smoke").conservative
+    with pytest.raises(ValueError, match="positive"):
+        dataclasses.replace(cc, transitions=0)
+    with pytest.raises(ValueError, match="lists no methods"):
+        dataclasses.replace(cc, settings=(("walker", "rnd", ()),))
+
+
+# -------------------------------------------------------------------------- notebook
+CH03_FIGURES = ["maze_coverage", "overestimate", "didactic", "all_task_performance", "dataset_domain_performance",
+                "dataset_size_performance", "learning_curves"]
+CH03_TABLES = ["datasets", "maze_coverage", "overestimate", "didactic", "all_task_performance",
+               "dataset_domain_performance", "aggregate_metrics", "per_task_100k", "sanity", "dvcfb_exposition",
+               "full_dataset_summary", "dataset_size_performance", "verdicts"]
+CH03_CLAIMS = ["overestimate.q_grows_as_data_shrink", "overestimate.q_grows_as_quality_drops",
+               "didactic.vcfb_reaches_both_fb_neither", "main.vcfb_beats_fb", "main.mcfb_beats_fb",
+               "main.vcfb_beats_cql", "main.mcfb_beats_cql", "main.rnd_gap_largest", "dvcfb.order",
+               "full.vcfb_matches_fb", "full.mcfb_matches_fb", "size.gap_shrinks"]
+
+
+def test_ch03_notebook_runs_at_smoke(tmp_path):
+    [outcome] = RG.regenerate(preset="smoke", chapters=[3], executor="local", out=tmp_path / "figures",
+                              build=tmp_path / "build", results=tmp_path / "results", progress=False)
+    assert outcome.status == "ok", outcome.message
+    out = tmp_path / "figures" / "ch03"
+    for name in CH03_FIGURES:
+        for ext in (".pdf", ".png"):
+            assert (out / f"{name}{ext}").stat().st_size > 1000, name
+    for name in CH03_TABLES:
+        assert (out / f"{name}.csv").exists() and (out / f"{name}.tex").exists(), name
+    values = json.loads((out / "values.json").read_text())
+    assert values["chapter"] == 3 and values["preset"] == "smoke"
+    assert sorted(values["claims"]) == sorted(CH03_CLAIMS)
+    assert "sanity.every_method_beats_random_and_zero" in values["checks"]
+    for key, v in values["values"].items():
+        x = v["value"]
+        assert x is None or isinstance(x, str) or (isinstance(x, (int, float)) and math.isfinite(x)), key
+    # the thesis's numbers sit beside the reproduced ones
+    shown = pd.read_csv(out / "all_task_performance.csv", index_col=0)
+    assert shown.loc["VC-FB", "thesis"] == pytest.approx(1.16)
+    assert any(k.startswith("all_task.") and k.endswith(".VC-FB") for k in values["values"])
+    verdicts = pd.read_csv(out / "verdicts.csv", index_col=0)
+    assert all(isinstance(r, str) and len(r) > 30 for r in verdicts["rule"])
+    # the collected data are reported as such, with their sizes
+    datasets = pd.read_csv(out / "datasets.csv")
+    assert set(datasets["source"]) == {"collected here"}
