@@ -82,6 +82,8 @@ def test_latex_captions_become_html():
     (5, "system_id", "figure", "5.4"), (5, "daily_reward", "figure", "E.4"),
     (5, "results", "table", "5.1"), (5, "agent_decomposition", "table", "5.2"),
     (2, "trajectory_stitching", "figure", "2.2"), (2, "offline_continuum", "figure", "2.3"),
+    (3, "overestimation", "figure", "3.2"), (3, "maze_coverage", "figure", "B.1"), (3, "didactic", "figure", "3.3"),
+    (3, "all_task_performance", "figure", "3.4"), (3, "dataset_domain_performance", "figure", "3.5"), (3, "dataset_size_performance", "figure", "3.6"),
     (2, "value_iteration", "figure", None), (2, "memory", "figure", None),  # no such thesis figure
 ])
 def test_outputs_are_matched_to_thesis_labels(chapter, name, kind, number):

@@ -41,6 +41,7 @@ ARTEFACT_COLUMNS = ("label", "kind", "number", "chapter", "caption")
 # outputs whose names do not carry the words of their thesis label: (chapter, output) -> label
 THESIS_LABELS = {
     (5, "daily_reward"): "fig: reward curves",
+    (3, "maze_coverage"): "fig: exorl-dataset-heatmap",
 }
 
 # ---------------------------------------------------------------------------------------
@@ -161,7 +162,8 @@ _STOP = {"chapter", "fig", "figure", "table", "the", "of", "a", "and", "in"}
 def _words(text: str) -> set[str]:
     text = re.sub(r"^(fig|table)\s*:\s*", "", text.lower())
     text = re.sub(r"^chapter\d*/", "", text)
-    return {w for w in re.split(r"[^a-z0-9]+", text) if w and w not in _STOP}
+    # the first 8 letters stand for a word: "overestimation" matches "overestimate"
+    return {w[:8] for w in re.split(r"[^a-z0-9]+", text) if w and w not in _STOP}
 
 
 def thesis_artefact(chapter: int, name: str, kind: str, artefacts: list[dict]) -> dict | None:
