@@ -283,7 +283,7 @@ def eval_latency(agent, device, envs: int = 10, steps: int = 20) -> dict:
 
     @torch.no_grad()
     def reencode():
-        y, _ = agent.actor.s(history, need_state=False)
+        y, _ = agent.actor.s(history, need_state=False, last=1)
         return agent.actor.from_embedding(y[:, :, -1], obs, agent.task_tensor(z, envs))
 
     out["reencode_1000_steps_ms"] = time_pair({"r": reencode}, device, 1, 3)["r"] * 1e3

@@ -361,3 +361,31 @@ def test_training_loop_trains_fbm_on_window_batches_and_state_dict_round_trips()
         np.float32)
     hist = train(fb, data, steps=3, batch_size=16, log_every=1, views={"backward_observation": noisy})
     assert len(hist["log"]["fb_loss"]) == 3
+
+
+@pytest.mark.parametrize("preset", ["smoke", "default"])
+def test_chapter4_presets_build_every_method(preset):
+    p = get_preset(preset)
+    cfg = p.partial.fb or p.fb
+    for name in (*p.partial.methods, "oracle"):
+        if name == "hilp":
+            continue  # HILP is Chapter 3's USF baseline (thesislib.agents.sf), unchanged here
+        agent = make(name, 24, 6, cfg)
+        assert agent.memory == {"fb": "none", "oracle": "none", "fb_stack": "stack", "fbm": "gru"}[name]
+    for kind in p.partial.memory_models:
+        for route in p.partial.memory_routes:
+            make("fbm", 24, 6, dataclasses.replace(cfg, memory=kind, memory_route=route,
+                                                   memory_state_size=p.partial.memory_state_size))
+    assert set(p.partial.observations) <= {"noisy", "flickering"}
+
+
+def test_full_preset_is_the_thesis_protocol():
+    p = get_preset("full")
+    part, fb = p.partial, p.partial.fb or p.fb
+    assert part.domains == ("walker", "cheetah", "quadruped") and part.observations == ("noisy", "flickering")
+    assert (part.noise_std, part.flicker_prob) == (0.2, 0.2)
+    assert (part.dynamics_train, part.dynamics_test) == ((0.5, 1.5), (1.0, 2.0))
+    assert part.memory_state_size == 1024 and part.context_sweep == (2, 4, 8, 16, 32)
+    assert (fb.gru_hidden, fb.context_length, fb.transformer_dim, fb.transformer_heads, fb.s4d_dim) == \
+        ((512, 512), 32, 32, 4, 32)
+    assert p.seeds == (0, 1, 2, 3, 4) and fb.learning_steps == 1_000_000 and fb.eval_every == 20_000

@@ -302,6 +302,68 @@ class ConservativeConfig:
 
 
 # --------------------------------------------------------------------------------------
+# Chapter 4: zero-shot RL under partial observability
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PartialObservabilityConfig:
+    """What the Chapter 4 notebook trains, at a preset's size (Chapter 4 "Experiments";
+    Appendix A "POMDPs"; Appendix C "FB with memory", "Context Lengths").
+
+    The thesis's protocol: RND datasets of walker, cheetah and quadruped; noisy (σ = 0.2)
+    and flickering (p = 0.2) observations; FB, HILP, FB-stack, FB-M (GRU) and the oracle
+    (FB on the fully observed MDP); changed dynamics trained at mass/damping x{0.5, 1.5}
+    and tested at x{1.0, 2.0}; 5 seeds, 1M learning steps, evaluation every 20k steps.
+    """
+
+    domains: tuple[str, ...] = ("walker", "cheetah", "quadruped")
+    """Domains of Fig. chapter4/pomdp-states."""
+    observations: tuple[str, ...] = ("noisy", "flickering")
+    methods: tuple[str, ...] = ("fb", "hilp", "fb_stack", "fbm")
+    """Trained on the partially observed data; ``oracle`` is added on the fully observed MDP."""
+    algo: str = "rnd"
+    transitions: int | None = None
+    """None: the whole RND dataset (the thesis takes ExORL's); an int sub-samples it (seed 42)."""
+    noise_std: float = 0.2
+    """σ of the noisy observations (a standard deviation, SPEC)."""
+    flicker_prob: float = 0.2
+    dynamics_domains: tuple[str, ...] = ("walker", "cheetah", "quadruped")
+    """Domains of Fig. chapter4/generalisation (changed dynamics)."""
+    dynamics_train: tuple[float, ...] = (0.5, 1.5)
+    """Mass and damping scales the RND datasets are collected at (by the package)."""
+    dynamics_test: tuple[float, ...] = (1.0, 2.0)
+    """Test scales: 1.0 interpolates, 2.0 extrapolates."""
+    dynamics_episodes: int = 5_000
+    """RND episodes collected per training scale (counted in the chapter's time budget)."""
+    failure_domain: str = "walker"
+    failure_observation: str = "noisy"
+    """Fig. chapter4/bfm-failure-mode: the thesis's caption adds Gaussian noise (the issue
+    names flickering walker; either view can be chosen here)."""
+    memory_models: tuple[str, ...] = ("gru", "transformer", "s4d")
+    memory_routes: tuple[str, ...] = ("b_only", "f_pi_only", "all")
+    memory_observation: str = "flickering"
+    """Fig. chapter4/memory-models: walker flickering, memory in B only / F and π only / all."""
+    memory_state_size: int | None = 32 ** 2
+    """Equal hidden-state size of the memory-model comparison (the thesis: 32² = 1024)."""
+    context_sweep: tuple[int, ...] = (2, 4, 8, 16, 32)
+    """Appendix Fig. context sweep: L for F/π (B memory-free on states) and for B (F/π on
+    states); empty: not run."""
+    pomdp_sweep: tuple[float, ...] = (0.05, 0.1, 0.2)
+    """Appendix Fig. POMDP hyperparameters: σ and p swept for FB on walker; empty: not run."""
+    fb: FBConfig | None = None
+    """FB-family config of every Chapter 4 run; None: the preset's ``fb``."""
+    max_episode_steps: int | None = None
+    """Cut evaluation episodes short (smoke only)."""
+
+    def __post_init__(self):
+        if not self.domains or not self.observations or not self.methods:
+            raise ValueError("Chapter 4 needs at least one domain, observation kind and method")
+        if self.noise_std < 0 or not 0 <= self.flicker_prob <= 1:
+            raise ValueError("noise_std must be >= 0 and flicker_prob in [0, 1]")
+        if any(L < 1 for L in self.context_sweep):
+            raise ValueError("context lengths must be >= 1")
+
+
+# --------------------------------------------------------------------------------------
 # Chapter 5: building control
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -425,6 +487,8 @@ class Preset:
     datasets: DatasetsConfig = field(default_factory=DatasetsConfig)
     conservative: ConservativeConfig = field(default_factory=ConservativeConfig)
     """Chapter 3's experiment grid."""
+    partial: PartialObservabilityConfig = field(default_factory=PartialObservabilityConfig)
+    """Chapter 4's experiment grid."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Training seeds of the Chapter 3-4 experiments (the thesis uses 5)."""
 
@@ -492,6 +556,25 @@ def _smoke() -> Preset:
                                           batch_size=64),
             max_episode_steps=60,
         ),
+        partial=PartialObservabilityConfig(
+            domains=("walker",),
+            observations=("flickering",),
+            methods=("fb", "fbm"),
+            transitions=2_000,
+            dynamics_domains=("walker",),
+            dynamics_train=(0.5,),
+            dynamics_test=(1.0,),
+            dynamics_episodes=2,
+            memory_models=("gru", "s4d"),
+            memory_routes=("all",),
+            context_sweep=(2,),
+            pomdp_sweep=(0.2,),
+            fb=FBConfig(d=8, forward_hidden=(32, 32), backward_hidden=(32, 32), preprocessor_hidden=(32,),
+                        preprocessor_out=32, actor_hidden=(32,), gru_hidden=(16, 16), context_length=4,
+                        context_length_backward=2, learning_steps=20, batch_size=64, z_inference_labels=256,
+                        eval_every=10, eval_episodes=1, hilp_hidden=(32, 32)),
+            max_episode_steps=50,
+        ),
         buildings=BuildingsConfig(
             simulated_days=2,
             runs=1,
@@ -553,6 +636,25 @@ def _default() -> Preset:
             offline=OfflineBaselineConfig(critic_hidden=(128, 128), actor_hidden=(128, 128), learning_steps=1_500,
                                           batch_size=256, lr=3e-4),
         ),
+        partial=PartialObservabilityConfig(
+            # the issue's minimum (noisy and flickering walker; the failure modes; one
+            # changed-dynamics setting); the other domains, memory models and the appendix
+            # sweeps are left to `full` until the notebook's wall time is measured
+            domains=("walker",),
+            transitions=100_000,
+            dynamics_domains=("walker",),
+            dynamics_episodes=100,
+            memory_models=("gru",),
+            memory_routes=("b_only", "f_pi_only", "all"),
+            context_sweep=(),
+            pomdp_sweep=(),
+            # a 64-wide GRU and L = 8 / 4 (thesis: 512 and 32 / 8): a GRU-512 update at L = 32 is
+            # seconds on 2 cores (benchmarks/bench_fb_memory.py)
+            fb=FBConfig(d=32, forward_hidden=(128, 128), backward_hidden=(128, 128), preprocessor_hidden=(128,),
+                        preprocessor_out=128, actor_hidden=(128,), gru_hidden=(64, 64), context_length=8,
+                        context_length_backward=4, learning_steps=1_500, batch_size=256, lr=3e-4,
+                        z_inference_labels=5_000, eval_every=750, eval_episodes=3, hilp_hidden=(128, 128)),
+        ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
                                   system_id_runs=2, system_id_refit_every=6),
         seeds=(0, 1, 2),
@@ -577,6 +679,7 @@ def _full() -> Preset:
         ),
         fb=FBConfig(),
         offline=OfflineBaselineConfig(),
+        partial=PartialObservabilityConfig(),
         buildings=BuildingsConfig(),
         datasets=DatasetsConfig(episodes=5_000, explore_hidden=1024, explore_batch=1024),
         seeds=(0, 1, 2, 3, 4),

@@ -94,7 +94,7 @@ class ForwardNet(nn.Module):
 
     def prefix(self, tokens: torch.Tensor, obs: torch.Tensor) -> Prefix:
         """Run F's memory over ``tokens`` (``S x n x (L-1) x (obs+action)``) from zeros."""
-        _, state = self.sa(tokens)
+        _, state = self.sa(tokens, last=0)
         return Prefix(state, obs)
 
     def embed_sa(self, x, action: torch.Tensor) -> torch.Tensor:
@@ -131,7 +131,7 @@ class BackwardNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x``: observations ``S x n x obs_dim``, or (memory) tokens ``S x n x L x (obs+action)``."""
         if self.memory is not None:
-            y, _ = self.memory(x, need_state=False)
+            y, _ = self.memory(x, need_state=False, last=1)
             x = y[:, :, -1]
         return normalise_rows(self.net(x), self.radius)
 
@@ -353,7 +353,8 @@ class FB(StackedAgent):
         with torch.no_grad():  # target window: t-L+2 .. t, then (o_{t+1}, a') at the end
             f_next = self.F_target.prefix(tok_f[:, :, t - Lf + 2:t + 1], next_obs)
         # π reads (o_tau, a_{tau-1}) from t-L+1: one pass gives its embeddings at t and t+1
-        h_pi, _ = self.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - Lf + 1:], need_state=False)
+        h_pi, _ = self.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - Lf + 1:], need_state=False,
+                               last=2)
         return obs, next_obs, f_now, f_next, h_pi[:, :, -2], h_pi[:, :, -1].detach(), b_in
 
     def _pi(self, h_s, obs, z):
@@ -531,7 +532,7 @@ class FB(StackedAgent):
             w = getattr(self.cfg, "eval_window", None)
             if w:
                 memory.window = torch.cat([memory.window, token], 2)[:, :, -int(w):]
-                y, _ = self.actor.s(memory.window, need_state=False)
+                y, _ = self.actor.s(memory.window, need_state=False, last=1)
             else:
                 y, memory.state = self.actor.s(token, memory.state)
             mu = self.actor.from_embedding(y[:, :, -1], o, self.task_tensor(task, o.shape[1]))

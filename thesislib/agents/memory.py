@@ -341,18 +341,22 @@ class MemoryEncoder(nn.Module):
     def zero_state(self, S: int, n: int) -> State:
         return self.core.zero_state(S, n)
 
-    def forward(self, tokens: torch.Tensor, state: State | None = None,
-                need_state: bool = True) -> tuple[torch.Tensor, State]:
-        """``tokens`` ``S x n x T x in`` -> ``(S x n x T x out_dim, state after T)``."""
+    def forward(self, tokens: torch.Tensor, state: State | None = None, need_state: bool = True,
+                last: int | None = None) -> tuple[torch.Tensor, State]:
+        """``tokens`` ``S x n x T x in`` -> ``(S x n x T' x out_dim, state after T)``.
+
+        ``last``: only the outputs of the last ``last`` positions are computed (``T' =
+        last``; 0 when only the state is wanted, e.g. F's prefix); None: all ``T``."""
+        keep = (lambda y: y) if last is None else (lambda y: y[:, :, y.shape[2] - last:])
         if self.kind == "stack":
             y, new = self.core(tokens, state)
-            return self.embed(y), new
+            return self.embed(keep(y)), new
         h = self.embed(tokens)
         if self.kind == "s4d":
             y, new = self.core(h, state, need_state)
         else:
             y, new = self.core(h, state)
-        return torch.relu(self.post(y)), new
+        return torch.relu(self.post(keep(y))), new
 
 
 def encoder_for(kind: str, in_dim: int, cfg, gens: Generators, device, *, context: int) -> MemoryEncoder:
