@@ -185,6 +185,7 @@ CH03_CLAIMS = ["overestimate.q_grows_as_data_shrink", "overestimate.q_grows_as_q
                "full.vcfb_matches_fb", "full.mcfb_matches_fb", "size.gap_shrinks"]
 
 
+@pytest.mark.notebook
 def test_ch03_notebook_runs_at_smoke(tmp_path):
     [outcome] = RG.regenerate(preset="smoke", chapters=[3], executor="local", out=tmp_path / "figures",
                               build=tmp_path / "build", results=tmp_path / "results", progress=False)

@@ -145,26 +145,6 @@ class FBConfig:
     eval_window: int | None = None
     """None: the actor's hidden state is carried through the episode from zeros (the
     thesis); an int w: the last w steps are re-encoded from zeros at every step."""
-    # ---- FB with memory (Chapter 4; Appendix C "FB With Memory", "Context Lengths")
-    memory: str = "none"
-    """Memory model of agent ``fbm`` ("gru", "transformer", "s4d"); "none" means a GRU there.
-    ``fb`` is always memory-free and ``fb_stack`` always stacks frames."""
-    memory_route: str = "all"
-    """Which networks get memory: "all", "b_only" or "f_pi_only" (Fig. chapter4/memory-models)."""
-    memory_layers: int = 1
-    """Layers of the GRU / transformer / S4d memory core."""
-    s4d_dim: int = 32
-    """S4d model dimension (Table "Hyperparameters for FB and USF": 32)."""
-    s4d_state: int = 32
-    """S4d states per channel (32 x 32 = 1024 numbers of hidden state)."""
-    memory_state_size: int | None = None
-    """Equal hidden-state size for the memory-model comparison (the thesis: 32**2 = 1024):
-    the GRU's width and S4d's dim x states; None: ``gru_hidden[-1]`` and ``s4d_state``."""
-    stack_frames: int = 4
-    """FB-stack: the most recent (observation, action) pairs stacked (Mnih et al. 2015)."""
-    eval_window: int | None = None
-    """None: the actor's hidden state is carried through the episode from zeros (the
-    thesis); an int w: the last w steps are re-encoded from zeros at every step."""
     eval_every: int = 20_000
     eval_episodes: int = 10
     dataset_transitions: int | None = None
