@@ -56,6 +56,7 @@ def _regenerate(tmp_path, out, build, nb_text=FAKE):
     return outcome
 
 
+@pytest.mark.notebook
 def test_executed_notebook_is_kept_deterministic_and_replaced_only_on_success(tmp_path, monkeypatch):
     out_a, out_b = tmp_path / "figs-a", tmp_path / "elsewhere" / "figs-b"
     first = _regenerate(tmp_path, out_a, tmp_path / "build-a")

@@ -46,12 +46,14 @@ def ch02(tmp_path_factory):
     return tmp, first, second, first_time, second_time
 
 
+@pytest.mark.notebook
 def test_ch02_runs_at_smoke(ch02):
     tmp, first, second, *_ = ch02
     assert first.status == "ok", first.message
     assert second.status == "ok", second.message
 
 
+@pytest.mark.notebook
 def test_ch02_writes_every_figure_table_and_value(ch02):
     tmp = ch02[0]
     out = tmp / "figures" / "ch02"
@@ -84,6 +86,7 @@ def test_ch02_writes_every_figure_table_and_value(ch02):
     assert values["values"]["successor.sr_error.goal (G)"]["value"] < 1e-9
 
 
+@pytest.mark.notebook
 def test_ch02_tex_tables_are_latex_safe(ch02):
     """Every .tex the notebook writes (offline_continuum has 'λ' and '_' in it) is
     escaped text: ASCII, one cell per column, no raw special character."""
@@ -93,6 +96,7 @@ def test_ch02_tex_tables_are_latex_safe(ch02):
         assert latex_problems(tex.read_text()) == [], tex.name
 
 
+@pytest.mark.notebook
 def test_ch02_second_run_is_cached(ch02):
     *_, first_time, second_time = ch02
     results = ch02[0] / "results"
@@ -100,6 +104,7 @@ def test_ch02_second_run_is_cached(ch02):
     assert second_time < first_time
 
 
+@pytest.mark.notebook
 def test_ch02_executed_notebook_has_parameters_injected(ch02):
     nb = jupytext.read(ch02[1].executed)
     injected = [c for c in nb.cells if "injected-parameters" in c.metadata.get("tags", [])]
@@ -118,6 +123,7 @@ def test_paired_ipynb_matches_the_percent_source(stem):
     assert src == paired, f"{ipynb.name} is out of date: run jupytext --sync notebooks/{py.name}"
 
 
+@pytest.mark.notebook
 def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
     monkeypatch.delenv("THESISLIB_ENERGYM", raising=False)  # the shipped Energym files, nothing else
     [out] = RG.regenerate(preset="smoke", chapters=[5], executor="local", out=tmp_path / "figures",
@@ -155,6 +161,7 @@ def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
     assert values["values"]["system_id.no_change_c"]["value"] > 0
 
 
+@pytest.mark.notebook
 def test_ch05_building_with_missing_files_is_an_error(tmp_path, monkeypatch):
     """BUILDINGS is a parameter; a building whose files are not in the folder in use stops
     the notebook before any run (it is never left out quietly)."""
