@@ -391,6 +391,28 @@ print(f"D4RL: not run at this preset (Minari store {minari} "
 report.value("d4rl.run", 0, note="D4RL is not part of this preset's grid")
 
 # %% [markdown]
+# ## Appendix: sensitivity to the conservative budget τ and the action samples N
+#
+# VC-FB and MC-FB on the maze's RND 100k set with τ (the Lagrangian budget of the
+# penalty, Appendix C "α tuning") or N (action samples per source of Eq. logsumexp) changed.
+
+# %%
+sens = {}
+for exp, field, name in (("tau", "conservative_budget", "budget τ"), ("samples", "ood_action_samples", "samples N")):
+    if grid.runs[exp]:
+        frame = X.sweep_frame(grid, results, exp, field)
+        sens[name] = X.iqm_table(frame, sorted(set(frame["method"])), by=["value"])
+if sens:
+    report.figure(FIG.sensitivity_figure(sens), "sensitivity")
+    for name, t in sens.items():
+        shown_t = t.assign(method=t["method"].map(L)).set_index(["value", "method"])
+        display(shown_t)
+        report.table(shown_t, "sensitivity_" + ("tau" if "τ" in name else "samples"),
+                     caption=f"IQM vs {name} (maze, RND 100k)")
+else:
+    print("the sensitivity sweeps are not part of this preset (see `full`)")
+
+# %% [markdown]
 # ## Appendix: learning curves
 
 # %%

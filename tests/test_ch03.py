@@ -147,13 +147,24 @@ def test_grid_shares_identical_runs_and_splits_single_task_baselines():
     assert all(n == 3_000 for *_, n, _ in grid.runs["full"])
 
 
+def test_sensitivity_sweeps_change_one_hyperparameter():
+    preset = get_preset("smoke")
+    grid = X.build_grid(preset, _sources(preset))
+    [(m, d, a, n, run)] = grid.runs["tau"]
+    [(_, _, _, _, base)] = [r for r in grid.runs["main"] if r[0] == m and r[2] == "rnd" and r[1] == d]
+    assert run.config.conservative_budget == 5.0 != base.config.conservative_budget
+    assert dataclasses.replace(run, config=base.config) == base
+    [(_, _, _, _, samples)] = grid.runs["samples"]
+    assert samples.config.ood_action_samples == 2
+
+
 def test_needed_pairs_cover_every_experiment():
     preset = get_preset("default")
     pairs = X.needed_pairs(preset)
     assert ("point_mass_maze", "rnd") in pairs and ("point_mass_maze", "random") in pairs
     assert ("walker", "rnd") in pairs
     cfgs = X.base_collections(preset, pairs)
-    assert cfgs[("point_mass_maze", "rnd")].episodes == 300
+    assert cfgs[("point_mass_maze", "rnd")].episodes == 300 and cfgs[("walker", "rnd")].episodes == 100
 
 
 def test_default_grid_covers_what_the_issue_requires():
@@ -175,10 +186,11 @@ def test_conservative_config_rejects_bad_sizes():
 
 # -------------------------------------------------------------------------- notebook
 CH03_FIGURES = ["maze_coverage", "overestimate", "didactic", "all_task_performance", "dataset_domain_performance",
-                "dataset_size_performance", "learning_curves"]
+                "dataset_size_performance", "sensitivity", "learning_curves"]
 CH03_TABLES = ["datasets", "maze_coverage", "overestimate", "didactic", "all_task_performance",
                "dataset_domain_performance", "aggregate_metrics", "per_task_100k", "sanity", "dvcfb_exposition",
-               "full_dataset_summary", "dataset_size_performance", "verdicts"]
+               "full_dataset_summary", "dataset_size_performance", "sensitivity_tau", "sensitivity_samples",
+               "verdicts"]
 CH03_CLAIMS = ["overestimate.q_grows_as_data_shrink", "overestimate.q_grows_as_quality_drops",
                "didactic.vcfb_reaches_both_fb_neither", "main.vcfb_beats_fb", "main.mcfb_beats_fb",
                "main.vcfb_beats_cql", "main.mcfb_beats_cql", "main.rnd_gap_largest", "dvcfb.order",

@@ -261,6 +261,12 @@ class ConservativeConfig:
     size_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb")
     overestimate_sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000, 10_000_000)
     """Dataset sizes of Fig. chapter3/overestimate (FB on the maze, RND and RANDOM)."""
+    tau_sweep: tuple[float, ...] = (1.0, 5.0, 10.0, 50.0, 100.0)
+    """Conservative budgets τ of the appendix sensitivity figure (VC-FB, MC-FB; maze RND, 100k);
+    empty: not run."""
+    samples_sweep: tuple[int, ...] = (1, 3, 10)
+    """Action samples N per source of the penalty (appendix sensitivity figure); empty: not run."""
+    sweep_methods: tuple[str, ...] = ("vcfb", "mcfb")
     didactic_methods: tuple[str, ...] = ("fb", "vcfb")
     didactic_tasks: tuple[str, ...] = ("point_mass_maze_reach_top_right", "point_mass_maze_reach_bottom_left")
     """The didactic example's two goals (start: the top-left room; no action moves left)."""
@@ -528,6 +534,9 @@ def _smoke() -> Preset:
             sizes=(1_000, 2_000),
             size_domains=("point_mass_maze",),
             overestimate_sizes=(1_000, 2_000),
+            tau_sweep=(5.0,),
+            samples_sweep=(2,),
+            sweep_methods=("vcfb",),
             fb=FBConfig(d=8, d_maze=8, forward_hidden=(32, 32), backward_hidden=(32, 32),
                         preprocessor_hidden=(32,), preprocessor_out=32, actor_hidden=(32,),
                         learning_steps=40, batch_size=64, z_inference_labels=256, eval_every=20,
@@ -600,12 +609,14 @@ def _default() -> Preset:
                       ("walker", "rnd", ("fb", "vcfb", "mcfb", "cql"))),
             transitions=100_000,
             base_episodes=(("point_mass_maze", "rnd", 300), ("point_mass_maze", "random", 300),
-                           ("walker", "rnd", 150)),
-            default_base_episodes=150,
+                           ("walker", "rnd", 100)),
+            default_base_episodes=100,
             full_settings=(("point_mass_maze", "rnd"),),
             sizes=(10_000, 100_000, 300_000),
             size_domains=("point_mass_maze",),
             overestimate_sizes=(10_000, 100_000, 300_000),
+            tau_sweep=(),  # the appendix sweeps are left to `full`
+            samples_sweep=(),
             # narrower networks, fewer steps and N = 1 penalty samples per source than the
             # thesis (Appendix C): what makes the grid fit an hour on 2 cores (README)
             fb=FBConfig(d=32, d_maze=32, forward_hidden=(128, 128), backward_hidden=(128, 128),

@@ -182,11 +182,13 @@ class Grid:
 
 def build_grid(preset, sources: dict[tuple[str, str], DataSource], device: str = "cpu") -> Grid:
     cc = preset.conservative
-    runs: dict[str, list] = {"main": [], "full": [], "size": [], "overestimate": []}
+    runs: dict[str, list] = {"main": [], "full": [], "size": [], "overestimate": [], "tau": [], "samples": []}
 
-    def add(exp, method, domain, algo, size):
+    def add(exp, method, domain, algo, size, **changes):
         src = sources[(domain, algo)]
         for run in make_runs(preset, method, src, transitions=size, device=device):
+            if changes:  # a sensitivity sweep: the same run with one hyperparameter changed
+                run = dataclasses.replace(run, config=dataclasses.replace(run.config, **changes))
             n = src.transitions if run.transitions is None else run.transitions
             runs[exp].append((method, domain, algo, n, run))
 
@@ -203,7 +205,26 @@ def build_grid(preset, sources: dict[tuple[str, str], DataSource], device: str =
     for algo in ("rnd", "random") if cc.overestimate_sizes else ():
         for size in cc.overestimate_sizes:
             add("overestimate", "fb", MAZE, algo, size)
+    for tau in cc.tau_sweep:
+        for m in cc.sweep_methods:
+            add("tau", m, MAZE, "rnd", cc.transitions, conservative_budget=float(tau))
+    for n in cc.samples_sweep:
+        for m in cc.sweep_methods:
+            add("samples", m, MAZE, "rnd", cc.transitions, ood_action_samples=int(n))
     return Grid(runs)
+
+
+def sweep_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str, field: str) -> pd.DataFrame:
+    """A sensitivity sweep's scores with the swept hyperparameter as a column (``value``)."""
+    rows = []
+    for method, domain, algo, size, run in grid.runs[experiment]:
+        res = results[run]
+        best = np.asarray(res["best_scores"], float)
+        for i, seed in enumerate(res["seeds"]):
+            for j, task in enumerate(res["tasks"]):
+                rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
+                             "value": getattr(run.config, field), "seed": seed, "task": task, "score": best[i, j]})
+    return pd.DataFrame(rows)
 
 
 def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:

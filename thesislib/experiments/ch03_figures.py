@@ -152,3 +152,18 @@ def learning_curves_figure(curves: pd.DataFrame) -> plt.Figure:
     axes[0, 0].set_ylabel("all-task IQM")
     axes[0, -1].legend(fontsize=7)
     return fig
+
+
+def sensitivity_figure(tables: Mapping[str, pd.DataFrame]) -> plt.Figure:
+    """Appendix: IQM (95% CI) against a swept hyperparameter, one panel per sweep
+    (``tables[name]`` has columns value, method, IQM, low, high)."""
+    fig, axes = plt.subplots(1, len(tables), figsize=(4.2 * len(tables), 3.4), layout="constrained", squeeze=False)
+    for ax, (name, t) in zip(axes[0], tables.items()):
+        for m, g in t.groupby("method", sort=False):
+            g = g.sort_values("value")
+            c = COLOURS.get(_label(m))
+            ax.errorbar(g["value"], g["IQM"], yerr=[g["IQM"] - g["low"], g["high"] - g["IQM"]], marker="o",
+                        capsize=3, color=c, label=_label(m))
+        ax.set(xscale="log", xlabel=name, ylabel="IQM score")
+        ax.legend(fontsize=7)
+    return fig
