@@ -148,12 +148,12 @@ main = runs[runs.controller.isin([NAMES[c] for c in (*bcfg.controllers, "oracle"
 metrics = ["emissions_t", "infraction_days_pct", "latency_s", "reward"]
 
 
-def ci(values):
+def mean_ci(values):
     """(mean, low, high) of the mean over runs, 95% bootstrap CI."""
     return interval_estimate(np.asarray(values, float)[:, None], np.mean, reps=2000)
 
 
-cis = {(b, c, m): ci(g[m]) for (b, c), g in main.groupby(["building", "controller"]) for m in metrics}
+cis = {(b, c, m): mean_ci(g[m]) for (b, c), g in main.groupby(["building", "controller"]) for m in metrics}
 table = pd.DataFrame({(m, k): {(b, c): v[i] for (b, c, mm), v in cis.items() if mm == m}
                       for m in metrics for i, k in enumerate(("mean", "ci_low", "ci_high"))})
 table.index.names = ["building", "controller"]
@@ -307,7 +307,7 @@ report.figure(fig, "daily_reward")
 #
 # **Rule.** "A is better than B" holds only when the 95% bootstrap CIs of their means
 # over runs do not overlap, in the claimed direction; overlapping CIs, or a single run of
-# both, do not support a claim. The comfort claim compares the share of days outside
+# both (or a single system-ID run), do not support a claim. The comfort claim compares the share of days outside
 # [19, 24] °C the same way: PEARL is comfortable "like the RBC" when its CI's upper end is
 # no higher than the RBC's (no slack). "PEARL emits the least of all learners" and
 # "PEARL reaches the highest reward" are checked against every learner (PPO, SAC,
@@ -315,11 +315,17 @@ report.figure(fig, "daily_reward")
 # not a learner here.
 
 # %%
+n_runs = main.groupby(["building", "controller"]).size()
+
+
 def better(building, a, b, metric, lower=True):
-    """(holds, evidence): a's CI lies wholly below (``lower``) or above b's."""
+    """(holds, evidence): a's CI lies wholly below (``lower``) or above b's; never when
+    both were run once (no CI at all)."""
     (ma, la, ha), (mb, lb, hb) = cis[(building, a, metric)], cis[(building, b, metric)]
-    holds = ha < lb if lower else la > hb
-    return bool(holds), f"{a} {ma:.4g} [{la:.4g}, {ha:.4g}] vs {b} {mb:.4g} [{lb:.4g}, {hb:.4g}]"
+    single = n_runs[(building, a)] < 2 and n_runs[(building, b)] < 2
+    holds = (ha < lb if lower else la > hb) and not single
+    return bool(holds), (f"{a} {ma:.4g} [{la:.4g}, {ha:.4g}] vs {b} {mb:.4g} [{lb:.4g}, {hb:.4g}]"
+                         + (" (one run each: no CI, no verdict)" if single else ""))
 
 
 RULE = "95% bootstrap CIs of the means over runs do not overlap, in the claimed direction"
@@ -373,18 +379,19 @@ untrained = sysid[sysid.hours == 0].error.to_numpy()
 
 
 def ci_text(x):
-    m, lo, hi = ci(x)
+    m, lo, hi = mean_ci(x)
     return m, lo, hi, f"{m:.2f} C [{lo:.2f}, {hi:.2f}]"
 
 
 mv, rw, un, nc = (ci_text(x) for x in (err["max_variance"], err["random_walk"], untrained, no_change))
-report.claim("system_id.mv_beats_rw", mv[2] < rw[1],
+several = bcfg.system_id_runs >= 2  # one run has no CI: no verdict
+report.claim("system_id.mv_beats_rw", several and mv[2] < rw[1],
              "Max-variance system ID gives a more accurate model than a random walk",
              f"planning error after {hours_max} h: MV {mv[3]}, RW {rw[3]}", rule=RULE)
-report.claim("system_id.mv_beats_untrained", mv[2] < un[1],
+report.claim("system_id.mv_beats_untrained", several and mv[2] < un[1],
              "After the longest commissioning, the MV model beats the untrained network",
              f"MV {mv[3]} vs untrained (0 h, both strategies) {un[3]}", rule=RULE)
-report.claim("system_id.mv_beats_no_change", mv[2] < nc[1],
+report.claim("system_id.mv_beats_no_change", several and mv[2] < nc[1],
              'After the longest commissioning, the MV model beats predicting "no change"',
              f"MV {mv[3]} vs no change {nc[3]}", rule=RULE)
 mv_curve = curve[curve.strategy == "max_variance"].set_index("hours")["mean"]
