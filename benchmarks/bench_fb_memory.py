@@ -13,6 +13,9 @@ with a causal mask / an S4d recurrence stepped in a Python loop, per-parameter A
 loop for the gradient clamp and ``.item()`` on every metric. The ratio of the two is the
 speed-up the README's target (3x at ``default`` sizes) is stated against.
 
+FLOPs of one update (``torch.utils.flop_counter``) over the machine's measured fp32 matmul
+rate give ``floor_ms``, the time the update would take at that rate.
+
 Timing: the two implementations alternate and each keeps its fastest repetition (the
 machine may be shared; the 1-minute load average before and after is stored).
 
@@ -75,6 +78,23 @@ def time_pair(fns: dict, device, warmup: int, reps: int) -> dict:
             sync(device)
             best[k] = min(best[k], time.perf_counter() - t)
     return best
+
+
+def flops_of(fn) -> int:
+    """FLOPs of one call, counted by ``torch.utils.flop_counter`` (matmuls and attention)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
+def matmul_rate(device) -> float:
+    """GFLOP/s of a 512 x 1024 @ 1024 x 1024 fp32 matmul: the machine's floor for these shapes."""
+    a = torch.randn(512, 1024, device=device)
+    b = torch.randn(1024, 1024, device=device)
+    sec = time_pair({"mm": lambda: a @ b}, device, 2, 10)["mm"]
+    return 2 * 512 * 1024 * 1024 / sec / 1e9
 
 
 def window_batch(n: int, W: int, device, seed: int = 0) -> dict:
@@ -306,6 +326,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
+    rate = matmul_rate(device)
+    print(f"matmul rate on {device}: {rate:.0f} GFLOP/s (fp32)", flush=True)
     rows = []
     for size in args.sizes:
         base = sizes(size)
@@ -337,6 +359,8 @@ def main() -> None:
             if not args.no_plain:
                 row["straightforward_ms"] = sec["straightforward"] * 1e3
                 row["speedup"] = row["straightforward_ms"] / row["ms"]
+            row["gflop"] = flops_of(upd) / 1e9
+            row["floor_ms"] = row["gflop"] / rate * 1e3
             row["eval"] = eval_latency(agent, device)
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -344,7 +368,7 @@ def main() -> None:
               "device_name": torch.cuda.get_device_name() if device.type == "cuda"
               else platform.processor() or platform.machine(),
               "threads": args.threads, "cpu_count": os.cpu_count(), "torch": torch.__version__,
-              "obs_dim": OBS, "action_dim": ACT, "note": args.note, "updates": rows}
+              "matmul_gflops": rate, "obs_dim": OBS, "action_dim": ACT, "note": args.note, "updates": rows}
     out = Path(args.out or f"benchmarks/results/fb-memory-{device.type}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")
