@@ -389,3 +389,16 @@ def test_full_preset_is_the_thesis_protocol():
     assert (fb.gru_hidden, fb.context_length, fb.transformer_dim, fb.transformer_heads, fb.s4d_dim) == \
         ((512, 512), 32, 32, 4, 32)
     assert p.seeds == (0, 1, 2, 3, 4) and fb.learning_steps == 1_000_000 and fb.eval_every == 20_000
+
+
+@pytest.mark.parametrize("kind", MEMORY_MODELS)
+def test_outputs_of_the_last_positions_only_equal_the_full_pass(kind):
+    """What F's prefix (state only), B (last step) and π (t and t+1) ask an encoder for."""
+    enc = small_encoder(kind, seeds=(0, 1))
+    x = torch.randn(2, 3, 9, OBS)
+    full, state = enc(x)
+    for last in (0, 1, 2):
+        y, s = enc(x, last=last)
+        assert y.shape[2] == last and torch.allclose(y, full[:, :, 9 - last:], atol=1e-5)
+        for a, b in zip(s, state):
+            assert torch.allclose(a, b, atol=1e-5)

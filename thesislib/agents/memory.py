@@ -120,17 +120,23 @@ class _Block(nn.Module):
         self.ff1 = StackedLinear(dim, 4 * dim, gens, device)
         self.ff2 = StackedLinear(4 * dim, dim, gens, device)
 
-    def forward(self, h: torch.Tensor, cache: tuple[torch.Tensor, torch.Tensor] | None):
+    def forward(self, h: torch.Tensor, cache: tuple[torch.Tensor, torch.Tensor] | None, queries: int | None = None):
+        """``queries``: compute the outputs of the last ``queries`` positions only (every
+        position still contributes its key and value); None: all of them."""
         S, n, T, dim = h.shape
         q, k, v = self.qkv(self.ln1(h)).chunk(3, -1)  # S x n x T x dim
         if cache is not None and cache[0].shape[2] > 0:
             k, v = torch.cat([cache[0], k], 2), torch.cat([cache[1], v], 2)
-        P = k.shape[2] - T  # cached tokens before the new ones
+        if queries is not None:
+            q, h, T = q[:, :, T - queries:], h[:, :, T - queries:], queries
+            if T == 0:
+                return h, (k, v)
+        P = k.shape[2] - T  # keys before the first query
         H, dh = self.heads, dim // self.heads
         split = lambda t: t.reshape(S * n, t.shape[2], H, dh).transpose(1, 2)  # noqa: E731
         if P == 0:
             att = nnf.scaled_dot_product_attention(split(q), split(k), split(v), is_causal=True)
-        elif T == 1:  # one new token attends to everything cached and to itself
+        elif T == 1:  # one query attends to every key before it and to its own
             att = nnf.scaled_dot_product_attention(split(q), split(k), split(v))
         else:  # bottom-right aligned causal mask
             allowed = torch.ones(T, P + T, dtype=torch.bool, device=h.device).tril(P)
@@ -167,7 +173,10 @@ class CausalTransformer(nn.Module):
         empty = torch.zeros(S, n, 0, self.dim, device=w.device, dtype=w.dtype)
         return tuple(empty for _ in range(2 * self.layers))
 
-    def forward(self, x: torch.Tensor, state: State | None = None) -> tuple[torch.Tensor, State]:
+    def forward(self, x: torch.Tensor, state: State | None = None,
+                last: int | None = None) -> tuple[torch.Tensor, State]:
+        """``last``: only the last block's outputs at the last ``last`` positions are
+        computed (0: only the key/value cache, e.g. F's prefix); None: every position."""
         S, n, T, _ = x.shape
         if T == 0:
             return x.new_zeros(S, n, 0, self.dim), state if state is not None else self.zero_state(S, n)
@@ -175,7 +184,7 @@ class CausalTransformer(nn.Module):
         new: list[torch.Tensor] = []
         for i, block in enumerate(self.blocks):
             cache = None if state is None else (state[2 * i], state[2 * i + 1])
-            h, kv = block(h, cache)
+            h, kv = block(h, cache, last if i == len(self.blocks) - 1 else None)
             new.extend(kv)
         return self.ln(h), tuple(new)
 
@@ -354,6 +363,8 @@ class MemoryEncoder(nn.Module):
         h = self.embed(tokens)
         if self.kind == "s4d":
             y, new = self.core(h, state, need_state)
+        elif self.kind == "transformer":  # the last block computes only the positions asked for
+            y, new = self.core(h, state, last)
         else:
             y, new = self.core(h, state)
         return torch.relu(self.post(keep(y))), new
