@@ -1,8 +1,11 @@
 """Regenerate the thesis's figures and tables by executing the chapter notebooks.
 
-Each chapter notebook is a jupytext percent file ``notebooks/chNN_*.py``. It is
+Each chapter notebook is a jupytext percent file ``notebooks/chNN_*.py``, paired with
+``notebooks/chNN_*.ipynb``. ``regenerate`` runs the ``.py`` (never the ``.ipynb``): it is
 converted to ``.ipynb`` and executed by papermill with the run's parameters injected
-after its ``parameters`` cell. A notebook writes its figures, tables and ``values.json``
+after its ``parameters`` cell. An ``.ipynb`` edited after its ``.py`` whose cells differ
+from it (edited in Jupyter without jupytext) stops ``regenerate`` before any notebook
+starts (:class:`StaleNotebookError`), since its edits would be silently ignored. A notebook writes its figures, tables and ``values.json``
 into a staging folder; only when it finishes are they moved into ``<out>/chNN/``, so a
 failing notebook never erases the figures of an earlier good run, and never stops the
 other chapters. The executed notebook itself, cleaned so that unchanged code gives the
@@ -16,6 +19,12 @@ committed ``figures/``; relative paths are taken from the repository root whatev
 working directory. Only ``regenerate --preset default`` (or an explicit ``OUT_DIR``)
 writes ``figures/``.
 
+Progress is per run: every sweep of a notebook (:func:`thesislib.sweep.run_grid`)
+appends its events to ``<build>/chNN_*.progress.jsonl`` (the kernel gets its path in
+``$THESISLIB_PROGRESS_FILE``), and ``regenerate`` prints a line for each on its
+terminal (:class:`ProgressEcho`): runs done/total, the run that finished, the one running,
+elapsed and ETA, and a "still running" line every minute without one.
+
 Warnings that a notebook's code prints (a corrupt cache file moved aside, a checkpoint
 that could not be read) are echoed on ``regenerate``'s terminal after the notebook, with
 their cell. Ctrl-C stops the notebook's kernel and everything it started (its process
@@ -25,17 +34,19 @@ pool, EnergyPlus in the workers) before ``regenerate`` exits.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import re
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from .presets import get_preset
-from .sweep import EXECUTORS, check_slurm, check_submitit_options
+from .sweep import EXECUTORS, PROGRESS_ENV, check_slurm, check_submitit_options, format_progress
 from .utils import DEVICES
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -49,6 +60,39 @@ NOTEBOOKS = {
 
 class UnknownChapterError(ValueError):
     pass
+
+
+class StaleNotebookError(ValueError):
+    """A chapter's ``.ipynb`` was edited after its ``.py`` and their cells differ."""
+
+
+def _cell_sources(path: Path) -> list[str]:
+    import jupytext
+
+    return [cell.source for cell in jupytext.read(path).cells]
+
+
+def paired_notebook_problem(source: str | os.PathLike) -> str | None:
+    """Why the jupytext pair of ``source`` (a ``notebooks/chNN_*.py``) cannot be run as it
+    is, or None. Only an ``.ipynb`` modified after its ``.py`` whose cells differ is a
+    problem: ``regenerate`` would run the ``.py`` and drop the ``.ipynb``'s edits. A
+    missing ``.ipynb``, or a ``.py`` newer than its ``.ipynb`` (edited first; the
+    ``.ipynb`` only needs a re-sync), is not."""
+    py = Path(source)
+    ipynb = py.with_suffix(".ipynb")
+    if not ipynb.exists() or ipynb.stat().st_mtime <= py.stat().st_mtime:
+        return None
+    try:
+        if _cell_sources(ipynb) == _cell_sources(py):
+            return None
+    except Exception as err:  # noqa: BLE001 - an unreadable .ipynb is reported, not run around
+        return (f"{ipynb} is newer than {py.name} and cannot be read ({type(err).__name__}: {err}); "
+                f"regenerate runs {py.name}. Fix or delete the .ipynb, or pair them again with "
+                f"'jupytext --sync {py}'.")
+    return (f"{ipynb} was edited after {py.name}, its jupytext pair, and their cells differ. "
+            f"regenerate runs the .py, so the edits in the .ipynb would be ignored. Copy them into "
+            f"the .py with 'jupytext --sync {ipynb}' (the newer file of the pair wins), or discard "
+            f"them with 'touch {py} && jupytext --sync {ipynb}', then regenerate again.")
 
 
 def _base() -> Path:
@@ -175,6 +219,54 @@ def stop_kernels(grace_s: float = 3.0) -> None:
             return
 
 
+class ProgressEcho:
+    """Print the progress events a notebook's sweeps append to ``path`` (JSON lines, see
+    :class:`thesislib.sweep.RunProgress`) on ``stream``, as they arrive, from a thread;
+    through ``tqdm.write`` so that papermill's cell bar is redrawn below them."""
+
+    def __init__(self, path: Path, stream, *, prefix: str = "[thesislib]   ", poll_s: float = 0.5):
+        self.path, self.stream, self.prefix, self.poll_s = Path(path), stream, prefix, poll_s
+        self._offset = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True, name="thesislib-progress-echo")
+
+    def __enter__(self) -> "ProgressEcho":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.poll()  # what arrived since the last poll
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.poll_s):
+            self.poll()
+
+    def poll(self) -> None:
+        """Print the complete lines written since the last call."""
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self._offset)
+                data = fh.read()
+        except OSError:
+            return
+        end = data.rfind(b"\n") + 1  # a line being written is read next time
+        self._offset += end
+        for raw in data[:end].splitlines():
+            try:
+                line = format_progress(json.loads(raw))
+            except (ValueError, KeyError, TypeError):
+                continue
+            self._print(self.prefix + line)
+
+    def _print(self, text: str) -> None:
+        from tqdm import tqdm
+
+        tqdm.write(text, file=self.stream)
+        self.stream.flush()
+
+
 def default_out(preset: str) -> Path:
     """``figures/`` for the ``default`` preset (those figures are committed); other presets
     write under ``_build/`` so they never replace the committed figures by accident."""
@@ -228,9 +320,10 @@ def _keep_executed_notebook(executed: Path, staging: Path, target: Path, *, chap
 def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: str = "local",
                  out: Path, build: Path, results: Path, notebooks_dir: Path | None = None,
                  progress: bool = True, extra_parameters: dict | None = None,
-                 executor_options: dict | None = None) -> NotebookOutcome:
+                 executor_options: dict | None = None, stream=None) -> NotebookOutcome:
     """Execute one chapter notebook; never raises for a failure inside the notebook.
 
+    The progress of its sweeps is printed on ``stream`` (default: stdout) per run.
     On KeyboardInterrupt the kernel and its process group are ended before it propagates.
     """
     import jupytext
@@ -260,11 +353,16 @@ def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: s
                   "EXECUTOR_OPTIONS": dict(executor_options or {}),
                   "OUT_DIR": str(staging), "RESULTS_DIR": str(results), "PROGRESS": False}
     parameters.update(extra_parameters or {})
+    progress_file = build / f"{stem}.progress.jsonl"
+    progress_file.write_text("")
+    saved_env = os.environ.get(PROGRESS_ENV)
+    os.environ[PROGRESS_ENV] = str(progress_file)  # the kernel (started below) inherits it
     start = time.perf_counter()
     try:
-        pm.execute_notebook(str(input_nb), str(executed), parameters=parameters,
-                            kernel_name="python3", cwd=str(REPO_ROOT), progress_bar=progress,
-                            log_output=False, kernel_manager_class=_tracked_kernel_manager())
+        with ProgressEcho(progress_file, stream or sys.stdout):
+            pm.execute_notebook(str(input_nb), str(executed), parameters=parameters,
+                                kernel_name="python3", cwd=str(REPO_ROOT), progress_bar=progress,
+                                log_output=False, kernel_manager_class=_tracked_kernel_manager())
     except KeyboardInterrupt:
         stop_kernels()
         raise
@@ -280,6 +378,10 @@ def run_notebook(chapter: int, *, preset: str, device: str = "auto", executor: s
                                warnings=notebook_warnings(executed) if executed.exists() else [])
     finally:
         _KERNELS.clear()  # shut down by papermill by now (or just ended above)
+        if saved_env is None:
+            os.environ.pop(PROGRESS_ENV, None)
+        else:
+            os.environ[PROGRESS_ENV] = saved_env
     wall = time.perf_counter() - start
     target = out / f"ch{chapter:02d}"
     try:  # the executed notebook, cleaned, becomes an output beside the figures
@@ -329,14 +431,19 @@ def regenerate(*, preset: str = "default", chapters: Sequence[int] | None = None
     build = Path(build).resolve() if build else REPO_ROOT / "_build" / preset
     results = Path(results).resolve() if results else Path(
         os.environ.get("THESISLIB_RESULTS", REPO_ROOT / "results")).resolve()
+    nb_dir = Path(notebooks_dir) if notebooks_dir else REPO_ROOT / "notebooks"
+    stale = [problem for c in chapters if (nb_dir / f"{NOTEBOOKS[c]}.py").exists()
+             and (problem := paired_notebook_problem(nb_dir / f"{NOTEBOOKS[c]}.py"))]
+    if stale:  # before any notebook starts
+        raise StaleNotebookError("\n".join(stale))
     outcomes = []
     for chapter in chapters:
-        print(f"[thesislib] chapter {chapter}: {NOTEBOOKS[chapter]} (preset {preset})",
-              file=stream, flush=True)
+        print(f"[thesislib] chapter {chapter}: {_shown(nb_dir / (NOTEBOOKS[chapter] + '.py'))} "
+              f"(preset {preset}; the .py of the jupytext pair is what runs)", file=stream, flush=True)
         outcome = run_notebook(chapter, preset=preset, device=device, executor=executor,
                                out=out, build=build, results=results,
                                notebooks_dir=Path(notebooks_dir) if notebooks_dir else None,
-                               progress=progress, executor_options=executor_options)
+                               progress=progress, executor_options=executor_options, stream=stream)
         outcomes.append(outcome)
         for warning in outcome.warnings:
             print(f"[thesislib]   warning: {warning}", file=stream, flush=True)
@@ -345,6 +452,13 @@ def regenerate(*, preset: str = "default", chapters: Sequence[int] | None = None
               + (f": {outcome.message}" if outcome.message else ""), file=stream, flush=True)
     print(summary_table(outcomes), file=stream, flush=True)
     return outcomes
+
+
+def _shown(path: Path) -> str:
+    try:
+        return path.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def summary_table(outcomes: Sequence[NotebookOutcome]) -> str:

@@ -19,6 +19,13 @@ Every worker computes through :func:`thesislib.results.cached_run`, so finished 
 stored in the shared results root and a re-run of the sweep only computes what is missing.
 The results root must therefore be visible to every worker (a shared filesystem on a
 cluster).
+
+Progress is per run (:class:`RunProgress`): runs done/total (cached ones counted as
+done), the run that finished and the one running, elapsed time and ETA. In Jupyter it is
+a bar under the cell; under ``regenerate`` the kernel appends the same events to the
+file named by ``$THESISLIB_PROGRESS_FILE`` (:data:`PROGRESS_ENV`) and ``regenerate``
+prints a line for each on its terminal (:func:`format_progress`), so every chapter's
+sweeps show their progress without the notebooks doing anything.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import concurrent.futures as cf
 import ctypes
 import dataclasses
 import itertools
+import json
 import multiprocessing
 import multiprocessing.context
 import os
@@ -365,7 +373,10 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
     store = store if isinstance(store, RunStore) else RunStore(store)
     results: list[dict | None] = [store.load(s.fn, s.config, name=s.name) for s in specs]
     todo = [i for i, r in enumerate(results) if r is None]
+    sink = os.environ.get(PROGRESS_ENV) or None
     if not todo:
+        if sink and specs:  # regenerate's terminal says the sweep was read from the cache
+            RunProgress(len(specs), cached=len(specs), desc=desc, sink=sink, clock=time.monotonic).close()
         return results  # type: ignore[return-value]
 
     owned = isinstance(executor, str)
@@ -375,18 +386,33 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
     # local-pool workers start with one thread (their environment); others are told so
     limit = not (isinstance(pool, SerialExecutor) or getattr(pool, "_thesislib_one_thread", False))
     failures: list[tuple[RunSpec, BaseException]] = []
+    labels = run_labels(specs)
+    serial = isinstance(pool, SerialExecutor)
+    slots = 1 if serial else getattr(pool, "_max_workers", None)
+    tracker = RunProgress(len(specs), cached=len(specs) - len(todo), desc=desc, slots=slots,
+                          bar=progress, sink=sink)
+
+    def collect(i: int, fut: cf.Future) -> None:
+        try:
+            results[i] = fut.result()
+        except Exception as err:  # noqa: BLE001 - collected and re-raised below
+            failures.append((specs[i], err))
+        tracker.finished(i, ok=results[i] is not None)
+
     try:
-        futures = {pool.submit(execute, specs[i], str(store.root), limit): i for i in todo}
-        bar = _progress(len(futures), desc, progress)
-        for fut in cf.as_completed(futures):
-            i = futures[fut]
-            try:
-                results[i] = fut.result()
-            except Exception as err:  # noqa: BLE001 - collected and re-raised below
-                failures.append((specs[i], err))
-            bar.update(1)
-        bar.close()
+        if serial:  # one run at a time, so the progress names the run being computed
+            for i in todo:
+                tracker.started(i, labels[i])
+                collect(i, pool.submit(execute, specs[i], str(store.root), limit))
+        else:
+            futures = {}
+            for i in todo:
+                futures[pool.submit(execute, specs[i], str(store.root), limit)] = i
+                tracker.started(i, labels[i])
+            for fut in cf.as_completed(futures):
+                collect(futures[fut], fut)
     finally:
+        tracker.close()
         if owned:
             pool.shutdown()
     if failures:
@@ -394,9 +420,197 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
     return results  # type: ignore[return-value]
 
 
-def _progress(total: int, desc: str, enabled: bool):
-    if enabled:
-        from tqdm.auto import tqdm
-    else:  # tqdm.auto warns in a kernel without ipywidgets, even for a bar never shown
-        from tqdm import tqdm
-    return tqdm(total=total, desc=desc, disable=not enabled, leave=False)
+# --------------------------------------------------------------------------------------
+# Progress per run
+# --------------------------------------------------------------------------------------
+#: The variable that names the file a sweep appends its progress events to (one JSON
+#: object a line); ``regenerate`` sets it for the notebook's kernel and prints the events.
+PROGRESS_ENV = "THESISLIB_PROGRESS_FILE"
+#: Seconds between "still running" events when no run finishes in between.
+HEARTBEAT_S = 60.0
+#: Longest run label shown in a progress line.
+LABEL_CHARS = 100
+
+
+def format_duration(seconds: float | None) -> str:
+    """``42 s``, ``4 min 05 s``, ``2 h 03 min``; ``?`` for None."""
+    if seconds is None:
+        return "?"
+    s = max(0, int(round(seconds)))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+def run_labels(specs: Sequence[RunSpec]) -> list[str]:
+    """Short names for the runs of a grid: the run function's name and the config fields
+    whose values differ between the grid's runs (``train method='FB', seed=1``); a
+    config that is not a dataclass is shown by its repr, cut to :data:`LABEL_CHARS`."""
+    def cut(text: str) -> str:
+        return text if len(text) <= LABEL_CHARS else text[:LABEL_CHARS - 3] + "..."
+
+    names = [s.name or getattr(s.fn, "__name__", "run") for s in specs]
+    configs = [s.config for s in specs]
+    if not configs or not all(dataclasses.is_dataclass(c) and not isinstance(c, type) for c in configs):
+        return [cut(f"{n} {c!r}") for n, c in zip(names, configs)]
+    fields = [f.name for f in dataclasses.fields(configs[0])]
+    values = [{k: getattr(c, k, None) for k in fields} for c in configs]
+    varying = [k for k in fields if len({repr(v[k]) for v in values}) > 1]
+    return [cut(f"{n} " + ", ".join(f"{k}={v[k]!r}" for k in varying) if varying else n)
+            for n, v in zip(names, values)]
+
+
+def format_progress(event: dict) -> str:
+    """One line for a progress event of :class:`RunProgress` (``regenerate`` prints these)."""
+    desc, done, total = event["desc"], event["done"], event["total"]
+    cached, failed = event.get("cached", 0), event.get("failed", 0)
+    kind = event["event"]
+    if kind == "start":
+        todo = total - cached
+        at_once = f", {event['slots']} at a time" if event.get("slots") and todo > 1 else ""
+        return (f"{desc}: {total} run(s), {cached} cached, {todo} to compute{at_once}" if todo
+                else f"{desc}: {total}/{total} run(s) cached")
+    extras = ", ".join(x for x in (f"{cached} cached" if cached else "",
+                                   f"{failed} failed" if failed else "") if x)
+    counts = f"{desc}: {done}/{total} runs" + (f" ({extras})" if extras else "")
+    if kind == "end":
+        return f"{counts} in {format_duration(event['elapsed_s'])}"
+    line = f"{counts}, elapsed {format_duration(event['elapsed_s'])}, ETA {format_duration(event.get('eta_s'))}"
+    if kind == "finish":
+        line += f"; {'failed' if event.get('ok') is False else 'finished'} {event['last']}"
+    running = event.get("running") or []
+    if running:
+        line += f"; running {running[0]}" + (f" (+{len(running) - 1} more)" if len(running) > 1 else "")
+    return line
+
+
+class RunProgress:
+    """Progress of one sweep, per run: runs done/total (cached runs count as done from the
+    start), the run that finished last, the ones running, elapsed time and ETA.
+
+    ``bar``: a tqdm bar (a widget in Jupyter). ``sink``: a file that every event is
+    appended to as a JSON line (``regenerate`` prints them). ``slots``: how many runs
+    compute at once (the pool's workers; None: every submitted run may be running), so
+    ``running`` names the first ``slots`` unfinished runs in submission order, the ones
+    a process pool works on. The ETA is elapsed / runs computed x runs left (unknown
+    until a run finishes). Without a clock given, a daemon thread refreshes the bar every
+    second and sends a ``tick`` event after :data:`HEARTBEAT_S` without one.
+    """
+
+    def __init__(self, total: int, *, cached: int = 0, desc: str = "runs", slots: int | None = None,
+                 bar: bool = False, sink: str | os.PathLike | None = None,
+                 clock: Callable[[], float] | None = None, heartbeat_s: float = HEARTBEAT_S):
+        self.total, self.cached, self.desc, self.slots = total, cached, desc, slots
+        self.done, self.failed, self.last = cached, 0, ""
+        self._running: dict[Any, str] = {}  # started, unfinished, in submission order
+        self._clock = clock or time.monotonic
+        self._start = self._clock()
+        self._sink = Path(sink) if sink else None
+        self._heartbeat_s = heartbeat_s
+        self._last_event = self._start
+        self._lock = threading.RLock()
+        self._bar = None
+        if bar:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=total, initial=cached, desc=desc, leave=False,
+                             bar_format="{desc} |{bar}| {n_fmt}/{total_fmt} runs{postfix}")
+        self._stop = threading.Event()
+        self._ticker = None
+        self._emit("start")
+        if clock is None and (self._bar is not None or self._sink is not None):
+            self._ticker = threading.Thread(target=self._tick_loop, daemon=True, name="thesislib-progress")
+            self._ticker.start()
+
+    # -- state --------------------------------------------------------------------------
+    def elapsed(self) -> float:
+        return self._clock() - self._start
+
+    def eta(self) -> float | None:
+        computed = self.done - self.cached
+        if computed <= 0:
+            return None
+        return self.elapsed() / computed * (self.total - self.done)
+
+    def running(self) -> list[str]:
+        labels = list(self._running.values())
+        return labels if self.slots is None else labels[:self.slots]
+
+    def snapshot(self, event: str) -> dict:
+        eta = self.eta()
+        return {"event": event, "desc": self.desc, "done": self.done, "total": self.total,
+                "cached": self.cached, "failed": self.failed, "slots": self.slots,
+                "elapsed_s": round(self.elapsed(), 1), "eta_s": None if eta is None else round(eta, 1),
+                "running": self.running(), "last": self.last}
+
+    # -- updates ------------------------------------------------------------------------
+    def started(self, key: Any, label: str) -> None:
+        with self._lock:
+            self._running[key] = label
+            self._show()
+
+    def finished(self, key: Any, ok: bool = True) -> None:
+        with self._lock:
+            self.last = self._running.pop(key, str(key))
+            self.done += 1
+            self.failed += not ok
+            event = self.snapshot("finish")
+            event["ok"] = ok
+            self._write(event)
+            if self._bar is not None:
+                self._bar.update(1)
+            self._show()
+
+    def tick(self) -> None:
+        """A "still running" event (also sent by the ticker thread)."""
+        with self._lock:
+            self._emit("tick")
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join(timeout=2)
+        with self._lock:
+            self._emit("end")
+            if self._bar is not None:
+                self._bar.close()
+
+    def __enter__(self) -> "RunProgress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- output -------------------------------------------------------------------------
+    def _emit(self, kind: str) -> None:
+        self._write(self.snapshot(kind))
+        self._show()
+
+    def _write(self, event: dict) -> None:
+        self._last_event = self._clock()
+        if self._sink is None:
+            return
+        try:  # one short append per event; progress never stops a sweep
+            with open(self._sink, "a") as fh:
+                fh.write(json.dumps(event) + "\n")
+        except OSError:
+            pass
+
+    def _show(self) -> None:
+        if self._bar is None:
+            return
+        text = f"elapsed {format_duration(self.elapsed())}, ETA {format_duration(self.eta())}"  # tqdm adds ", "
+        running = self.running()
+        if running:
+            text += f"; running {running[0]}" + (f" (+{len(running) - 1} more)" if len(running) > 1 else "")
+        self._bar.set_postfix_str(text, refresh=True)
+
+    def _tick_loop(self) -> None:
+        while not self._stop.wait(1.0):
+            with self._lock:
+                if self._clock() - self._last_event >= self._heartbeat_s:
+                    self._emit("tick")
+                else:
+                    self._show()
