@@ -16,9 +16,17 @@ PRESET ?= default
 .PHONY: reproduce test site lock lock-check benchmark clean-build
 
 $(UV):
-	@if [ -z "$(PYTHON312)" ] || ! "$(PYTHON312)" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null; then \
+	@if [ -z "$(PYTHON312)" ]; then \
 	  echo "error: thesislib needs Python 3.12 and none was found (tried python3.12 on PATH and ~/.pyenv/versions/3.12.*)." >&2; \
 	  echo "       Install Python 3.12 (e.g. 'pyenv install 3.12') or run: make PYTHON312=/path/to/python3.12 ..." >&2; \
+	  exit 1; \
+	elif ! version=$$("$(PYTHON312)" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null); then \
+	  echo "error: PYTHON312=$(PYTHON312) does not run (not found or not a Python interpreter); thesislib needs Python 3.12." >&2; \
+	  echo "       Point PYTHON312 at a Python 3.12 interpreter: make PYTHON312=/path/to/python3.12 ..." >&2; \
+	  exit 1; \
+	elif [ "$$version" != "3.12" ]; then \
+	  echo "error: PYTHON312=$(PYTHON312) is Python $$version, the wrong version: thesislib needs Python 3.12." >&2; \
+	  echo "       Point PYTHON312 at a Python 3.12 interpreter: make PYTHON312=/path/to/python3.12 ..." >&2; \
 	  exit 1; fi
 	"$(PYTHON312)" -m venv $(TOOLS)
 	$(TOOLS)/bin/pip install -q "uv==$(UV_VERSION)"

@@ -1,4 +1,4 @@
-"""Command line: ``python -m thesislib regenerate|collect|site [...]``."""
+"""Command line: ``python -m thesislib regenerate|collect|coverage|site [...]``."""
 
 from __future__ import annotations
 
@@ -12,6 +12,15 @@ from .presets import PRESET_NAMES
 from .regenerate import NOTEBOOKS, regenerate
 from .sweep import EXECUTORS, SUBMITIT_CLUSTERS, SlurmUnavailableError, check_submitit_options
 from .utils import DEVICES, DeviceUnavailableError
+
+#: what ``--device`` means, for the help of every subcommand that has it
+DEVICE_HELP = ("where the torch runs compute: 'auto' (default) picks CUDA when the machine that runs "
+               "the notebook has a GPU, else the CPU; 'cuda' without a GPU is an error before any "
+               "notebook starts (with --executor submitit/ray it is checked on the workers instead); "
+               "'cpu' never uses a GPU. The device is part of each run's cache key")
+#: ``collect --preset default``'s size and time, for its help: 100 episodes per (domain,
+#: agent); README "Datasets": RND/DIAYN ~350 env steps/s on the maze, ~150 elsewhere
+COLLECT_DEFAULT_TIME = "about 1 h 45 min on a CPU"
 
 # CLI flag -> submitit option
 SLURM_FLAGS = {"slurm_cluster": "cluster", "slurm_partition": "slurm_partition", "slurm_time": "timeout_min",
@@ -70,13 +79,18 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("regenerate", help="execute chapter notebooks and write figures/tables",
                        description="Execute the chapter notebooks with papermill and write "
-                                   "figures (PDF+PNG), tables (CSV+LaTeX) and values.json.")
+                                   "figures (PDF+PNG), tables (CSV+LaTeX) and values.json. "
+                                   "Each notebook is a jupytext pair: regenerate runs the .py "
+                                   "(notebooks/chNN_*.py), never the .ipynb, and stops with an "
+                                   "error when an .ipynb was edited after its .py (sync the pair "
+                                   "with 'jupytext --sync' first). It prints a line per finished "
+                                   "run of each sweep (runs done/total, the run, elapsed, ETA).")
     r.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help="run size (default: %(default)s)")
     r.add_argument("--chapters", nargs="+", type=int, choices=sorted(NOTEBOOKS), metavar="N",
                    help=f"chapters to run, from {sorted(NOTEBOOKS)} (default: every chapter "
                         "whose notebook exists)")
-    r.add_argument("--device", default="auto", choices=DEVICES)
+    r.add_argument("--device", default="auto", choices=DEVICES, help=DEVICE_HELP)
     r.add_argument("--executor", default="local", choices=EXECUTORS,
                    help="where runs are computed (default: a local process pool)")
     r.add_argument("--out", default=None,
@@ -85,7 +99,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--results", default=None,
                    help="results cache (default: $THESISLIB_RESULTS or ./results)")
     r.add_argument("--build", default=None, help="executed notebooks (default: _build/<preset>/)")
-    r.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
+    r.add_argument("--no-progress", action="store_true",
+                   help="no per-cell progress bar (the per-run lines are still printed)")
     g = r.add_argument_group("submitit / Slurm", "with --executor submitit; a Slurm job per run")
     g.add_argument("--slurm-cluster", choices=SUBMITIT_CLUSTERS, default=None,
                    help="'slurm' (default; an error where there is no Slurm), or submitit's "
@@ -100,13 +115,34 @@ def _parser() -> argparse.ArgumentParser:
                    help="submitit options as a JSON object (keys: cluster, slurm_partition, "
                         "slurm_account, slurm_qos, slurm_constraint, timeout_min, gpus_per_node, "
                         "mem_gb, cpus_per_task, folder); the flags above override it")
+    from .data.collect import COLLECTION_TASK
+
+    domains = sorted(COLLECTION_TASK)
     c = sub.add_parser("collect", help="collect a preset's offline datasets (ExORL format)",
                        description="Collect RANDOM/DIAYN/RND datasets for the preset's domains into "
-                                   "<root>/<domain>/<agent>/buffer (resumable).")
-    c.add_argument("--preset", default="default", choices=PRESET_NAMES)
+                                   "<root>/<domain>/<agent>/buffer (resumable). The preset defaults "
+                                   f"to 'default': 100 episodes per domain and agent, {COLLECT_DEFAULT_TIME} "
+                                   "for every domain; '--preset smoke' takes seconds.")
+    c.add_argument("--preset", default="default", choices=PRESET_NAMES,
+                   help=f"dataset size (default: %(default)s, {COLLECT_DEFAULT_TIME} for every domain)")
     c.add_argument("--root", default=None, help="dataset root (default: $THESISLIB_EXORL_ROOT or ./datasets)")
-    c.add_argument("--domains", nargs="+", default=None)
-    c.add_argument("--agents", nargs="+", default=None, choices=["random", "diayn", "rnd"])
+    c.add_argument("--domains", nargs="+", default=None, metavar="DOMAIN",
+                   help=f"domains to collect, from: {', '.join(domains)} (default: the preset's, all five)")
+    c.add_argument("--agents", nargs="+", default=None, choices=["random", "diayn", "rnd"],
+                   help="exploration agents (default: all three)")
+    v = sub.add_parser("coverage", help="draw the maze state-coverage figure (App. B) -> figures/datasets/",
+                       description="Collect (or reuse) RANDOM, DIAYN and RND point-mass-maze datasets "
+                                   "of equal size and draw the thesis's state-coverage heat maps "
+                                   "(maze_coverage.pdf/.png and .json). The same code as "
+                                   "'python -m thesislib.data.coverage'.")
+    v.add_argument("--episodes", type=_positive(int), default=20,
+                   help="episodes (1,000 transitions each) per dataset (default: %(default)s)")
+    v.add_argument("--root", default=None,
+                   help="dataset root (default: $THESISLIB_EXORL_ROOT or ./datasets); real ExORL "
+                        "downloads there are drawn as they are")
+    v.add_argument("--out", default="figures/datasets", help="figure folder (default: %(default)s)")
+    v.add_argument("--hidden", type=_positive(int), default=256,
+                   help="width of the RND/DIAYN networks (default: %(default)s)")
     s = sub.add_parser("site", help="build the static site of the reproduction (_build/site/)",
                        description="Build a static HTML site from the committed outputs: an index with "
                                    "every chapter's status and a page per chapter with its executed "
@@ -164,6 +200,15 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         root = args.root or os.environ.get("THESISLIB_EXORL_ROOT", "datasets")
         collect_preset(args.preset, root, domains=args.domains, agents=args.agents)
+        return 0
+    if args.command == "coverage":
+        import os
+
+        from .data import coverage
+
+        root = args.root or os.environ.get("THESISLIB_EXORL_ROOT", "datasets")
+        coverage.main(["--episodes", str(args.episodes), "--root", root, "--out", args.out,
+                       "--hidden", str(args.hidden)])
         return 0
     if args.command == "site":
         import time
