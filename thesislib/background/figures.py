@@ -87,6 +87,12 @@ def successor_figure(demo: dict, fb: pd.DataFrame, state: int = 0, action: int =
                                            var_name="method", value_name="error")
     sns.barplot(tab, x="reward", y="error", hue="method", ax=axes[1])
     axes[1].set_yscale("log")
+    # headroom above the tallest bar (a sixth of the decades shown, at least one) for the
+    # legend, one row across the top, so that it never covers a bar
+    low, high = axes[1].get_ylim()
+    decades = np.log10(high) - np.log10(low)
+    axes[1].set_ylim(low, high * 10 ** max(1.0, decades / 5))
+    sns.move_legend(axes[1], "upper center", ncol=2, title=None, frameon=False)
     axes[1].set_ylabel(r"max $|Q - Q^\pi_R|$ / max $|Q^\pi_R|$")
     axes[1].set_title("Q recovered linearly for several rewards")
     axes[1].tick_params(axis="x", labelrotation=15)
