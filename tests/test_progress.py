@@ -146,10 +146,18 @@ def test_regenerate_echo_prints_each_event_as_a_line(tmp_path):
         with open(sink, "a") as fh:
             fh.write('{"event": "finish", "desc": "half a li')  # being written: read next time
         echo.poll()
-    lines = out.getvalue().splitlines()
-    assert lines == ["[thesislib]   building runs: 2 run(s), 0 cached, 2 to compute, 1 at a time",
-                     "[thesislib]   building runs: 1/2 runs, elapsed 1 min 30 s, ETA 1 min 30 s; "
-                     "finished pearl_run seed=0; running pearl_run seed=1"]
+        lines = out.getvalue().splitlines()
+        assert lines == ["[thesislib]   building runs: 2 run(s), 0 cached, 2 to compute, 1 at a time",
+                         "[thesislib]   building runs: 1/2 runs, elapsed 1 min 30 s, ETA 1 min 30 s; "
+                         "finished pearl_run seed=0; running pearl_run seed=1"]
+        with open(sink, "a") as fh:
+            fh.write('ne"}\n')  # the rest of the line: not an event, skipped
+        clock.now += 60
+        p.tick()
+        p.close()  # interrupted: the end says how far it got
+    assert out.getvalue().splitlines()[2:] == [
+        "[thesislib]   building runs: 1/2 runs, elapsed 2 min 30 s, ETA 2 min 30 s; running pearl_run seed=1",
+        "[thesislib]   building runs: stopped at 1/2 runs after 2 min 30 s"]
 
 
 GRID_NB = '''# %% [markdown]
@@ -188,5 +196,6 @@ def test_regenerate_prints_the_kernels_runs_on_its_terminal(tmp_path):
     assert "the .py of the jupytext pair is what runs" in text
     assert "[thesislib]   toy runs: 2 run(s), 0 cached, 2 to compute" in text
     assert "[thesislib]   toy runs: 1/2 runs, elapsed" in text and "finished square_run x=1.0" in text
-    assert "[thesislib]   toy runs: 2/2 runs in" in text
+    assert "[thesislib]   toy runs: 2/2 runs, elapsed" in text and "finished square_run x=2.0" in text
+    assert " runs in " not in text  # the end of a completed sweep is not said twice
     assert S.PROGRESS_ENV not in os.environ

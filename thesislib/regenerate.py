@@ -23,7 +23,8 @@ Progress is per run: every sweep of a notebook (:func:`thesislib.sweep.run_grid`
 appends its events to ``<build>/chNN_*.progress.jsonl`` (the kernel gets its path in
 ``$THESISLIB_PROGRESS_FILE``), and ``regenerate`` prints a line for each on its
 terminal (:class:`ProgressEcho`): runs done/total, the run that finished, the one running,
-elapsed and ETA, and a "still running" line every minute without one.
+elapsed and ETA, and a "still running" line every minute without one; a sweep read
+from the cache is one line.
 
 Warnings that a notebook's code prints (a corrupt cache file moved aside, a checkpoint
 that could not be read) are echoed on ``regenerate``'s terminal after the notebook, with
@@ -227,6 +228,7 @@ class ProgressEcho:
     def __init__(self, path: Path, stream, *, prefix: str = "[thesislib]   ", poll_s: float = 0.5):
         self.path, self.stream, self.prefix, self.poll_s = Path(path), stream, prefix, poll_s
         self._offset = 0
+        self._last: dict = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True, name="thesislib-progress-echo")
 
@@ -255,9 +257,14 @@ class ProgressEcho:
         self._offset += end
         for raw in data[:end].splitlines():
             try:
-                line = format_progress(json.loads(raw))
-            except (ValueError, KeyError, TypeError):
+                event = json.loads(raw)
+                line = format_progress(event)
+            except (ValueError, KeyError, TypeError, AttributeError):
                 continue
+            last, self._last = self._last, event
+            if (event.get("event") == "end" and last.get("desc") == event.get("desc")
+                    and last.get("done") == last.get("total") == event.get("total")):
+                continue  # the line before already said all runs are done
             self._print(self.prefix + line)
 
     def _print(self, text: str) -> None:

@@ -475,6 +475,8 @@ def format_progress(event: dict) -> str:
     extras = ", ".join(x for x in (f"{cached} cached" if cached else "",
                                    f"{failed} failed" if failed else "") if x)
     counts = f"{desc}: {done}/{total} runs" + (f" ({extras})" if extras else "")
+    if kind == "end" and done < total:  # interrupted
+        return f"{desc}: stopped at {done}/{total} runs after {format_duration(event['elapsed_s'])}"
     if kind == "end":
         return f"{counts} in {format_duration(event['elapsed_s'])}"
     line = f"{counts}, elapsed {format_duration(event['elapsed_s'])}, ETA {format_duration(event.get('eta_s'))}"
