@@ -488,6 +488,18 @@ def format_progress(event: dict) -> str:
     return line
 
 
+def _tqdm():
+    """tqdm's widget bar in Jupyter where ipywidgets is installed (``tqdm.auto``), else its
+    text bar (Jupyter redraws it in place; ``tqdm.auto`` would warn about the widget)."""
+    try:
+        import ipywidgets  # noqa: F401 - what tqdm.auto's widget needs
+    except ImportError:
+        from tqdm import tqdm
+    else:
+        from tqdm.auto import tqdm
+    return tqdm
+
+
 class RunProgress:
     """Progress of one sweep, per run: runs done/total (cached runs count as done from the
     start), the run that finished last, the ones running, elapsed time and ETA.
@@ -515,8 +527,7 @@ class RunProgress:
         self._lock = threading.RLock()
         self._bar = None
         if bar:
-            from tqdm.auto import tqdm
-
+            tqdm = _tqdm()
             self._bar = tqdm(total=total, initial=cached, desc=desc, leave=False,
                              bar_format="{desc} |{bar}| {n_fmt}/{total_fmt} runs{postfix}")
         self._stop = threading.Event()
