@@ -20,7 +20,7 @@ DEVICE_HELP = ("where the torch runs compute: 'auto' (default) picks CUDA when t
                "'cpu' never uses a GPU. The device is part of each run's cache key")
 #: ``collect --preset default``'s size and time, for its help: 100 episodes per (domain,
 #: agent); README "Datasets": RND/DIAYN ~350 env steps/s on the maze, ~150 elsewhere
-COLLECT_DEFAULT_TIME = "about 1 h 45 min on a CPU"
+COLLECT_DEFAULT_TIME = "about 1 h 45 min on a CPU for all five domains (an estimate)"
 
 # CLI flag -> submitit option
 SLURM_FLAGS = {"slurm_cluster": "cluster", "slurm_partition": "slurm_partition", "slurm_time": "timeout_min",
@@ -121,10 +121,10 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("collect", help="collect a preset's offline datasets (ExORL format)",
                        description="Collect RANDOM/DIAYN/RND datasets for the preset's domains into "
                                    "<root>/<domain>/<agent>/buffer (resumable). The preset defaults "
-                                   f"to 'default': 100 episodes per domain and agent, {COLLECT_DEFAULT_TIME} "
-                                   "for every domain; '--preset smoke' takes seconds.")
+                                   f"to 'default': 100 episodes per domain and agent, {COLLECT_DEFAULT_TIME}; "
+                                   "'--preset smoke' takes seconds.")
     c.add_argument("--preset", default="default", choices=PRESET_NAMES,
-                   help=f"dataset size (default: %(default)s, {COLLECT_DEFAULT_TIME} for every domain)")
+                   help=f"dataset size (default: %(default)s, {COLLECT_DEFAULT_TIME})")
     c.add_argument("--root", default=None, help="dataset root (default: $THESISLIB_EXORL_ROOT or ./datasets)")
     c.add_argument("--domains", nargs="+", default=None, metavar="DOMAIN",
                    help=f"domains to collect, from: {', '.join(domains)} (default: the preset's, all five)")
