@@ -402,3 +402,59 @@ def test_outputs_of_the_last_positions_only_equal_the_full_pass(kind):
         assert y.shape[2] == last and torch.allclose(y, full[:, :, 9 - last:], atol=1e-5)
         for a, b in zip(s, state):
             assert torch.allclose(a, b, atol=1e-5)
+
+
+def cue_dataset(episodes=400, seed=0) -> OfflineDataset:
+    """An offline cue-recall POMDP: o_0 shows a cue (left/right), o_1 is blank, and the
+    action at t = 1 leads to a "correct" state (its sign matches the cue) or a "wrong" one;
+    uniform random actions, episodes end at t = 2. Observations: [left, right, correct, wrong]."""
+    rng = np.random.default_rng(seed)
+    eps = []
+    for _ in range(episodes):
+        c = rng.integers(2)
+        o = np.zeros((3, 4), np.float32)
+        o[0, c] = 1.0
+        a = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
+        o[2, 2 if (a[2, 0] > 0) == (c == 1) else 3] = 1.0
+        eps.append(dict(observation=o, action=a, physics=np.zeros((3, 1)), discount=np.array([1, 1, 0], np.float32)))
+    return OfflineDataset.from_episodes(eps)
+
+
+def test_fbm_solves_a_cue_recall_pomdp_that_memoryless_fb_cannot():
+    """Zero-shot on the cue-recall POMDP with the task "reach the correct state" inferred
+    from reward-labelled trajectories: FB-M's F (memory over the history) values the
+    action matching the cue above the other one for both cues and every seed; memory-free
+    FB sees the same blank observation whichever the cue, so its Q cannot prefer the
+    correct action for both cues."""
+    data = cue_dataset()
+    base = dataclasses.replace(get_preset("smoke").fb, d=8, lr=3e-3, discount=0.9, gru_hidden=(32, 32),
+                               context_length=2, context_length_backward=1, polyak=0.05)
+    labelled = data.episode_start[:50] + 2  # the final states
+    w = windows(data, labelled, 2)
+    reward = data.observation[labelled][:, 2]
+    gaps = {}
+    for name in ("fbm", "fb"):
+        agent = make(name, 4, 1, dataclasses.replace(base, memory="gru", memory_route="f_pi_only"), seeds=(0, 1, 2))
+        rngs = [np.random.default_rng([s, 0]) for s in agent.seeds]
+        for k in range(250):
+            agent.update(sample_stacked_sequences(data, rngs, 64, max(agent.sequence_length, 2)), k)
+        z = agent.infer_task_from_trajectories(w["seq_obs"], w["seq_prev_action"], reward)
+        zz = agent.task_tensor(z, 1)
+        blank = torch.zeros(agent.S, 1, 4)
+        per_cue = []
+        with torch.no_grad():
+            for c in (0, 1):
+                o0 = blank.clone()
+                o0[:, :, c] = 1.0
+                if agent.recurrent:  # the history: (o_0, a_0), then (o_1, a)
+                    x = agent.F.prefix(torch.cat([o0, torch.zeros(agent.S, 1, 1)], -1).unsqueeze(2), blank)
+                else:
+                    x = blank
+                h = agent.F.embed_sz(blank, zz)
+                q = [torch.minimum(*(agent.F.from_sz(x, torch.full((agent.S, 1, 1), s), h) * zz.unsqueeze(1))
+                                   .sum(-1).unbind(1))[:, 0] for s in (0.8, -0.8)]
+                per_cue.append((q[0] - q[1]) * (1 if c == 1 else -1))  # Q(correct) - Q(wrong)
+        gaps[name] = torch.stack(per_cue)  # cues x seeds
+    assert bool((gaps["fbm"] > 0.5).all()), gaps["fbm"]
+    assert torch.allclose(gaps["fb"][0], -gaps["fb"][1], atol=1e-5)  # the same Q whichever the cue
+    assert bool((gaps["fb"].min(0).values <= 1e-5).all())
