@@ -41,7 +41,6 @@ import platform
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import nn
 

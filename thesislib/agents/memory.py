@@ -8,7 +8,6 @@ with a leading seed dimension like every other network of the package
 
     y, state = core(x, state=None)      # x: S x n x T x in  ->  y: S x n x T x out
     state = core.zero_state(S, n)       # what "initialised to zero" means for the model
-    state = repeat_state(state, K)      # tile the batch (K action samples share a prefix)
 
 ``state=None`` starts from the zero state (training windows, Chapter 4: "the first
 hidden state in a sequence is always initialized to zero"); passing the returned state
@@ -49,12 +48,6 @@ from .networks import Generators, StackedLayerNorm, StackedLinear, StackedMLP
 MEMORY_MODELS = ("gru", "transformer", "s4d", "stack")
 
 State = tuple[torch.Tensor, ...]
-
-
-def repeat_state(state: State, K: int) -> State:
-    """Tile every state tensor ``K`` times along the batch dimension (dim 1):
-    ``S x n x ...`` -> ``S x (K n) x ...``, row ``k n + i`` a copy of row ``i``."""
-    return tuple(t.repeat(1, K, *([1] * (t.dim() - 2))) for t in state)
 
 
 def _uniform(shape, bound: float, g: torch.Generator, device) -> torch.Tensor:
@@ -397,5 +390,5 @@ def state_size(encoder: MemoryEncoder, context: int) -> int:
 
 
 __all__ = ["MEMORY_MODELS", "MemoryEncoder", "StackedGRU", "CausalTransformer", "S4D", "FrameStack",
-           "repeat_state", "encoder_for", "state_size"]
+           "encoder_for", "state_size"]
 
