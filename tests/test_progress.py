@@ -81,6 +81,18 @@ def test_reporter_counts_cached_runs_and_gives_elapsed_eta_and_the_current_run(t
     assert S.format_progress(end) == "fake runs: 5/5 runs (1 cached, 1 failed) in 2 min 00 s"
 
 
+def test_without_a_worker_count_the_runs_are_running_or_queued():
+    clock = FakeClock()
+    p = S.RunProgress(3, desc="slurm runs", slots=None, clock=clock)
+    for key in range(3):
+        p.started(key, f"run {key}")
+    clock.now += 10
+    p.finished(1)
+    event = p.snapshot("tick")
+    assert S.format_progress(event) == ("slurm runs: 1/3 runs, elapsed 10 s, ETA 20 s; "
+                                        "running or queued run 0 (+1 more)")
+
+
 def test_run_grid_reports_every_run_serially_and_from_the_cache(tmp_path, monkeypatch):
     sink = tmp_path / "progress.jsonl"
     monkeypatch.setenv(S.PROGRESS_ENV, str(sink))

@@ -462,6 +462,13 @@ def run_labels(specs: Sequence[RunSpec]) -> list[str]:
             for n, v in zip(names, values)]
 
 
+def _running_text(running: list[str], slots: int | None) -> str:
+    """``running X (+2 more)``; ``running or queued`` where the executor does not say how
+    many runs compute at once (submitit, Ray: the cluster's queue decides)."""
+    verb = "running" if slots else "running or queued"
+    return f"{verb} {running[0]}" + (f" (+{len(running) - 1} more)" if len(running) > 1 else "")
+
+
 def format_progress(event: dict) -> str:
     """One line for a progress event of :class:`RunProgress` (``regenerate`` prints these)."""
     desc, done, total = event["desc"], event["done"], event["total"]
@@ -484,7 +491,7 @@ def format_progress(event: dict) -> str:
         line += f"; {'failed' if event.get('ok') is False else 'finished'} {event['last']}"
     running = event.get("running") or []
     if running:
-        line += f"; running {running[0]}" + (f" (+{len(running) - 1} more)" if len(running) > 1 else "")
+        line += "; " + _running_text(running, event.get("slots"))
     return line
 
 
@@ -617,7 +624,7 @@ class RunProgress:
         text = f"elapsed {format_duration(self.elapsed())}, ETA {format_duration(self.eta())}"  # tqdm adds ", "
         running = self.running()
         if running:
-            text += f"; running {running[0]}" + (f" (+{len(running) - 1} more)" if len(running) > 1 else "")
+            text += "; " + _running_text(running, self.slots)
         self._bar.set_postfix_str(text, refresh=True)
 
     def _tick_loop(self) -> None:
