@@ -321,9 +321,10 @@ class PartialObservabilityConfig:
     dynamics_episodes: int = 5_000
     """RND episodes collected per training scale (counted in the chapter's time budget)."""
     failure_domain: str = "walker"
-    failure_observation: str = "noisy"
-    """Fig. chapter4/bfm-failure-mode: the thesis's caption adds Gaussian noise (the issue
-    names flickering walker; either view can be chosen here)."""
+    failure_observation: str = "flickering"
+    """Fig. chapter4/bfm-failure-mode: flickering walker (the issue's setting, and the
+    view of Fig. chapter4/memory-models, so the FB runs are shared); the thesis's caption
+    adds Gaussian noise ("noisy" selects that view)."""
     memory_models: tuple[str, ...] = ("gru", "transformer", "s4d")
     memory_routes: tuple[str, ...] = ("b_only", "f_pi_only", "all")
     memory_observation: str = "flickering"
@@ -547,8 +548,7 @@ def _smoke() -> Preset:
         ),
         partial=PartialObservabilityConfig(
             domains=("walker",),
-            observations=("flickering",),
-            methods=("fb", "fbm"),
+            observations=("noisy", "flickering"),
             transitions=2_000,
             dynamics_domains=("walker",),
             dynamics_train=(0.5,),
@@ -556,6 +556,7 @@ def _smoke() -> Preset:
             dynamics_episodes=2,
             memory_models=("gru", "s4d"),
             memory_routes=("all",),
+            memory_state_size=8 ** 2,  # equal hidden state, 64 numbers (thesis 32**2)
             context_sweep=(2,),
             pomdp_sweep=(0.2,),
             fb=FBConfig(d=8, forward_hidden=(32, 32), backward_hidden=(32, 32), preprocessor_hidden=(32,),
@@ -637,6 +638,7 @@ def _default() -> Preset:
             dynamics_episodes=100,
             memory_models=("gru",),
             memory_routes=("b_only", "f_pi_only", "all"),
+            memory_state_size=None,  # GRU only: its width is gru_hidden's (the comparison is left to `full`)
             context_sweep=(),
             pomdp_sweep=(),
             # a 64-wide GRU and L = 8 / 4 (thesis: 512 and 32 / 8): a GRU-512 update at L = 32 is

@@ -54,7 +54,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = {
     2: "ch02_background",
     3: "ch03_conservative_fb",
-    4: "ch04_memory",
+    4: "ch04_fb_memory",
     5: "ch05_pearl",
 }
 
