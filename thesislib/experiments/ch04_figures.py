@@ -24,7 +24,7 @@ COLOURS = {"FB": "#e66101", "HILP": "#b2abd2", "FB-stack": "#2c7bb6", "FB-M": "#
 def _bars(ax, t: pd.DataFrame, value: str = "IQM", low: str = "low", high: str = "high") -> None:
     labels = [label(m) for m in t["method"]]
     x = np.arange(len(t))
-    ax.bar(x, t[value], yerr=[t[value] - t[low], t[high] - t[value]], capsize=3,
+    ax.bar(x, t[value], yerr=np.array([t[value] - t[low], t[high] - t[value]], float), capsize=3,
            color=[COLOURS.get(lab, "0.5") for lab in labels])
     ax.set_xticks(x, labels, rotation=45, fontsize=7, ha="right")
 
@@ -36,7 +36,8 @@ def failure_mode_figure(table: pd.DataFrame, oracle: float | None = None) -> plt
     fig, ax = plt.subplots(figsize=(4.6, 3.4), layout="constrained")
     t = table.set_index("route").loc[[r for r in ("all", "f_pi_only", "b_only") if r in set(table["route"])]]
     x = np.arange(len(t))
-    ax.bar(x, t["IQM"], yerr=[t["IQM"] - t["low"], t["high"] - t["IQM"]], capsize=3, color=COLOURS["FB"])
+    ax.bar(x, t["IQM"], yerr=np.array([t["IQM"] - t["low"], t["high"] - t["IQM"]], float), capsize=3,
+           color=COLOURS["FB"])
     ax.set_xticks(x, [f"observations to\n{ROUTE_LABELS[r]}" for r in t.index], fontsize=8)
     if oracle is not None:
         ax.axhline(oracle, color="k", ls="--", lw=1, label="FB on the MDP")
@@ -95,7 +96,8 @@ def sweep_figure(tables: Mapping[str, pd.DataFrame], xlabel: Mapping[str, str]) 
     for ax, (name, t) in zip(axes[0], tables.items()):
         for key, g in t.groupby(["observation", "method"], sort=False):
             g = g.sort_values("value")
-            ax.errorbar(g["value"], g["IQM"], yerr=[g["IQM"] - g["low"], g["high"] - g["IQM"]], marker="o",
+            ax.errorbar(g["value"], g["IQM"], yerr=np.array([g["IQM"] - g["low"], g["high"] - g["IQM"]], float),
+                        marker="o",
                         capsize=3, label=f"{label(key[1])} {key[0]}")
         ax.set(xlabel=xlabel.get(name, name), ylabel="all-task IQM score", title=name, ylim=(0, None))
         ax.legend(fontsize=7)
