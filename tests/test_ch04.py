@@ -1,0 +1,292 @@
+"""Chapter 4's experiment layer: the run grid (shared runs, routings, memory models,
+changed dynamics, sweeps), the views a run trains, infers tasks and evaluates on, the
+tidy frames and claim rules, and the notebook at the smoke preset."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from thesislib import regenerate as RG
+from thesislib.experiments import ch04 as X
+from thesislib.experiments import ch04_runs as R
+from thesislib.presets import get_preset
+
+
+def _sources(preset, transitions: int = 3_000) -> dict:
+    """Data sources of every dataset the grid names (no data are read by build_grid)."""
+    standard, changed = X.needed(preset)
+    out = {(d, 1.0): X.Source(d, 1.0, R.DataPart("rnd", f"/data/{d}", "test"), transitions, True) for d in standard}
+    out |= {(d, s): X.Source(d, s, R.DataPart(f"rnd_scale{s:g}", f"/data/{d}", "test"), transitions, True)
+            for d, s in changed}
+    return out
+
+
+@pytest.fixture(scope="module")
+def smoke():
+    return get_preset("smoke")
+
+
+@pytest.fixture(scope="module")
+def grid(smoke):
+    return X.build_grid(smoke, _sources(smoke))
+
+
+# ------------------------------------------------------------------------------ grid
+def test_grid_has_every_experiment_with_the_oracle_and_the_methods(smoke, grid):
+    pc = smoke.partial
+    states = grid.runs["states"]
+    assert {(row.method, row.observation) for row, _ in states} == \
+        {("oracle", "full")} | {(m, o) for m in pc.methods for o in pc.observations}
+    oracle = [run for row, run in states if row.method == "oracle"]
+    assert [r.observation for r in oracle] == ["full"] and oracle[0].method == "oracle"
+    assert all(run.observation != "full" for row, run in states if row.method != "oracle")
+    assert [row.route for row, _ in grid.runs["failure"]] == ["all", "f_pi_only", "b_only"]
+    assert all(run.method == "fb" and run.observation == pc.failure_observation for _, run in grid.runs["failure"])
+
+
+def test_shared_runs_are_one_config(smoke, grid):
+    states = {(row.method, row.observation): run for row, run in grid.runs["states"]}
+    failure = {row.route: run for row, run in grid.runs["failure"]}
+    # FB with the view routed to all networks is the states grid's FB run
+    assert failure["all"] == states[("fb", "flickering")]
+    # the x1.0 oracle of the dynamics study is the MDP's oracle
+    dyn_oracle = [run for row, run in grid.runs["dynamics"] if row.method == "oracle" and row.value == 1.0]
+    assert dyn_oracle == [states[("oracle", "full")]]
+    # the POMDP sweep at the preset's σ and p is the states grid's run
+    sweep = {(row.observation, row.value): run for row, run in grid.runs["pomdp"]}
+    assert sweep[("noisy", 0.2)] == states[("fb", "noisy")]
+    assert len(grid.unique()) < sum(len(v) for v in grid.runs.values())
+
+
+def test_memory_study_sets_model_state_size_and_route(smoke, grid):
+    pc = smoke.partial
+    mem = grid.runs["memory"]
+    models = {row.method: run for row, run in mem if row.method.startswith("fbm_")}
+    assert set(models) == {f"fbm_{m}" for m in pc.memory_models}
+    for name, run in models.items():
+        assert run.method == "fbm" and run.config.memory == name.removeprefix("fbm_")
+        assert run.config.memory_state_size == pc.memory_state_size
+        assert R.agent_config(run).memory_route == run.route
+    # the agent built from it has memory where the route says
+    from thesislib import agents
+
+    run = models["fbm_gru"]
+    for route, f_mem, b_mem in (("all", True, True), ("f_pi_only", True, False), ("b_only", False, True)):
+        cfg = R.agent_config(dataclasses.replace(run, route=route))
+        agent = agents.make("fbm", 24, 6, cfg)
+        assert agent.recurrent is f_mem and agent.needs_trajectories is b_mem, route
+
+
+def test_context_and_pomdp_sweeps_change_one_field(smoke, grid):
+    base = [run for row, run in grid.runs["states"] if (row.method, row.observation) == ("fbm", "flickering")][0]
+    for exp, route, field in (("context_f", "f_pi_only", "context_length"),
+                              ("context_b", "b_only", "context_length_backward")):
+        for row, run in grid.runs[exp]:
+            assert run.route == route and getattr(run.config, field) == int(row.value)
+            other = "context_length_backward" if field == "context_length" else "context_length"
+            assert getattr(run.config, other) == getattr(base.config, other)
+    for row, run in grid.runs["pomdp"]:
+        value = run.noise_std if row.observation == "noisy" else run.flicker_prob
+        assert value == row.value
+
+
+def test_dynamics_runs_train_on_every_training_scale_and_test_on_each(smoke, grid):
+    pc = smoke.partial
+    for row, run in grid.runs["dynamics"]:
+        if row.method == "oracle":
+            continue
+        assert [p.algo for p in run.parts] == [f"rnd_scale{s:g}" if s != 1.0 else "rnd" for s in pc.dynamics_train]
+        assert run.test_scales == tuple(float(s) for s in pc.dynamics_test)
+        assert run.observation == "full"
+
+
+def test_a_routing_needs_a_partial_view():
+    with pytest.raises(ValueError, match="partial view"):
+        R.POMDPRun("fb", "walker", (), None, observation="full", route="b_only")
+    with pytest.raises(ValueError, match="route"):
+        R.POMDPRun("fb", "walker", (), None, observation="noisy", route="forward")
+    run = R.POMDPRun("fb", "walker", (), None, observation="noisy", route="b_only")
+    assert run.backward_partial and not run.forward_partial
+    run = R.POMDPRun("fb", "walker", (), None, observation="noisy", route="f_pi_only")
+    assert run.forward_partial and not run.backward_partial
+
+
+def test_default_preset_runs_the_issues_minimum():
+    pc = get_preset("default").partial
+    assert {"fb", "hilp", "fb_stack", "fbm"} <= set(pc.methods) and set(pc.observations) == {"noisy", "flickering"}
+    assert "walker" in pc.domains and pc.dynamics_domains and pc.failure_observation == "flickering"
+    grid = X.build_grid(get_preset("default"), _sources(get_preset("default")))
+    assert len(grid.runs["failure"]) == 3 and grid.runs["dynamics"]
+
+
+# ------------------------------------------------------------------------------ the views of a run
+@pytest.fixture(scope="module")
+def walker_data(tmp_path_factory):
+    """Two random-action walker episodes in the ExORL layout (the package's collector)."""
+    from thesislib.data.collect import collect
+
+    root = tmp_path_factory.mktemp("exorl")
+    collect("walker_stand", 2, root, agent="random", progress=False)
+    return str(root)
+
+
+def _tiny_run(walker_data, **kw):
+    from thesislib.presets import FBConfig
+
+    cfg = FBConfig(d=4, forward_hidden=(16,), backward_hidden=(16,), preprocessor_hidden=(16,), preprocessor_out=16,
+                   actor_hidden=(16,), gru_hidden=(8, 8), context_length=3, context_length_backward=2,
+                   batch_size=16, hilp_hidden=(16,))
+    return R.POMDPRun(method=kw.pop("method", "fb"), domain="walker", parts=(R.DataPart("random", walker_data, "t"),),
+                      config=cfg, tasks=("walker_stand",), steps=2, eval_every=2, eval_episodes=1, labels=64,
+                      max_episode_steps=5, **kw)
+
+
+@pytest.mark.parametrize("method,route,labels_partial,eval_view", [
+    ("fb", "b_only", True, "full"), ("fb", "f_pi_only", False, "flickering"), ("fb", "all", True, "flickering"),
+    ("fbm", "b_only", True, "full"), ("hilp", "all", True, "flickering")])
+def test_each_network_reads_its_view(walker_data, tmp_path, monkeypatch, method, route, labels_partial, eval_view):
+    """Route b_only: B's task labels read the flickering view, the rollouts the true states;
+    f_pi_only the reverse; all: both (the dataset itself is the view, so HILP's goals are too)."""
+    from thesislib import evaluation, training
+    from thesislib.sweep import RunSpec, run_grid
+
+    seen = {}
+    real_labels, real_eval = training.task_labels, evaluation.Evaluator
+
+    def labels(data, task, k, seed=0, *, context=0, observation=None):
+        obs = data.observation if observation is None else observation
+        seen["zeroed_rows"] = int((np.abs(obs).sum(1) == 0).sum())
+        seen["context"] = context
+        return real_labels(data, task, k, seed, context=context, observation=observation)
+
+    class Eval(real_eval):
+        def __init__(self, *a, **kw):
+            seen["eval"] = kw["observation"]
+            super().__init__(*a, **kw)
+
+    monkeypatch.setattr(training, "task_labels", labels)
+    monkeypatch.setattr(evaluation, "Evaluator", Eval)
+    run = _tiny_run(walker_data, method=method, observation="flickering", route=route, flicker_prob=0.5)
+    [res] = run_grid([RunSpec(R.pomdp_run, run)], store=tmp_path, executor="serial", progress=False)
+    assert (seen["zeroed_rows"] > 100) is labels_partial  # ~half of 2,002 rows zeroed where B sees the view
+    assert seen["eval"] == eval_view
+    assert seen["context"] == (2 if method == "fbm" and route != "f_pi_only" else 0)
+    assert np.asarray(res["best_scores"]["None"]).shape == (1, 1)
+    assert res["transitions"] == 2_000
+
+
+def test_changed_dynamics_run_scores_each_test_scale(walker_data, tmp_path):
+    from thesislib.sweep import RunSpec, run_grid
+
+    run = _tiny_run(walker_data, test_scales=(1.0, 2.0))
+    [res] = run_grid([RunSpec(R.pomdp_run, run)], store=tmp_path, executor="serial", progress=False)
+    assert res["scales"] == ["1.0", "2.0"]
+    a, b = (np.asarray(res["scores"][s]) for s in res["scales"])
+    assert a.shape == b.shape == (1, 1, 1) and not np.allclose(a, b)  # heavier bodies, other returns
+
+
+def test_parts_are_concatenated_before_subsampling(walker_data):
+    part = R.DataPart("random", walker_data, "t")
+    one = R.load_parts([part], "walker", None, 42)
+    two = R.load_parts([part, part], "walker", None, 42)
+    assert len(two) == 2 * len(one) and two.num_episodes == 2 * one.num_episodes
+    assert len(R.load_parts([part, part], "walker", 500, 42)) == 500
+
+
+# ------------------------------------------------------------------------------ frames and rules
+def _fake_results(grid, score_of):
+    """A result per run whose every task scores ``score_of(row, seed)``."""
+    out = {}
+    for rows in grid.runs.values():
+        for row, run in rows:
+            scales = [str(s) for s in run.test_scales] or ["None"]
+            tasks = list(run.tasks)
+            best = {s: [[score_of(row, seed)] * len(tasks) for seed in run.seeds] for s in scales}
+            out.setdefault(run, {"seeds": list(run.seeds), "tasks": tasks, "scales": scales, "best_scores": best,
+                                 "scores": {s: [b] for s, b in best.items()}, "eval_steps": [run.steps]})
+    return out
+
+
+def test_states_table_normalises_by_the_domains_oracle(smoke, grid):
+    scores = {"oracle": 400.0, "fb": 100.0, "hilp": 50.0, "fb_stack": 200.0, "fbm": 300.0}
+    results = _fake_results(grid, lambda row, seed: scores.get(row.method, 0.0))
+    states = X.scores_frame(grid, results, "states")
+    t = X.states_table(states, ["fb", "hilp", "fb_stack", "fbm"]).set_index(["dataset", "method"])
+    for obs in smoke.partial.observations:
+        for m, s in scores.items():
+            if m != "oracle":
+                assert t.loc[(obs, m), "IQM / oracle"] == pytest.approx(s / 400.0)
+                assert t.loc[(obs, m), "std"] == pytest.approx(0.0)
+    assert X.below_fraction_of(t.reset_index(), "fb").all()
+    assert not X.below_fraction_of(t.reset_index(), "fbm").any()
+
+
+def test_dynamics_frame_names_the_test_scales(smoke, grid):
+    results = _fake_results(grid, lambda row, seed: 10.0)
+    dyn = X.scores_frame(grid, results, "dynamics")
+    assert set(dyn["dataset"]) == {f"x{s:g}" for s in smoke.partial.dynamics_test}
+    t = X.dynamics_table(dyn, [*smoke.partial.methods, "oracle"])
+    assert np.allclose(t["IQM / oracle"], 1.0)
+
+
+def test_claim_rules():
+    assert X.not_worse((0.4, 0.3, 0.55)) and not X.not_worse((0.2, 0.1, 0.45))
+    rng = np.random.default_rng(0)
+    rows = [{"method": m, "domain": "walker", "dataset": "flickering", "size": "all", "seed": s, "task": t,
+             "score": base + rng.normal(0, 1)} for m, base in (("good", 500.0), ("bad", 0.0)) for s in range(3)
+            for t in ("a", "b", "c", "d")]
+    sanity = pd.DataFrame([{"method": "random actions", "domain": "walker", "dataset": "none", "size": None,
+                            "seed": s, "task": t, "score": 5.0 + rng.normal(0, 1)} for s in range(3)
+                           for t in ("a", "b", "c", "d")])
+    scores = pd.DataFrame(rows)
+    assert not X.collapsed(scores, sanity, "good") and X.collapsed(scores, sanity, "bad")
+    oracle = scores[scores["method"] == "good"].assign(method="oracle", dataset="full")
+    both = X.with_oracle(scores[scores["method"] == "bad"], oracle)
+    assert X.better(X.compare(both, "oracle", "bad"))
+
+
+# ------------------------------------------------------------------------------ notebook
+CH04_FIGURES = ["bfm_failure_mode", "pomdp_states", "generalisation", "memory_models", "context_sweep",
+                "pomdp_hyperparameters"]
+CH04_TABLES = ["datasets", "bfm_failure_mode", "partially_observed_states", "sanity", "full_changed_dynamics",
+               "memory_models", "context_sweep_f", "context_sweep_b", "pomdp_hyperparameters", "verdicts"]
+CH04_CLAIMS = ["failure.both_modes_hurt", "states.fb_below_half_oracle", "states.fbm_beats_fb",
+               "states.fbm_beats_fb_stack", "states.hilp_lowest", "dynamics.fbm_not_worse", "memory.gru_best",
+               "memory.non_gru_both_collapse"]
+
+
+def test_chapter_4_notebook_stem():
+    assert RG.NOTEBOOKS[4] == "ch04_fb_memory"
+    assert (RG._base() / "notebooks" / "ch04_fb_memory.py").exists()
+
+
+@pytest.mark.notebook
+def test_ch04_notebook_runs_at_smoke(tmp_path):
+    [outcome] = RG.regenerate(preset="smoke", chapters=[4], executor="local", out=tmp_path / "figures",
+                              build=tmp_path / "build", results=tmp_path / "results", progress=False)
+    assert outcome.status == "ok", outcome.message
+    out = tmp_path / "figures" / "ch04"
+    for name in CH04_FIGURES:
+        for ext in (".pdf", ".png"):
+            assert (out / f"{name}{ext}").stat().st_size > 1000, name
+    for name in CH04_TABLES:
+        assert (out / f"{name}.csv").exists() and (out / f"{name}.tex").exists(), name
+    values = json.loads((out / "values.json").read_text())
+    assert values["chapter"] == 4 and values["preset"] == "smoke"
+    assert sorted(values["claims"]) == sorted(CH04_CLAIMS)
+    assert "sanity.every_method_beats_random_and_zero" in values["checks"]
+    for key, v in values["values"].items():
+        x = v["value"]
+        assert x is None or isinstance(x, str) or (isinstance(x, (int, float)) and math.isfinite(x)), key
+    # the thesis's numbers sit beside the reproduced ones
+    states = pd.read_csv(out / "partially_observed_states.csv", index_col=[0, 1, 2])
+    assert states.loc[("walker", "flickering", "FB-M"), "thesis (IQM / oracle)"] == pytest.approx(0.8)
+    assert values["values"]["failure.iqm.B only"]["thesis"] == pytest.approx(330)
+    verdicts = pd.read_csv(out / "verdicts.csv", index_col=0)
+    assert all(isinstance(r, str) and len(r) > 30 for r in verdicts["rule"])
+    datasets = pd.read_csv(out / "datasets.csv")
+    assert set(datasets["dynamics"]) == {"x1", "x0.5"} and set(datasets["source"]) == {"collected here"}
