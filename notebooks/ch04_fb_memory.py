@@ -68,7 +68,7 @@ fb_cfg = X.fb_config(preset)
 device = resolve_device(DEVICE, EXECUTOR)
 OUT_DIR, RESULTS_DIR = notebook_paths(4, PRESET, OUT_DIR, RESULTS_DIR)
 store = RunStore(RESULTS_DIR)
-pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", max_workers=preset.conservative.workers,
+pool = make_executor(EXECUTOR, folder=RESULTS_DIR / "submitit", max_workers=pc.workers,
                      **EXECUTOR_OPTIONS)
 sweep = dict(executor=pool, store=store, progress=PROGRESS)
 report = Report(OUT_DIR, chapter=4, preset=PRESET)

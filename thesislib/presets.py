@@ -340,6 +340,8 @@ class PartialObservabilityConfig:
     """FB-family config of every Chapter 4 run; None: the preset's ``fb``."""
     max_episode_steps: int | None = None
     """Cut evaluation episodes short (smoke only)."""
+    workers: int = 2
+    """Training runs computed at once by the notebook's local executor."""
 
     def __post_init__(self):
         if not self.domains or not self.observations or not self.methods:
