@@ -30,9 +30,9 @@
 # scored by the IQM of the returns; a run's task scores are those of the step where its
 # seed-averaged all-task IQM is highest; aggregates are IQMs over seeds × tasks with 95%
 # stratified-bootstrap CIs (`thesislib.stats`). Every "A > B" verdict is decided by the
-# probability of improvement $P(A > B)$: the claim holds when its 95% CI lies above ½; a
-# verdict of a preset with a single seed and short training says what *this* run shows,
-# nothing more.
+# probability of improvement $P(A > B)$: the claim holds when its 95% CI lies above ½. With
+# a single seed (`smoke`) the bootstrap over seeds has no spread, so no verdict holds; with
+# short training a verdict says what *this* run shows, nothing more.
 
 # %% tags=["parameters"]
 PRESET = "default"
@@ -86,6 +86,18 @@ def thesis_value(artefact, setting, method, metric="iqm_score"):
 
 def poi_text(poi):
     return f"P = {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
+
+
+SINGLE_SEED = len(preset.seeds) < 2
+
+
+def claim(key, holds, text, evidence, *, rule, kind="claim"):
+    """Record a verdict; with one seed the bootstrap over seeds has no spread (a zero-width
+    CI), so no claim holds: the evidence says so."""
+    if SINGLE_SEED:
+        holds, evidence = False, f"{evidence} (one seed: the CI has no width, no verdict)"
+        rule = f"{rule}; with a single seed nothing holds"
+    return (report.check if kind == "check" else report.claim)(key, bool(holds), text, evidence, rule=rule)
 
 
 print(f"preset {preset.name!r}: seeds {preset.seeds}; device {device}; {fb_cfg.learning_steps:,} learning steps, "
@@ -169,7 +181,7 @@ if {"all", "f_pi_only", "b_only"} <= routes_present and oracle_iqm is not None:
         poi = X.compare(sub, "oracle", "fb")
         hold &= X.better(poi)
         parts.append(f"{X.ROUTE_LABELS[r]}: P(oracle > FB) {poi_text(poi)}")
-    report.claim("failure.both_modes_hurt", hold,
+    claim("failure.both_modes_hurt", hold,
                  "FB falls below FB on the MDP whether the partial view reaches F and π, B, or all networks",
                  "; ".join(parts), rule="holds if, for each routing, the 95% CI of P(oracle > FB) lies above 1/2")
 
@@ -207,14 +219,14 @@ display(sanity_table)
 report.table(sanity_table, "sanity", caption="Each method vs uniform-random and zero actions (P(improvement), 95% CI)")
 beats = {m: bool(sanity_table.xs(m, level="method")["beats"].all())
          for m in sanity_table.index.get_level_values("method").unique()}
-report.check("sanity.every_method_beats_random_and_zero", all(beats.values()),
+claim("sanity.every_method_beats_random_and_zero", all(beats.values()),
              "Every learnt method beats uniform-random and zero actions on every domain",
              ", ".join(f"{m}: {'yes' if b else 'NO'}" for m, b in beats.items()),
-             rule="per domain, the 95% CI of P(method > baseline) lies above 1/2, for both baselines")
+             rule="per domain, the 95% CI of P(method > baseline) lies above 1/2, for both baselines", kind="check")
 
 if "fb" in methods:
     below = X.below_fraction_of(st_table, "fb", 0.5)
-    report.claim("states.fb_below_half_oracle", bool(below.mean() > 0.5),
+    claim("states.fb_below_half_oracle", bool(below.mean() > 0.5),
                  "FB reaches less than 50% of the oracle's IQM in most noisy / flickering settings",
                  ", ".join(f"{d} {o}: upper CI {h:.2f} of the oracle" for (d, o), h in
                            st_table[st_table["method"] == "fb"].set_index(["domain", "dataset"])["high / oracle"].items())
@@ -224,20 +236,20 @@ if "fb" in methods:
 for other in ("fb", "fb_stack"):
     if {"fbm", other} <= set(methods):
         poi = X.compare(states, "fbm", other)
-        report.claim(f"states.fbm_beats_{other}", X.better(poi), f"FB-M > {L[other]} on partially observed states",
-                     poi_text(poi), rule="holds if the 95% CI of P(FB-M > B) over every seed x (domain, view, task) "
-                                         "lies above 1/2")
+        claim(f"states.fbm_beats_{other}", X.better(poi), f"FB-M > {L[other]} on partially observed states",
+                     poi_text(poi), rule=f"holds if the 95% CI of P(FB-M > {L[other]}) over every seed x (domain, "
+                                         "view, task) lies above 1/2")
 if "quadruped" in set(states["domain"]) and "fbm" in methods:
     q = states[states["domain"] == "quadruped"]
     poi = X.compare(X.with_oracle(q[q["method"] == "fbm"], q[q["method"] == "oracle"]), "fbm", "oracle")
-    report.claim("states.fbm_near_oracle_quadruped", X.similar(poi) or X.better(poi),
+    claim("states.fbm_near_oracle_quadruped", X.similar(poi) or X.better(poi),
                  "FB-M is close to the oracle on quadruped", poi_text(poi),
                  rule="holds if the 95% CI of P(FB-M > oracle) on quadruped (both views) contains 1/2 or lies above it")
 else:
     print("quadruped is not part of this preset: the claim 'FB-M near the oracle on quadruped' is left unchecked")
 if "hilp" in methods and len(methods) > 1:
     pois = {m: X.compare(states, m, "hilp") for m in methods if m != "hilp"}
-    report.claim("states.hilp_lowest", all(X.better(p) for p in pois.values()),
+    claim("states.hilp_lowest", all(X.better(p) for p in pois.values()),
                  "HILP scores lowest on partially observed states",
                  "; ".join(f"P({L[m]} > HILP) {poi_text(p)}" for m, p in pois.items()),
                  rule="holds if, for every other method, the 95% CI of P(method > HILP) lies above 1/2")
@@ -264,15 +276,23 @@ for (d, s, m), row in shown.iterrows():
 others = [m for m in dyn_methods if m not in ("fbm", "oracle")]
 if "fbm" in dyn_methods and others:
     pois = {m: X.compare(dyn[dyn["method"] != "oracle"], "fbm", m) for m in others}
-    report.claim("dynamics.fbm_not_worse", all(X.not_worse(p) for p in pois.values()),
+    claim("dynamics.fbm_not_worse", all(X.not_worse(p) for p in pois.values()),
                  "FB-M performs similarly to, or better than, every other method under changed dynamics",
                  "; ".join(f"P(FB-M > {L[m]}) {poi_text(p)}" for m, p in pois.items()),
                  rule="holds if, for every other method, the 95% CI of P(FB-M > method) over all test scales reaches "
                       "1/2 or above (no method is significantly better)")
+    if "hilp" in others:
+        pois = {m: X.compare(dyn[dyn["method"] != "oracle"], m, "hilp") for m in dyn_methods
+                if m not in ("hilp", "oracle")}
+        claim("dynamics.hilp_lowest", all(X.better(p) for p in pois.values()),
+                     "HILP is the lowest-scoring method under changed dynamics",
+                     "; ".join(f"P({L[m]} > HILP) {poi_text(p)}" for m, p in pois.items()),
+                     rule="holds if, for every other method but the oracle, the 95% CI of P(method > HILP) over all "
+                          "test scales lies above 1/2")
     if {"x1", "x2"} <= set(dyn["dataset"]) and "fb" in others:
         p1 = X.compare(dyn[dyn["dataset"] == "x1"], "fbm", "fb")
         p2 = X.compare(dyn[dyn["dataset"] == "x2"], "fbm", "fb")
-        report.claim("dynamics.fbm_gain_largest_in_extrapolation", p2[0] > p1[0],
+        claim("dynamics.fbm_gain_largest_in_extrapolation", p2[0] > p1[0],
                      "FB-M's advantage over FB is largest in extrapolation (x2.0)",
                      f"x1.0 {poi_text(p1)}; x2.0 {poi_text(p2)}",
                      rule="holds if the point estimate of P(FB-M > FB) at x2.0 exceeds that at x1.0")
@@ -306,7 +326,7 @@ if not mem.empty:
     non_gru = [m for m in ("fbm_transformer", "fbm_s4d") if m in mem_methods]
     if "fbm_gru" in mem_methods and non_gru:
         pois = {m: X.compare(mem, "fbm_gru", m) for m in non_gru}
-        report.claim("memory.gru_best", all(X.better(p) for p in pois.values()),
+        claim("memory.gru_best", all(X.better(p) for p in pois.values()),
                      "The GRU outperforms the transformer and S4d memory models",
                      "; ".join(f"P(GRU > {L[m]}) {poi_text(p)}" for m, p in pois.items()),
                      rule="holds if, for each non-GRU model, the 95% CI of P(GRU > model) over every routing x seed x "
@@ -314,7 +334,7 @@ if not mem.empty:
         if "all" in set(mem["route"]):
             allr = mem[mem["route"] == "all"]
             col = {m: X.collapsed(allr, sanity, m) for m in non_gru}
-            report.claim("memory.non_gru_both_collapse", all(col.values()),
+            claim("memory.non_gru_both_collapse", all(col.values()),
                          "Training collapses when both F and B use a non-GRU memory model",
                          ", ".join(f"{L[m]} (memory in all): {'collapsed' if c else 'beats random actions'}"
                                    for m, c in col.items()),

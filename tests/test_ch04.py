@@ -255,7 +255,7 @@ CH04_FIGURES = ["bfm_failure_mode", "pomdp_states", "generalisation", "memory_mo
 CH04_TABLES = ["datasets", "bfm_failure_mode", "partially_observed_states", "sanity", "full_changed_dynamics",
                "memory_models", "context_sweep_f", "context_sweep_b", "pomdp_hyperparameters", "verdicts"]
 CH04_CLAIMS = ["failure.both_modes_hurt", "states.fb_below_half_oracle", "states.fbm_beats_fb",
-               "states.fbm_beats_fb_stack", "states.hilp_lowest", "dynamics.fbm_not_worse", "memory.gru_best",
+               "states.fbm_beats_fb_stack", "states.hilp_lowest", "dynamics.fbm_not_worse", "dynamics.hilp_lowest", "memory.gru_best",
                "memory.non_gru_both_collapse"]
 
 
@@ -288,5 +288,8 @@ def test_ch04_notebook_runs_at_smoke(tmp_path):
     assert values["values"]["failure.iqm.B only"]["thesis"] == pytest.approx(330)
     verdicts = pd.read_csv(out / "verdicts.csv", index_col=0)
     assert all(isinstance(r, str) and len(r) > 30 for r in verdicts["rule"])
+    # smoke has one seed: a zero-width CI decides nothing, and the evidence says so
+    assert not any(c["holds"] for c in values["claims"].values())
+    assert all("one seed" in c["evidence"] for c in values["claims"].values())
     datasets = pd.read_csv(out / "datasets.csv")
     assert set(datasets["dynamics"]) == {"x1", "x0.5"} and set(datasets["source"]) == {"collected here"}
