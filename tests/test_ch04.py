@@ -67,18 +67,29 @@ def test_memory_study_sets_model_state_size_and_route(smoke, grid):
     mem = grid.runs["memory"]
     models = {row.method: run for row, run in mem if row.method.startswith("fbm_")}
     assert set(models) == {f"fbm_{m}" for m in pc.memory_models}
+    from thesislib import agents
+
     for name, run in models.items():
-        assert run.method == "fbm" and run.config.memory == name.removeprefix("fbm_")
+        assert run.method == "fbm" and agents.make("fbm", 24, 6, R.agent_config(run)).memory == name.removeprefix("fbm_")
         assert run.config.memory_state_size == pc.memory_state_size
         assert R.agent_config(run).memory_route == run.route
     # the agent built from it has memory where the route says
-    from thesislib import agents
 
     run = models["fbm_gru"]
     for route, f_mem, b_mem in (("all", True, True), ("f_pi_only", True, False), ("b_only", False, True)):
         cfg = R.agent_config(dataclasses.replace(run, route=route))
         agent = agents.make("fbm", 24, 6, cfg)
         assert agent.recurrent is f_mem and agent.needs_trajectories is b_mem, route
+
+
+def test_a_gru_at_the_configs_width_is_the_states_grids_fbm():
+    preset = get_preset("default")
+    grid = X.build_grid(preset, _sources(preset))
+    states = {(row.method, row.observation): run for row, run in grid.runs["states"]}
+    mem = {(row.method, row.route): run for row, run in grid.runs["memory"]}
+    assert mem[("fbm_gru", "all")] == states[("fbm", "flickering")]
+    assert mem[("fb", "b_only")] == [run for row, run in grid.runs["failure"] if row.route == "b_only"][0]
+    assert X.memory_changes(preset.partial.fb, "s4d", 1024) == {"memory": "s4d", "memory_state_size": 1024}
 
 
 def test_context_and_pomdp_sweeps_change_one_field(smoke, grid):

@@ -190,6 +190,18 @@ def make_run(preset, method: str, domain: str, parts: Sequence[Source], *, obser
                     max_episode_steps=pc.max_episode_steps, device=device, **kw)
 
 
+def memory_changes(cfg, model: str, state_size: int | None) -> dict:
+    """The FBConfig fields of FB-M with ``model`` at hidden-state size ``state_size``; none
+    where ``fbm`` already builds that (a GRU of the config's width), so the run is shared
+    with the partially observed states grid's FB-M."""
+    changes = {}
+    if not (model == "gru" and getattr(cfg, "memory", "none") in ("none", "gru")):
+        changes["memory"] = model
+    if state_size is not None and state_size != getattr(cfg, "memory_state_size", None):
+        changes["memory_state_size"] = state_size
+    return changes
+
+
 def build_grid(preset, sources: dict[tuple[str, float], Source], device: str = "cpu") -> Grid:
     pc = preset.partial
     runs: dict[str, list] = {e: [] for e in EXPERIMENTS}
@@ -225,7 +237,7 @@ def build_grid(preset, sources: dict[tuple[str, float], Source], device: str = "
         for model in pc.memory_models:
             add(Row("memory", f"fbm_{model}", "walker", mem_obs, route),
                 make_run(preset, "fbm", "walker", [std["walker"]], observation=mem_obs, route=route, device=device,
-                         config_changes={"memory": model, "memory_state_size": pc.memory_state_size}))
+                         config_changes=memory_changes(fb_config(preset), model, pc.memory_state_size)))
     for L in pc.context_sweep:
         add(Row("context_f", "fbm", "walker", mem_obs, "f_pi_only", float(L)),
             make_run(preset, "fbm", "walker", [std["walker"]], observation=mem_obs, route="f_pi_only", device=device,
