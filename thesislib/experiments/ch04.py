@@ -42,7 +42,7 @@ from ..sweep import RunSpec, run_grid
 from ..training import domain_tasks
 from . import ch03 as X3
 from .ch03 import DOMAIN_LABELS, MAX_SCORE, better, compare, iqm_table, similar  # noqa: F401 (re-exported)
-from .ch04_runs import ROUTES, DataPart, DynamicsCollection, POMDPRun, collect_dynamics, pomdp_run
+from .ch04_runs import DataPart, DynamicsCollection, POMDPRun, collect_dynamics, pomdp_run
 
 METHOD_LABELS = {"fb": "FB", "hilp": "HILP", "fb_stack": "FB-stack", "fbm": "FB-M", "oracle": "oracle",
                  "fbm_gru": "FB-M (GRU)", "fbm_transformer": "FB-M (transformer)", "fbm_s4d": "FB-M (S4d)",
