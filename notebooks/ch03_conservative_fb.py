@@ -302,7 +302,7 @@ rnd_main = main[main["dataset"] == "rnd"]
 if {"vcfb", "fb"} <= set(rnd_main["method"]):
     poi = X.compare(rnd_main, "vcfb", "fb")
     report.claim("main.rnd_gap_largest", X.better(poi),
-                 "On RND the conservative variants beat FB (the largest gap of the three datasets)", poi_text(poi),
+                 "On RND, VC-FB beats FB (the thesis: the largest gap of the three datasets, 2.5x)", poi_text(poi),
                  rule="holds if the 95% CI of P(VC-FB > FB) on the RND settings lies above 1/2")
 
 # %% [markdown]
