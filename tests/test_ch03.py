@@ -158,6 +158,17 @@ def test_sensitivity_sweeps_change_one_hyperparameter():
     assert samples.config.ood_action_samples == 2
 
 
+def test_sweep_frame_labels_each_score_with_its_swept_value():
+    preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
+        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0)))
+    grid = X.build_grid(preset, _sources(preset))
+    results = {run: {"seeds": [0], "tasks": list(run.tasks), "best_scores": [[10.0 * run.config.conservative_budget] * len(run.tasks)]}
+               for *_, run in grid.runs["tau"]}
+    frame = X.sweep_frame(grid, results, "tau", "conservative_budget")
+    assert sorted(set(frame["value"])) == [5.0, 20.0] and len(frame) == 2 * 4
+    assert (frame["score"] == 10.0 * frame["value"]).all()
+
+
 def test_needed_pairs_cover_every_experiment():
     preset = get_preset("default")
     pairs = X.needed_pairs(preset)

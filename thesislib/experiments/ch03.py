@@ -215,16 +215,11 @@ def build_grid(preset, sources: dict[tuple[str, str], DataSource], device: str =
 
 
 def sweep_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str, field: str) -> pd.DataFrame:
-    """A sensitivity sweep's scores with the swept hyperparameter as a column (``value``)."""
-    rows = []
-    for method, domain, algo, size, run in grid.runs[experiment]:
-        res = results[run]
-        best = np.asarray(res["best_scores"], float)
-        for i, seed in enumerate(res["seeds"]):
-            for j, task in enumerate(res["tasks"]):
-                rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
-                             "value": getattr(run.config, field), "seed": seed, "task": task, "score": best[i, j]})
-    return pd.DataFrame(rows)
+    """A sensitivity sweep's scores (:func:`scores_frame`) with the swept hyperparameter
+    as a column (``value``)."""
+    values = [getattr(run.config, field) for *_, run in grid.runs[experiment]
+              for _ in range(len(results[run]["seeds"]) * len(results[run]["tasks"]))]
+    return scores_frame(grid, results, experiment).assign(value=values)
 
 
 def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:
