@@ -238,23 +238,27 @@ if {"fb", "vcfb"} <= set(did):
 methods = [m for m in L if m in set(main["method"])]
 agg = X.iqm_table(main, methods)
 cql_iqm = agg.set_index("method")["IQM"].get("cql", 0.0)
-if cql_iqm > 0:
+by_cql = X.normalisable(agg, "cql")
+if by_cql:
     norm = X.normalised(agg, "cql")
 else:  # nothing to normalise by: the raw IQM is shown (and said so)
-    print(f"CQL's IQM is {cql_iqm:.3g}: the figure shows raw IQM scores, not scores normalised to CQL")
+    print(f"CQL's IQM is {cql_iqm:.3g}, below {X.NORMALISE_FLOOR:g} (1% of a DMC episode's best return): "
+          "the figure and table show raw IQM scores, not scores normalised to CQL")
     norm = agg
 profiles = X.profiles(main, methods, np.linspace(0, 1, 101))
-report.figure(FIG.all_task_figure(norm, profiles), "all_task_performance")
+report.figure(FIG.all_task_figure(norm, profiles, by_cql=by_cql), "all_task_performance")
 shown = norm.assign(method=norm["method"].map(L)).set_index("method")
 shown["thesis"] = [thesis_value("fig:chapter3/all-task-performance", "exorl-100k/ALL/all-domains/all-tasks", m,
                                 "iqm_normalised_to_CQL") for m in shown.index]
 display(shown)
-report.table(shown, "all_task_performance", caption="IQM normalised to CQL (100k datasets), thesis beside")
+report.table(shown, "all_task_performance",
+             caption=("IQM normalised to CQL" if by_cql else "raw IQM (CQL's IQM below the normalisation floor)")
+             + " (100k datasets), thesis (normalised to CQL) beside")
 for m, row in shown.iterrows():
-    if cql_iqm > 0:
+    if by_cql:
         report.value(f"all_task.iqm_over_cql.{m}", row["IQM"], thesis=row["thesis"])
     else:
-        report.value(f"all_task.iqm.{m}", row["IQM"], note="raw IQM: CQL's IQM is 0, nothing to normalise by")
+        report.value(f"all_task.iqm.{m}", row["IQM"], note=f"raw IQM: CQL's IQM ({cql_iqm:.3g}) is below the normalisation floor")
 
 by_setting = X.iqm_table(main, methods, by=["dataset", "domain"])
 report.figure(FIG.dataset_domain_figure(by_setting), "dataset_domain_performance")

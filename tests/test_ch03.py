@@ -90,8 +90,16 @@ def test_iqm_table_matches_the_closed_form_and_normalises():
     norm = X.normalised(t.reset_index(), "cql").set_index("method")
     assert norm.loc["cql", "IQM"] == pytest.approx(1.0)
     assert norm.loc["fb", "IQM"] == pytest.approx(415 / 215)
-    with pytest.raises(ValueError, match="cql has no positive IQM"):
+    assert X.normalisable(t.reset_index(), "cql")
+    with pytest.raises(ValueError, match="cql has IQM 0 in this table, below the floor"):
         X.normalised(X.iqm_table(_scores({"cql": 0.0}, tasks=1, noise=0.0), ["cql"]), "cql")
+    # a positive but tiny IQM (the default run's 1e-208) is noise: not divided by
+    tiny = X.iqm_table(_scores({"cql": 1e-6, "fb": 5.0}, tasks=1, noise=0.0), ["fb", "cql"])
+    assert not X.normalisable(tiny, "cql")
+    with pytest.raises(ValueError, match="below the floor 10"):
+        X.normalised(tiny, "cql")
+    with pytest.raises(ValueError, match="cql has no row"):
+        X.normalised(tiny[tiny["method"] == "fb"], "cql")
 
 
 def test_aggregates_only_use_settings_every_method_ran():
@@ -107,6 +115,24 @@ def test_sanity_table_flags_a_method_that_does_not_beat_random():
     t = X.sanity_table(df, sanity, ["fb", "vcfb"])
     assert bool(t.loc[("walker", "FB", "random actions"), "beats"])
     assert not bool(t.loc[("walker", "VC-FB", "random actions"), "beats"])
+
+
+def test_returns_in_the_tolerance_tail_are_ties_not_wins():
+    """The default run's maze returns (1e-17 vs a random policy's 1e-100) must not count
+    as a method beating random: scores are rounded to SCORE_RESOLUTION first."""
+    from types import SimpleNamespace
+    assert X.resolved(1e-17) == 0.0 and X.resolved(0.004) == 0.0 and X.resolved(12.346) == pytest.approx(12.35)
+    seeds, tasks = [0, 1, 2], ["reach_top_left", "reach_top_right"]
+    res = {"best_scores": np.full((3, 2), 1e-17), "scores": np.full((1, 3, 2), 1e-17), "eval_steps": [10],
+           "seeds": seeds, "tasks": tasks}
+    grid = SimpleNamespace(runs={"main": [("fb", "point_mass_maze", "rnd", 100_000, "run")]})
+    df = X.scores_frame(grid, {"run": res}, "main")
+    assert (df["score"] == 0.0).all() and (X.curves_frame(grid, {"run": res}, "main")["score"] == 0.0).all()
+    sanity = pd.DataFrame([{"method": "random actions", "domain": "point_mass_maze", "dataset": "none", "size": None,
+                            "seed": s, "task": t, "score": float(X.resolved(1e-100))} for s in seeds for t in tasks])
+    t = X.sanity_table(df, sanity, ["fb"])
+    assert t.loc[("point_mass_maze", "FB", "random actions"), "P(method > baseline)"] == pytest.approx(0.5)
+    assert not bool(t.loc[("point_mass_maze", "FB", "random actions"), "beats"])
 
 
 def test_sanity_run_scores_random_and_zero_actions(tmp_path):

@@ -45,6 +45,16 @@ DOMAIN_LABELS = {"walker": "Walker", "quadruped": "Quadruped", "point_mass_maze"
 MAZE = "point_mass_maze"
 #: dm_control rewards lie in [0, 1] per step over 1,000 steps: scores lie in [0, 1000]
 MAX_SCORE = 1000.0
+SCORE_RESOLUTION = 0.01
+"""Episode returns are rounded to this before any table or comparison. A return is a sum
+of at most 1,000 per-step rewards in [0, 1]; what lies below 0.01 is the far Gaussian tail
+of dm_control's ``tolerance`` (the default run's maze returns of 1e-17 against a random
+policy's 1e-100), which would otherwise count as one policy "beating" another."""
+
+
+def resolved(score) -> np.ndarray:
+    """``score`` rounded to :data:`SCORE_RESOLUTION` (see there)."""
+    return np.round(np.asarray(score, float) / SCORE_RESOLUTION) * SCORE_RESOLUTION
 
 
 # --------------------------------------------------------------------------------------
@@ -235,11 +245,11 @@ def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, 
 # --------------------------------------------------------------------------------------
 def scores_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> pd.DataFrame:
     """One row per (method, domain, dataset, size, seed, task): the task's score at the
-    run's best step (the thesis's protocol)."""
+    run's best step (the thesis's protocol), rounded to :data:`SCORE_RESOLUTION`."""
     rows = []
     for method, domain, algo, size, run in grid.runs[experiment]:
         res = results[run]
-        best = np.asarray(res["best_scores"], float)  # seeds x tasks
+        best = resolved(res["best_scores"])  # seeds x tasks
         for i, seed in enumerate(res["seeds"]):
             for j, task in enumerate(res["tasks"]):
                 rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
@@ -248,11 +258,12 @@ def scores_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> 
 
 
 def curves_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> pd.DataFrame:
-    """Learning curves: one row per (method, domain, dataset, size, step, seed, task)."""
+    """Learning curves: one row per (method, domain, dataset, size, step, seed, task),
+    scores rounded to :data:`SCORE_RESOLUTION`."""
     rows = []
     for method, domain, algo, size, run in grid.runs[experiment]:
         res = results[run]
-        scores = np.asarray(res["scores"], float)  # steps x seeds x tasks
+        scores = resolved(res["scores"])  # steps x seeds x tasks
         for k, step in enumerate(res["eval_steps"]):
             for i, seed in enumerate(res["seeds"]):
                 for j, task in enumerate(res["tasks"]):
@@ -353,14 +364,32 @@ def similar(poi: tuple[float, float, float]) -> bool:
     return poi[1] <= 0.5 <= poi[2]
 
 
-def normalised(table: pd.DataFrame, baseline: str = "cql") -> pd.DataFrame:
-    """IQM and CI divided by the baseline's IQM (the thesis's "normalised to CQL")."""
+NORMALISE_FLOOR = 10.0
+"""Smallest baseline IQM the scores are divided by: 1% of a DMC episode's best return
+(1000). Below it the quotient is noise divided by noise (a CQL IQM of 1e-208 gave CIs
+up to 1e19), so tables and figures show raw scores instead, and say so."""
+
+
+def normalisable(table: pd.DataFrame, baseline: str = "cql", floor: float = NORMALISE_FLOOR) -> bool:
+    """Whether ``baseline``'s IQM in ``table`` is large enough to normalise by (>= ``floor``)."""
     base = table.loc[table["method"] == baseline, "IQM"]
-    if base.empty or float(base.iloc[0]) <= 0:
-        raise ValueError(f"cannot normalise: {baseline} has no positive IQM in this table")
+    return not base.empty and float(base.iloc[0]) >= floor
+
+
+def normalised(table: pd.DataFrame, baseline: str = "cql", floor: float = NORMALISE_FLOOR) -> pd.DataFrame:
+    """IQM and CI divided by the baseline's IQM (the thesis's "normalised to CQL").
+
+    Raises when the baseline's IQM is missing or below ``floor`` (see :data:`NORMALISE_FLOOR`).
+    """
+    if not normalisable(table, baseline, floor):
+        base = table.loc[table["method"] == baseline, "IQM"]
+        got = "no row" if base.empty else f"IQM {float(base.iloc[0]):.3g}"
+        raise ValueError(f"cannot normalise: {baseline} has {got} in this table, below the floor {floor:g} "
+                         "(1% of a DMC episode's best return); show raw scores instead")
+    base = float(table.loc[table["method"] == baseline, "IQM"].iloc[0])
     out = table.copy()
     for c in ("IQM", "low", "high"):
-        out[c] = out[c] / float(base.iloc[0])
+        out[c] = out[c] / base
     return out
 
 
@@ -390,7 +419,7 @@ def per_task_table(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame
 # --------------------------------------------------------------------------------------
 def sanity_scores(preset, domains: Iterable[str], **sweep_kw) -> pd.DataFrame:
     """Random/zero-action scores in the same long format as :func:`scores_frame`
-    (``dataset`` = "none"), for every domain of the grid."""
+    (``dataset`` = "none", rounded to :data:`SCORE_RESOLUTION`), for every domain of the grid."""
     fb = preset.conservative.fb or preset.fb
     specs = [RunSpec(sanity_run, SanityRun(d, p, tuple(preset.seeds), fb.eval_episodes,
                                            preset.conservative.max_episode_steps))
@@ -401,7 +430,7 @@ def sanity_scores(preset, domains: Iterable[str], **sweep_kw) -> pd.DataFrame:
             for j, task in enumerate(res["tasks"]):
                 rows.append({"method": f"{spec.config.policy} actions", "domain": spec.config.domain,
                              "dataset": "none", "size": None, "seed": seed, "task": task,
-                             "score": res["scores"][i][j]})
+                             "score": float(resolved(res["scores"][i][j]))})
     return pd.DataFrame(rows)
 
 

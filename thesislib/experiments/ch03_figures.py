@@ -90,8 +90,9 @@ def didactic_figure(field: Mapping, results: Mapping[str, Mapping], tasks: Seque
     return fig
 
 
-def all_task_figure(normalised: pd.DataFrame, profiles: pd.DataFrame) -> plt.Figure:
-    """Fig. chapter3/all-task-performance: (left) IQM normalised to CQL with 95% CIs;
+def all_task_figure(normalised: pd.DataFrame, profiles: pd.DataFrame, *, by_cql: bool = True) -> plt.Figure:
+    """Fig. chapter3/all-task-performance: (left) IQM normalised to CQL with 95% CIs
+    (raw IQM when ``by_cql`` is False: CQL's IQM too small to divide by);
     (right) performance profiles over every run x task score."""
     fig, (ax_b, ax_p) = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
     t = normalised.reset_index(drop=True)
@@ -99,8 +100,10 @@ def all_task_figure(normalised: pd.DataFrame, profiles: pd.DataFrame) -> plt.Fig
     y = np.arange(len(t))
     ax_b.barh(y, t["IQM"], xerr=[t["IQM"] - t["low"], t["high"] - t["IQM"]],
               color=[COLOURS.get(lab, "0.5") for lab in labels], capsize=3)
-    ax_b.axvline(1.0, color="k", ls="--", lw=1)
-    ax_b.set(yticks=y, yticklabels=labels, xlabel="IQM score / CQL's IQM", title="aggregate (100k datasets)")
+    if by_cql:
+        ax_b.axvline(1.0, color="k", ls="--", lw=1)
+    ax_b.set(yticks=y, yticklabels=labels, xlabel="IQM score / CQL's IQM" if by_cql else
+             "IQM score (raw: CQL's IQM too small to normalise by)", title="aggregate (100k datasets)")
     for col in profiles.columns:
         ax_p.plot(profiles.index * MAX_SCORE, profiles[col], label=col, color=COLOURS.get(col, None))
     ax_p.set(xlabel="score τ", ylabel="fraction of runs with score > τ", title="performance profiles")
