@@ -153,7 +153,7 @@ def test_observation_bounds_follow_energym_and_hold_the_energy_of_a_peak_step():
 
 
 def test_sanity_baselines():
-    from thesislib.agents.building_runs import Sanity
+    from thesislib.experiments.ch05_runs import Sanity
 
     assert np.all(Sanity("constant", 5, 0).act({}) == 0), "mid-range"
     draws = np.array([Sanity("random", 5, 3).act({}) for _ in range(2)])

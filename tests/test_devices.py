@@ -104,7 +104,7 @@ def test_sb3_agents_are_built_on_the_asked_device(no_cuda):
 
 
 def test_building_runs_carry_the_device():
-    from thesislib.agents.building_runs import BuildingRunConfig, SystemIDConfig
+    from thesislib.experiments.ch05_runs import BuildingRunConfig, SystemIDConfig
 
     assert BuildingRunConfig().device == "cpu" and SystemIDConfig().device == "cpu"
 

@@ -202,7 +202,7 @@ def test_decomposition_variants_and_bad_options():
     reward = lambda s, a: -(s ** 2).sum(-1)  # noqa: E731
     with pytest.raises(ValueError, match="random_walk"):
         P.PEARL(2, 2, reward, PEARLConfig(probabilistic=False), seed=0)
-    with pytest.raises(ValueError, match="unknown planner"):
+    with pytest.raises(ValueError, match=r"PEARLConfig.planner must be one of \('mppi', 'random_shooting'\)"):
         P.PEARL(2, 2, reward, PEARLConfig(planner="cem"), seed=0)
     import dataclasses
 
@@ -251,7 +251,7 @@ def test_open_loop_error_falls_with_a_fitted_model():
 
 
 def test_rbc_nudges_thermostats_and_holds_other_controls():
-    from thesislib.agents.building_runs import RBC
+    from thesislib.experiments.ch05_runs import RBC
 
     class TwoZonesOneAHU:  # 2 thermostats in [16, 26] C, one AHU temperature in Energym's [10, 30] C
         thermostats = np.array([True, True, False])
@@ -273,7 +273,7 @@ def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch)
     """A PEARL run killed after its first daily checkpoint resumes (EnergyPlus replays the
     stored actions) and ends with the same numbers as an uninterrupted run."""
     pytest.importorskip("sinergym")
-    from thesislib.agents import building_runs as BR
+    from thesislib.experiments import ch05_runs as BR
     from thesislib.presets import get_preset
     from thesislib.results import RunContext
 
@@ -413,7 +413,7 @@ def test_checkpoint_loads_weights_only_and_continues_exactly(tmp_path):
 
 def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch):
     from thesislib import utils
-    from thesislib.agents import building_runs as BR
+    from thesislib.experiments import ch05_runs as BR
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(RuntimeError, match="device 'cuda' was asked for but torch sees no CUDA GPU"):

@@ -15,8 +15,10 @@ field always means a new run).
 
 from __future__ import annotations
 
+import calendar
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Literal
 
 
 class UnknownPresetError(ValueError):
@@ -355,23 +357,68 @@ class PartialObservabilityConfig:
 # --------------------------------------------------------------------------------------
 # Chapter 5: building control
 # --------------------------------------------------------------------------------------
+Activation = Literal["tanh", "relu"]
+#: the torch.nn class of each activation name (looked up there, so this module needs no torch)
+ACTIVATION_CLASSES: dict[str, str] = {"tanh": "Tanh", "relu": "ReLU"}
+Planner = Literal["mppi", "random_shooting"]
+SystemID = Literal["max_variance", "random_walk"]
+#: the controllers of :mod:`thesislib.experiments.ch05_runs` (a test keeps the two equal)
+BUILDING_CONTROLLERS = ("rbc", "constant", "random", "pearl", "mpc_dnn", "det_mppi", "prob_rs", "sac", "ppo",
+                        "oracle")
+#: climates of the default building, :data:`thesislib.envs.buildings.office.CLIMATES`
+OFFICE_CLIMATES = ("mediterranean", "cold")
+
+
+def _check_choice(owner: str, name: str, value, choices) -> None:
+    if value not in choices:
+        raise ValueError(f"{owner}.{name} must be one of {tuple(choices)}, not {value!r}")
+
+
+def _check_positive(owner: str, **values) -> None:
+    for name, value in values.items():
+        if not value > 0:
+            raise ValueError(f"{owner}.{name} must be positive, not {value!r}")
+
+
+def _check_unit_interval(owner: str, **values) -> None:
+    for name, value in values.items():
+        if not 0 < value <= 1:
+            raise ValueError(f"{owner}.{name} must lie in (0, 1], not {value!r}")
+
+
 @dataclass(frozen=True)
 class PEARLConfig:
-    """PEARL and MPC-DNN, Table "PEARL and MPC-DNN hyperparameters" (Appendix C)."""
+    """PEARL and MPC-DNN, Table "PEARL and MPC-DNN hyperparameters" (Appendix C).
+
+    The reward's emissions weight phi is not a field: it belongs to the reward the building
+    scores, :data:`thesislib.envs.buildings.reward.PHI`, which the agent plans with too."""
 
     horizon_minutes: int = 300
+    """Planning horizon H in minutes (Appendix C: 300, i.e. 30 control steps)."""
     history: int = 2
+    """h: previous observations the model sees beside the current one."""
     lr: float = 3e-4
+    """Adam step size of the model."""
     epochs: int = 25
+    """Passes over the collected transitions per model update."""
     minibatch: int = 32
+    """Minibatch size of the model updates."""
     candidates: int = 25
+    """U: action sequences per planning iteration (random shooting draws this many once)."""
     particles: int = 10
+    """M: trajectory-sampling particles per sequence (a multiple of ``ensemble``)."""
     mppi_iterations: int = 5
+    """N: MPPI iterations per control step."""
     layers: int = 5
+    """Fully connected layers of each network."""
     width: int = 200
-    activation: str = "tanh"
+    """Width of each hidden layer."""
+    activation: Activation = "tanh"
+    """Activation of the hidden layers (Appendix C: Tanh)."""
     ensemble: int = 5
+    """K: members of the probabilistic ensemble (a deterministic network is one)."""
     system_id_minutes: int = 180
+    """C: length of the commissioning period (max-variance or random-walk exploration)."""
     predict_delta: bool = False
     """False (the thesis's code, SPEC): networks predict the next normalised observation
     o_{t+1}, with a bounded mean. True: its change o_{t+1} - o_t (Chua et al. 2018), bounded
@@ -381,58 +428,120 @@ class PEARLConfig:
     0 / 3 / 12 / 24 / 72 h, change 3.75 / 1.96 / 1.04 / 1.79 / 2.29 C."""
     probabilistic: bool = True
     """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
-    planner: str = "mppi"
+    planner: Planner = "mppi"
     """"mppi" (PEARL) or "random_shooting" (MPC-DNN: ``candidates`` uniform sequences,
     the best one's first action; the thesis's agents plan with the same number of
     candidates)."""
-    system_id: str = "max_variance"
+    system_id: SystemID = "max_variance"
     """Commissioning policy: "max_variance" (PEARL) or "random_walk" (Appendix C)."""
     random_walk_delta: float = 0.1
     """Largest step of the random walk per control step, in the [-1, 1] action scale."""
     discount: float = 1.0
-    emissions_phi: float = 0.001
-    """phi of the reward's emissions term (Appendix A, reward function)."""
+    """gamma of the planned return sum_t gamma^t r_t over the horizon (Appendix C: 1)."""
+
+    def __post_init__(self) -> None:
+        owner = "PEARLConfig"
+        _check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
+        _check_choice(owner, "planner", self.planner, ("mppi", "random_shooting"))
+        _check_choice(owner, "system_id", self.system_id, ("max_variance", "random_walk"))
+        _check_positive(owner, horizon_minutes=self.horizon_minutes, lr=self.lr, epochs=self.epochs,
+                        minibatch=self.minibatch, candidates=self.candidates, particles=self.particles,
+                        mppi_iterations=self.mppi_iterations, layers=self.layers, width=self.width,
+                        ensemble=self.ensemble, random_walk_delta=self.random_walk_delta)
+        _check_unit_interval(owner, discount=self.discount)
+        if self.history < 0 or self.system_id_minutes < 0:
+            raise ValueError(f"{owner}.history and system_id_minutes must be >= 0, not {self.history}, "
+                             f"{self.system_id_minutes}")
+        if self.system_id == "max_variance" and not self.probabilistic:
+            raise ValueError("max-variance system identification needs the probabilistic ensemble's variance; "
+                             "use system_id='random_walk' with a deterministic network (probabilistic=False)")
 
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Table "PPO hyperparameters" (Appendix C)."""
+    """Table "PPO hyperparameters" (Appendix C), through stable-baselines3's PPO."""
 
     batch_size: int = 32
+    """Minibatch size of the policy updates."""
     history: int = 2
+    """Previous observations stacked beside the current one."""
     lr: float = 3e-4
+    """Adam step size."""
     epochs: int = 50
+    """Passes over each day's rollout per update."""
     discount: float = 0.99
+    """gamma."""
     gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation."""
     clip: float = 0.2
+    """PPO's ratio clipping range."""
     layers: int = 5
+    """Fully connected layers of the actor and the critic (hidden layers: one fewer)."""
     width: int = 200
-    activation: str = "tanh"
+    """Width of each hidden layer."""
+    activation: Activation = "tanh"
+    """Activation of the actor's and critic's hidden layers (Appendix C: Tanh)."""
+
+    def __post_init__(self) -> None:
+        owner = "PPOConfig"
+        _check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
+        _check_positive(owner, batch_size=self.batch_size, lr=self.lr, epochs=self.epochs, clip=self.clip,
+                        layers=self.layers, width=self.width)
+        _check_unit_interval(owner, discount=self.discount, gae_lambda=self.gae_lambda)
+        if self.history < 0:
+            raise ValueError(f"{owner}.history must be >= 0, not {self.history}")
 
 
 @dataclass(frozen=True)
 class SACConfig:
-    """Table "SAC hyperparameters" (Appendix C)."""
+    """Table "SAC hyperparameters" (Appendix C), through stable-baselines3's SAC.
+
+    The table's "reward emissions parameter 1" is not a field: SAC is scored and trained on
+    the same reward as PEARL (phi = :data:`thesislib.envs.buildings.reward.PHI`); in this
+    package's units (kWh x gCO2/kWh) phi = 1 would weight emissions 1000 times more than
+    the scored reward does (:mod:`thesislib.agents.model_free`)."""
 
     batch_size: int = 256
+    """Minibatch size of the gradient steps."""
     history: int = 2
+    """Previous observations stacked beside the current one."""
     lr: float = 3e-4
+    """Adam step size."""
     epochs: int = 20
+    """Passes over the replay buffer after each simulated day."""
     discount: float = 0.99
+    """gamma."""
     polyak: float = 0.005
+    """tau of the target networks' Polyak averaging."""
     layers: int = 2
+    """Hidden layers of the actor and the critics."""
     width: int = 256
-    activation: str = "relu"
+    """Width of each hidden layer."""
+    activation: Activation = "relu"
+    """Activation of the hidden layers (Appendix C: ReLU)."""
     reward_scale: float = 2.0
-    emissions_phi: float = 1.0
+    """Factor on the reward SAC learns from (the scored reward is unscaled)."""
+
+    def __post_init__(self) -> None:
+        owner = "SACConfig"
+        _check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
+        _check_positive(owner, batch_size=self.batch_size, lr=self.lr, epochs=self.epochs, layers=self.layers,
+                        width=self.width, reward_scale=self.reward_scale)
+        _check_unit_interval(owner, discount=self.discount, polyak=self.polyak)
+        if self.history < 0:
+            raise ValueError(f"{owner}.history must be >= 0, not {self.history}")
 
 
 @dataclass(frozen=True)
 class BuildingsConfig:
-    """Size of the Chapter 5 experiments."""
+    """Size of the Chapter 5 experiments. The control step (10 minutes) is not a field: it
+    is :data:`thesislib.envs.buildings.interface.CONTROL_STEP_MINUTES`, which every
+    building's EnergyPlus time step follows."""
 
     simulated_days: int = 365
+    """Length of each run's simulated period (thesis: a year)."""
     runs: int = 3
+    """Seeds of every controller in ``controllers`` in every building."""
     buildings: tuple[str, ...] = ("mixed_use", "offices", "seminar_centre")
     """The thesis's Energym buildings (their files ship with the package; the notebook's
     ``BUILDINGS`` parameter overrides this list with its own)."""
@@ -451,15 +560,40 @@ class BuildingsConfig:
     """Where the agent-decomposition table and the system-ID curve are measured (when a
     notebook's ``BUILDINGS`` leaves it out, its first building is used)."""
     decomposition_runs: int = 3
+    """Seeds of each agent-decomposition variant (PEARL[Deterministic,MPPI], PEARL[Probabilistic,RS])."""
     system_id_hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
+    """Commissioning durations (hours) at which the system-ID curve evaluates the model."""
     system_id_runs: int = 3
+    """Seeds of each system-ID strategy (max variance, random walk)."""
     system_id_refit_every: int = 1
+    """Model updates every this many commissioning steps in the system-ID runs (1: after
+    every step, as PEARL)."""
     start: tuple[int, int] = (1, 1)
     """(day, month) the simulated period starts."""
-    control_step_minutes: int = 10
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    """PEARL's hyperparameters (MPC-DNN and the decomposition variants override a few)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO's hyperparameters."""
     sac: SACConfig = field(default_factory=SACConfig)
+    """SAC's hyperparameters (the Oracle uses its own tuned ones, Appendix C)."""
+
+    def __post_init__(self) -> None:
+        owner = "BuildingsConfig"
+        _check_positive(owner, simulated_days=self.simulated_days, runs=self.runs, oracle_periods=self.oracle_periods,
+                        decomposition_runs=self.decomposition_runs, system_id_runs=self.system_id_runs,
+                        system_id_refit_every=self.system_id_refit_every)
+        if self.oracle_runs < 0:
+            raise ValueError(f"{owner}.oracle_runs must be >= 0, not {self.oracle_runs}")
+        for c in self.controllers:
+            _check_choice(owner, "controllers", c, BUILDING_CONTROLLERS)
+        for c in self.climates:
+            _check_choice(owner, "climates", c, OFFICE_CLIMATES)
+        if not self.system_id_hours or min(self.system_id_hours) < 0 or max(self.system_id_hours) <= 0:
+            raise ValueError(f"{owner}.system_id_hours must be hours >= 0 with at least one above 0, "
+                             f"not {self.system_id_hours}")
+        day, month = self.start
+        if not (1 <= month <= 12 and 1 <= day <= calendar.monthrange(2017, month)[1]):
+            raise ValueError(f"{owner}.start must be a (day, month) of 2017, not {self.start}")
 
 
 # --------------------------------------------------------------------------------------

@@ -15,11 +15,13 @@ per simulated day from the transitions it has collected so far:
   (the thesis: 10 simulated years) with one gradient step per environment step, then
   deployed frozen.
 
-All agents see the current and two previous observations (history 2) and are scored
-with the same reward as PEARL (phi = 0.001). Their networks live on ``device`` ("cpu" or
-"cuda"; stable-baselines3's own "auto" is not used, so a run names where it ran). The SAC table's "reward emissions parameter
-1" is not applied: in this package's units (kWh x gCO2/kWh) it would weight emissions
-1000 times more than the scored reward does.
+All agents see the current and two previous observations (history 2, stacked by
+:func:`thesislib.envs.buildings.interface.stack_history`, as PEARL's) and are scored with
+the same reward as PEARL (phi = 0.001); the activations are the configs' ``activation``.
+Their networks live on ``device`` ("cpu" or "cuda"; stable-baselines3's own "auto" is not
+used, so a run names where it ran). The SAC table's "reward emissions parameter 1" is not
+applied (and not a config field): in this package's units (kWh x gCO2/kWh) it would
+weight emissions 1000 times more than the scored reward does.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ import time
 
 import numpy as np
 
-from ..presets import PPOConfig, SACConfig
+from ..envs.buildings.interface import stack_history
+from ..presets import ACTIVATION_CLASSES, PPOConfig, SACConfig
 
 
 def gym_env(building, *, history: int, reward_scale: float = 1.0, log: list | None = None):
@@ -50,8 +53,7 @@ def gym_env(building, *, history: int, reward_scale: float = 1.0, log: list | No
 
         def _obs(self, o):
             self.stack = (self.stack + [o])[-(history + 1):]
-            past = [self.stack[0]] * (history + 1 - len(self.stack)) + self.stack
-            out = np.concatenate(past[::-1]).astype(np.float32)
+            out = stack_history(self.stack, history)
             self.seen = (self.seen + [out])[-64:]
             return out
 
@@ -99,7 +101,8 @@ def make_sac(env, cfg: SACConfig, *, seed: int, steps_per_day: int, buffer_size:
                buffer_size=max(buffer_size, cfg.batch_size),
                tau=cfg.polyak, learning_starts=0 if daily else cfg.batch_size,
                train_freq=(steps_per_day, "step") if daily else (1, "step"), gradient_steps=1,
-               policy_kwargs={"net_arch": [cfg.width] * cfg.layers, "activation_fn": torch.nn.ReLU},
+               policy_kwargs={"net_arch": [cfg.width] * cfg.layers,
+                              "activation_fn": getattr(torch.nn, ACTIVATION_CLASSES[cfg.activation])},
                seed=seed, device=run_device(device), verbose=0)
 
 
@@ -112,7 +115,8 @@ def make_ppo(env, cfg: PPOConfig, *, seed: int, steps_per_day: int, device: str 
     hidden = [cfg.width] * (cfg.layers - 1)
     return PPO("MlpPolicy", env, learning_rate=cfg.lr, n_steps=steps_per_day, batch_size=cfg.batch_size,
                n_epochs=cfg.epochs, gamma=cfg.discount, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip,
-               policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden}, "activation_fn": torch.nn.Tanh},
+               policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden},
+                              "activation_fn": getattr(torch.nn, ACTIVATION_CLASSES[cfg.activation])},
                seed=seed, device=run_device(device), verbose=0)
 
 

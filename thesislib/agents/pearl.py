@@ -11,7 +11,8 @@ Three pieces, each usable on its own:
   return of a sequence is the particle mean of the summed rewards (Eq. "expected reward")
   and its *variance* across particles drives system identification. Elites are
   re-weighted by ``exp(temperature * normalised return)`` (Eq. "mppi update") with
-  momentum on the mean. One planning step is one tensor computation per horizon step
+  momentum on the mean; the update itself is :func:`thesislib.planning.mppi`, shared with
+  the Chapter 2 demo. One planning step is one tensor computation per horizon step
   over candidates x particles.
 * :class:`PEARL` — the agent: max-variance exploration with a model update after every
   step during the commissioning period, reward maximisation afterwards, and one model
@@ -34,7 +35,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..presets import PEARLConfig
+from ..envs.buildings.interface import stack_history
+from ..planning import MPPISettings, mppi
+from ..presets import ACTIVATION_CLASSES, PEARLConfig
 from .baselines import random_walk
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, actions) -> rewards
@@ -178,17 +181,28 @@ def fit_ensemble(model: ProbabilisticEnsemble, x: np.ndarray, y: np.ndarray, *, 
 # ============================================================================= planner
 @dataclass(frozen=True)
 class PlannerConfig:
+    """PEARL's MPPI planner (Chapter 5, Eqs. "expected reward" and "mppi update"; Appendix C)."""
+
     horizon: int = 30
     """Planning steps (300 minutes at 10-minute control steps)."""
     candidates: int = 25
+    """Action sequences sampled per iteration (U)."""
     particles: int = 10
+    """Trajectory-sampling particles per sequence (M), particle m tied to member m mod K."""
     iterations: int = 5
+    """MPPI iterations per control step (N)."""
     elite_frac: float = 0.2
+    """Share of the candidates kept as elites (at least 2)."""
     temperature: float = 2.0
     """Weights exp(temperature * z) of the elites, z their return standardised over the elites."""
     momentum: float = 0.1
+    """Weight of the previous mean in each update."""
     init_std: float = 0.25
+    """Sampling spread at the start of every control step (the mean is warm-started)."""
     min_std: float = 0.05
+    """Floor of the refitted spread."""
+    discount: float = 1.0
+    """gamma of the return over the horizon, sum_t gamma^t r_t (Appendix C: 1)."""
 
 
 class MPPIPlanner:
@@ -206,19 +220,23 @@ class MPPIPlanner:
         self.cfg, self.action_dim, self.device = cfg, action_dim, torch.device(device)
         self.gen = torch.Generator(device=self.device).manual_seed(seed)
         self.mean = torch.zeros(cfg.horizon, action_dim, device=self.device)
+        # Eq. "mppi update" with this package's deviations (the notebook's "Planner" paragraph)
+        self.settings = MPPISettings(iterations=cfg.iterations, candidates=cfg.candidates, tau=cfg.temperature,
+                                     elites=max(2, int(round(cfg.elite_frac * cfg.candidates))), standardise=True,
+                                     momentum=cfg.momentum, refit_std=True, min_std=cfg.min_std, keep_mean=True)
 
     def reset(self) -> None:
         self.mean.zero_()
 
     def rollout(self, step_fn, reward_fn: RewardFn, s0: torch.Tensor, U: torch.Tensor):
-        """Summed rewards of each candidate for each particle: (U, M)."""
+        """Discounted summed rewards of each candidate for each particle: (U, M)."""
         n_cand, M = U.shape[0], self.cfg.particles
         s = s0.expand(n_cand, M, -1)
         total = torch.zeros(n_cand, M, device=U.device)
         for t in range(U.shape[1]):
             a = U[:, t, None, :].expand(n_cand, M, -1)
             s = step_fn(s, a)
-            total += reward_fn(s, a)
+            total += self.cfg.discount ** t * reward_fn(s, a)
         return total
 
     @torch.no_grad()
@@ -240,21 +258,12 @@ class MPPIPlanner:
             raise ValueError(f"unknown planning objective {objective!r}; choose from {self.OBJECTIVES}")
         cfg = self.cfg
         s0 = torch.as_tensor(s0, dtype=torch.float32, device=self.device)
-        mean, std = self.mean.clone(), torch.full_like(self.mean, cfg.init_std)
-        n_elite = max(2, int(round(cfg.elite_frac * cfg.candidates)))
-        for _ in range(cfg.iterations):
-            U = (mean + std * torch.randn(cfg.candidates, *mean.shape, generator=self.gen,
-                                          device=self.device)).clamp(-1, 1)
-            U[0] = mean  # keep the current mean among the candidates
-            G = self.rollout(step_fn, reward_fn, s0, U)
-            score = G.mean(1) if objective == "return" else G.var(1)
-            top = score.topk(n_elite)
-            z = (top.values - top.values.max()) / (top.values.std() + 1e-8)
-            w = torch.softmax(cfg.temperature * z, 0)[:, None, None]
-            elite = U[top.indices]
-            new_mean = (w * elite).sum(0)
-            std = ((w * (elite - new_mean) ** 2).sum(0)).sqrt().clamp_min(cfg.min_std)
-            mean = cfg.momentum * mean + (1 - cfg.momentum) * new_mean
+
+        def score(U: torch.Tensor) -> torch.Tensor:
+            G = self.rollout(step_fn, reward_fn, s0, U)  # candidates x particles
+            return G.mean(1) if objective == "return" else G.var(1)
+
+        mean, _ = mppi(score, self.mean.clone(), cfg.init_std, self.settings, gen=self.gen)
         action = mean[0].cpu()
         self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim, device=self.device)])  # warm start
         return action.numpy()
@@ -324,13 +333,7 @@ class PEARL:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator(device=self.device).manual_seed(seed)
-        if cfg.planner not in ("mppi", "random_shooting"):
-            raise ValueError(f"unknown planner {cfg.planner!r}; choose 'mppi' or 'random_shooting'")
-        if cfg.system_id not in ("max_variance", "random_walk"):
-            raise ValueError(f"unknown system_id {cfg.system_id!r}; choose 'max_variance' or 'random_walk'")
-        if cfg.system_id == "max_variance" and not cfg.probabilistic:
-            raise ValueError("max-variance system identification needs the probabilistic ensemble's variance; "
-                             "use system_id='random_walk' with a deterministic network")
+        # cfg's choices (planner, system_id, activation) were checked when it was made
         low = np.full(obs_dim, -1.0, np.float32) if obs_low is None else np.asarray(obs_low, np.float32)
         high = np.full(obs_dim, 1.0, np.float32) if obs_high is None else np.asarray(obs_high, np.float32)
         if low.shape != (obs_dim,) or high.shape != (obs_dim,) or not np.all(high > low):
@@ -349,6 +352,7 @@ class PEARL:
         self.model = ProbabilisticEnsemble(d_state + action_dim, len(self.learned),
                                            members=1 if self.deterministic else cfg.ensemble,
                                            layers=cfg.layers, width=cfg.width,
+                                           activation=getattr(nn, ACTIVATION_CLASSES[cfg.activation]),
                                            generator=torch.Generator().manual_seed(seed), device=self.device,
                                            x_bounds=(x_low, x_high), y_bounds=y_bounds)
         self._low = torch.as_tensor(low, device=self.device)
@@ -358,7 +362,8 @@ class PEARL:
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
             horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
-            particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations), seed=seed,
+            particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations,
+            discount=cfg.discount), seed=seed,
             device=self.device)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
@@ -369,10 +374,9 @@ class PEARL:
 
     # ------------------------------------------------------------------ helpers
     def state(self, obs: np.ndarray) -> np.ndarray:
-        """[o_t, o_{t-1}, ..., o_{t-h}] with the first observation repeated at the start."""
-        past = (self.history + [obs])[-(self.cfg.history + 1):]
-        past = [past[0]] * (self.cfg.history + 1 - len(past)) + past
-        return np.concatenate(past[::-1]).astype(np.float32)
+        """[o_t, o_{t-1}, ..., o_{t-h}] with the first observation repeated at the start
+        (:func:`thesislib.envs.buildings.interface.stack_history`)."""
+        return stack_history(self.history + [obs], self.cfg.history)
 
     def advance_clock(self, obs: torch.Tensor) -> torch.Tensor:
         """The calendar columns one step later: each (sin, cos) pair rotated by 2 pi / period."""

@@ -7,7 +7,8 @@ sampling-based planners, at equal numbers of evaluated action sequences per step
 
 * random shooting: sample sequences, execute the first action of the best;
 * the cross-entropy method (CEM): refit a Gaussian to the elite sequences, repeat;
-* model predictive path integral (MPPI): reweight samples by exp(return / temperature).
+* model predictive path integral (MPPI): reweight samples by exp(return / temperature)
+  (:func:`thesislib.planning.mppi` with every sample kept and a fixed spread).
 
 Dynamics: ``theta'' = 3 g / (2 l) sin(theta) + 3 u / (m l^2)`` (theta = 0 upright),
 ``u in [-2, 2]``, ``dt = 0.05``; reward ``-(angle^2 + 0.1 omega^2 + 0.001 u^2)``.
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from ..nets import mlp
+from ..planning import MPPISettings, mppi
 from ..results import RunContext
 from ..utils import run_device, seed_everything
 
@@ -116,16 +118,14 @@ def plan(score, mean: torch.Tensor, *, planner: str, budget: int, gen: torch.Gen
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; choose from {PLANNERS}")
     per_iter = max(2, budget // iterations)
+    if planner == "mppi":  # the package's MPPI (thesislib.planning), classic settings: every sample weighted
+        settings = MPPISettings(iterations=iterations, candidates=per_iter, tau=1 / temperature, bound=bound)
+        return mppi(score, mean, std * bound, settings, gen=gen)[0]
     sigma = torch.full((H,), std * bound, device=dev)
-    for _ in range(iterations):
+    for _ in range(iterations):  # CEM: refit a Gaussian to the elites
         U = (mean + sigma * torch.randn(per_iter, H, generator=gen).to(dev)).clamp(-bound, bound)
-        ret = score(U)
-        if planner == "cem":
-            elite = U[ret.topk(max(2, int(elite_frac * per_iter))).indices]
-            mean, sigma = elite.mean(0), elite.std(0) + 1e-3
-        else:  # MPPI: exponentiated-return weights
-            w = torch.softmax((ret - ret.max()) / temperature, 0)
-            mean = (w[:, None] * U).sum(0)
+        elite = U[score(U).topk(max(2, int(elite_frac * per_iter))).indices]
+        mean, sigma = elite.mean(0), elite.std(0) + 1e-3
     return mean
 
 

@@ -54,7 +54,7 @@ from .transition import IdfObject, TransitionReport, transition, write_idf
 ENERGYM_ENV = "THESISLIB_ENERGYM"
 #: the Energym files shipped as package data (three IDFs, two EPWs, Energym's licence)
 SHIPPED_DIR = Path(__file__).parent / "data" / "energym"
-STEPS_PER_HOUR = 6
+STEPS_PER_HOUR = interface.STEPS_PER_HOUR  # set once, by interface.CONTROL_STEP_MINUTES
 #: Energym's Offices heat and cool through district water loops; their energy is counted
 #: as the grid electricity a heat pump / chiller with this COP would draw for it
 DISTRICT_COP = 3.0

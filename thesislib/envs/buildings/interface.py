@@ -24,6 +24,12 @@ import numpy as np
 
 from .reward import emissions_g, emissions_term, temperature_term
 
+#: The control step of every Chapter 5 building: a controller acts every 10 minutes
+#: (Chapter 5, "Experimental setup"). The only place it is set; everything else derives.
+CONTROL_STEP_MINUTES = 10
+STEPS_PER_HOUR = 60 // CONTROL_STEP_MINUTES
+STEPS_PER_DAY = 24 * STEPS_PER_HOUR
+
 
 def obs_dim(n_zones: int) -> int:
     return 2 * n_zones + 3 + 4 + 3
@@ -36,7 +42,8 @@ ZONE_T_BOUNDS, RH_BOUNDS, SOLAR_BOUNDS = (10.0, 40.0), (0.0, 100.0), (0.0, 1000.
 CARBON_BOUNDS = (0.0, 1200.0)
 
 
-def layout(n_zones: int, comfort: list[int] | None = None, *, step_minutes: int = 10) -> dict:
+def layout(n_zones: int, comfort: list[int] | None = None, *,
+           step_minutes: int = CONTROL_STEP_MINUTES) -> dict:
     """Where the reward's inputs sit in the observation (for model-based planners).
 
     ``zone_temperatures``: the comfort zones' temperature columns (all zones if
@@ -52,7 +59,7 @@ def layout(n_zones: int, comfort: list[int] | None = None, *, step_minutes: int 
 
 
 def obs_bounds(n_zones: int, *, outdoor_t: tuple[float, float], peak_kw: float, gas_peak_kw: float,
-               step_minutes: int = 10) -> tuple[np.ndarray, np.ndarray]:
+               step_minutes: int = CONTROL_STEP_MINUTES) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of every observation: Energym's bounds for zone and weather variables,
     ``outdoor_t`` for the outdoor temperature (Energym's [-10, 40] C for Athens), [-1, 1]
     for the calendar features, :data:`CARBON_BOUNDS`, and ``[0, peak * step]`` kWh for
@@ -113,3 +120,14 @@ def score(info: dict, phi: float, setpoints: np.ndarray, comfort_zones: list[int
     grams = float(emissions_g(info["energy_kwh"], info["carbon"], info["gas_kwh"]))
     info |= {"emissions_g": grams, "comfort_term": comfort, "emissions_term": e, "setpoints": setpoints}
     return e + comfort, info
+
+
+def stack_history(recent: list[np.ndarray], history: int) -> np.ndarray:
+    """The agent's input ``[o_t, o_{t-1}, ..., o_{t-h}]`` (Appendix C, "History" h) from the
+    most recent observations, oldest first and ``recent[-1] = o_t``; before ``h`` steps have
+    passed the oldest one is repeated. Shared by PEARL and the model-free baselines."""
+    if not recent:
+        raise ValueError("stack_history needs at least the current observation")
+    past = list(recent[-(history + 1):])
+    past = [past[0]] * (history + 1 - len(past)) + past
+    return np.concatenate(past[::-1]).astype(np.float32)

@@ -42,7 +42,7 @@ CLIMATES = {
     # cold and dark winters, like Billund (Denmark)
     "cold": "SWE_Stockholm.Arlanda.024600_IWEC.epw",
 }
-STEPS_PER_HOUR = 6
+STEPS_PER_HOUR = interface.STEPS_PER_HOUR  # set once, by interface.CONTROL_STEP_MINUTES
 #: outdoor-temperature bounds per climate (Energym's [-10, 40] C for Athens)
 OUTDOOR_T = {"mediterranean": (-10.0, 40.0), "cold": (-30.0, 35.0)}
 

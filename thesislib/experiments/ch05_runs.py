@@ -1,4 +1,9 @@
-"""One controller in one building for a simulated period: the unit of the Chapter 5 sweeps.
+"""The run functions of Chapter 5: one controller in one building for a simulated period
+(the unit of the sweeps), and the system-identification curve.
+
+They live apart from :mod:`.ch05` (grid, tables, verdicts) because a cached run's key
+follows the source of its module: editing how a table is drawn must not rerun a year of
+EnergyPlus.
 
 Metrics (Chapter 5, "Results"): cumulative emissions (tCO2), the daily mean building
 temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total and
@@ -6,7 +11,7 @@ daily reward, and the controller's latency per action.
 
 Controllers: the sanity baselines ``constant`` (every action at mid-range, 0 in [-1, 1])
 and ``random`` (uniform in [-1, 1], seeded), ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
-:mod:`.model_free`), ``pearl`` and the agent-decomposition variants of
+:mod:`thesislib.agents.model_free`), ``pearl`` and the agent-decomposition variants of
 Table "agent decomposition" — {deterministic, probabilistic} network x {random shooting,
 MPPI} planner — where ``mpc_dnn`` is deterministic + random shooting (Ding et al.).
 Deterministic variants commission with the random walk (a single network has no
@@ -26,10 +31,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..agents.baselines import rbc_action
+from ..envs.buildings.interface import CONTROL_STEP_MINUTES, STEPS_PER_DAY, STEPS_PER_HOUR
 from ..presets import PEARLConfig, PPOConfig, SACConfig
 from ..results import RunContext
 from ..utils import seed_everything
-from .baselines import rbc_action
 
 #: model-based variants: PEARLConfig overrides
 VARIANTS = {
@@ -56,8 +62,9 @@ ORACLE_SAC = {
 
 
 def oracle_config(building: str) -> SACConfig:
+    """The Oracle's tuned SAC hyperparameters for ``building`` (the Mixed-Use column for the
+    OfficeMedium)."""
     return ORACLE_SAC.get(building, ORACLE_SAC["mixed_use"])
-STEPS_PER_HOUR = 6
 
 
 @dataclass(frozen=True)
@@ -89,14 +96,14 @@ def _building(name: str, days: int, start, seed: int, ctx: RunContext | None, ta
 
 def _agent(variant: dict, building, pearl: PEARLConfig, seed: int, device: str = "cpu"):
     from ..envs.buildings.reward import torch_reward
+    from ..agents.pearl import PEARL
     from ..utils import run_device
-    from .pearl import PEARL
 
     cfg = dataclasses.replace(pearl, **variant)
     low, high = building.obs_bounds
     return PEARL(building.obs_dim, building.action_dim, torch_reward(building.layout), cfg,
                  obs_low=low, obs_high=high, clock=building.layout["clock"],
-                 step_minutes=60 // STEPS_PER_HOUR, seed=seed, device=run_device(device))
+                 step_minutes=CONTROL_STEP_MINUTES, seed=seed, device=run_device(device))
 
 
 class RBC:
@@ -164,7 +171,7 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
         else:
             rbc.rng.bit_generator.state = resumed[0]["rbc"]
     done = False
-    per_day = 24 * STEPS_PER_HOUR
+    per_day = STEPS_PER_DAY
     while not done:
         start = time.perf_counter()
         action = rbc.act(info) if agent is None else agent.act(obs)
@@ -208,7 +215,7 @@ def _record(info: dict, reward: float) -> dict:
 
 
 def _commissioning_steps(cfg: BuildingRunConfig) -> int:
-    return cfg.pearl.system_id_minutes // (60 // STEPS_PER_HOUR)
+    return cfg.pearl.system_id_minutes // CONTROL_STEP_MINUTES
 
 
 def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
@@ -216,7 +223,7 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
     same period, after PEARL's commissioning."""
     from ..envs.buildings.reward import T_HIGH, T_LOW
 
-    per_day = 24 * STEPS_PER_HOUR
+    per_day = STEPS_PER_DAY
     temps = np.array([float(np.mean(i["comfort_temperatures"])) for i in infos])  # building mean, comfort zones
     energy = np.array([i["energy_kwh"] + i.get("gas_kwh", 0.0) for i in infos])
     emissions = np.array([i["emissions_g"] for i in infos])
@@ -240,15 +247,15 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
 
 
 def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
-    from .model_free import run_online, run_oracle
+    from ..agents.model_free import run_online, run_oracle
 
-    steps = cfg.days * 24 * STEPS_PER_HOUR
+    steps = cfg.days * STEPS_PER_DAY
     with _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx) as building:
         if cfg.controller == "oracle":
             infos, latency = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
                                         sac=oracle_config(cfg.building), device=cfg.device)
         else:
-            infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=24 * STEPS_PER_HOUR,
+            infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=STEPS_PER_DAY,
                                         seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac, device=cfg.device)
     if len(infos) != steps:
         raise RuntimeError(f"{cfg.controller} logged {len(infos)} of {steps} steps")
@@ -286,13 +293,13 @@ def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
     seed_everything(cfg.seed)
     torch.set_num_threads(1)
     steps = max(cfg.hours) * STEPS_PER_HOUR
-    days = -(-(steps + cfg.holdout_days * 24 * STEPS_PER_HOUR) // (24 * STEPS_PER_HOUR))
+    days = -(-(steps + cfg.holdout_days * STEPS_PER_DAY) // STEPS_PER_DAY)
     with _building(cfg.building, days, cfg.start, cfg.seed, ctx, tag="eplus-sysid") as building:
         return _system_id(cfg, building, steps)
 
 
 def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
-    pearl = dataclasses.replace(cfg.pearl, system_id_minutes=max(1, steps) * (60 // STEPS_PER_HOUR))
+    pearl = dataclasses.replace(cfg.pearl, system_id_minutes=max(1, steps) * CONTROL_STEP_MINUTES)
     agent = _agent(VARIANTS["pearl"] | {"system_id": cfg.strategy}, building, pearl, cfg.seed, cfg.device)
     obs, info = building.reset()
     snapshots, snapshot_steps = {}, {h * STEPS_PER_HOUR for h in cfg.hours}
@@ -316,7 +323,7 @@ def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
         hold_obs.append(obs)
         hold_act.append(a)
         done = term or trunc
-    from .pearl import persistence_error
+    from ..agents.pearl import persistence_error
 
     horizon, dims = agent.planner.cfg.horizon, building.layout["zone_temperatures"]
     errors = {}
