@@ -1,0 +1,240 @@
+"""Chapter 5's tables and verdict rules (:mod:`thesislib.experiments.ch05`) on small
+synthetic frames whose answers are known by hand; and the checks of its configs."""
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from thesislib.experiments import ch05 as X
+from thesislib.presets import (BUILDING_CONTROLLERS, OFFICE_CLIMATES, BuildingsConfig, PEARLConfig, PPOConfig,
+                               SACConfig, get_preset)
+
+
+def _main(values: dict[str, list[float]], building: str = "b", metric: str = "reward") -> pd.DataFrame:
+    return pd.DataFrame([{"building": building, "controller": c, "seed": i, metric: v}
+                         for c, vs in values.items() for i, v in enumerate(vs)])
+
+
+# ---------------------------------------------------------------------------- tables
+def test_mean_ci_is_the_mean_and_a_point_for_one_run():
+    m, lo, hi = X.mean_ci([1.0, 2.0, 3.0, 6.0])
+    assert m == pytest.approx(3.0) and lo < m < hi
+    assert 1.0 <= lo and hi <= 6.0
+    assert X.mean_ci([5.0]) == (5.0, 5.0, 5.0)
+
+
+def test_results_table_has_every_cell_once_with_mean_and_ci():
+    main = pd.concat([_main({"PEARL": [1.0, 3.0], "RBC": [10.0, 10.0]}, metric="reward"),
+                      _main({"PEARL": [1.0, 3.0], "RBC": [10.0, 10.0]}, metric="reward", building="c")])
+    cis = X.intervals(main, metrics=["reward"])
+    assert set(cis) == {(b, c, "reward") for b in "bc" for c in ("PEARL", "RBC")}
+    table = X.results_table(cis, metrics=["reward"])
+    assert list(table.index) == [("b", "PEARL"), ("b", "RBC"), ("c", "PEARL"), ("c", "RBC")]
+    assert list(table.columns) == [("reward", "mean"), ("reward", "ci_low"), ("reward", "ci_high")]
+    assert table.loc[("b", "PEARL"), ("reward", "mean")] == pytest.approx(2.0)
+    assert table.loc[("b", "RBC")].tolist() == [10.0, 10.0, 10.0], "identical runs: a CI of one point"
+    assert X.means(table).loc[("c", "PEARL"), "reward"] == pytest.approx(2.0)
+    assert list(X.flat_table(table).columns) == ["reward mean", "reward ci_low", "reward ci_high"]
+
+
+def test_decomposition_table_drops_the_commissioning_day_and_places_each_cell():
+    rows = [("PEARL", [-1e9, -1.0, -3.0]), ("MPC-DNN", [-1e9, -10.0, -10.0]),
+            ("PEARL[Deterministic,MPPI]", [-1e9, -4.0, -4.0]), ("PEARL[Probabilistic,RS]", [-1e9, -8.0, -6.0]),
+            ("RBC", [-1e9, -100.0, -100.0])]
+    runs = pd.DataFrame([{"building": "b", "controller": c, "seed": 0, "daily_reward": d} for c, d in rows]
+                        + [{"building": "other", "controller": "PEARL", "seed": 0, "daily_reward": [0, 0, 0]}])
+    table = X.decomposition_table(runs, "b")
+    assert table.loc["MPPI", "Probabilistic"] == pytest.approx(-2.0)
+    assert table.loc["MPPI", "Deterministic"] == pytest.approx(-4.0)
+    assert table.loc["Random Shooting (RS)", "Probabilistic"] == pytest.approx(-7.0)
+    assert table.loc["Random Shooting (RS)", "Deterministic"] == pytest.approx(-10.0)
+    ref = pd.DataFrame({"method": ["PEARL[Probabilistic,MPPI]"], "value": [-5.0]})
+    values = X.decomposition_values(table, ref)
+    assert values["decomposition.Probabilistic.MPPI"] == (pytest.approx(-2.0), -5.0)
+    assert values["decomposition.Deterministic.RS"] == (pytest.approx(-10.0), None)
+    # the planner gap (|MPPI - RS| = 5.5 on average) beats the network gap (|prob - det| = 2.5)
+    claims = {c.key: c for c in X.decomposition_claims(table, runs_per_cell=1)}
+    assert claims["decomposition.mppi_matters_more"].holds
+    assert claims["decomposition.mppi_beats_rs"].holds
+    swapped = table.rename(index={"MPPI": "Random Shooting (RS)", "Random Shooting (RS)": "MPPI"})
+    assert not {c.key: c for c in X.decomposition_claims(swapped, 1)}["decomposition.mppi_beats_rs"].holds
+    assert X.decomposition_claims(table[["Probabilistic"]], 1) == [], "no verdict without all four cells"
+
+
+def test_oracle_daily_reward_averages_its_runs_after_day_one():
+    runs = pd.DataFrame([{"building": "b", "controller": "Oracle", "seed": s, "daily_reward": d}
+                         for s, d in enumerate(([-50.0, -2.0, -4.0], [-50.0, -6.0, -8.0]))])
+    assert X.oracle_daily_reward(runs, "b") == pytest.approx(-5.0)
+
+
+def test_load_shifting_day_is_the_middle_of_the_period():
+    assert [X.load_shifting_day(d) for d in (1, 2, 10, 365)] == [0, 1, 5, 182]
+
+
+# --------------------------------------------------------------------------- verdicts
+def _cis(**cells):
+    """cells: controller -> (mean, low, high) for metric 'm' in building 'b'."""
+    return {("b", c, "m"): v for c, v in cells.items()}
+
+
+def test_better_needs_disjoint_cis_in_the_claimed_direction():
+    n = {("b", "A"): 3, ("b", "B"): 3}
+    cis = _cis(A=(1.0, 0.5, 1.5), B=(3.0, 2.0, 4.0))
+    assert X.better(cis, n, "b", "A", "B", "m")[0], "A wholly below B"
+    assert not X.better(cis, n, "b", "A", "B", "m", lower=False)[0]
+    assert X.better(cis, n, "b", "B", "A", "m", lower=False)[0], "B wholly above A"
+    touching = _cis(A=(1.0, 0.5, 2.0), B=(3.0, 2.0, 4.0))
+    assert not X.better(touching, n, "b", "A", "B", "m")[0], "CIs that meet overlap"
+    holds, evidence = X.better(cis, {("b", "A"): 1, ("b", "B"): 1}, "b", "A", "B", "m")
+    assert not holds and "no verdict" in evidence, "one run each: no CI, no verdict"
+    assert X.better(cis, {("b", "A"): 1, ("b", "B"): 2}, "b", "A", "B", "m")[0], "one side with a CI suffices"
+
+
+def _building_cis(pearl_reward, pearl_emissions, pearl_infraction=(0.0, 0.0, 0.0), oracle=True):
+    out = {}
+    others = ["Random", "Constant", "RBC", "PPO", "SAC", "MPC-DNN"] + (["Oracle"] if oracle else [])
+    for c in others:
+        out[("b", c, "reward")] = (-100.0, -110.0, -90.0)
+        out[("b", c, "emissions_t")] = (10.0, 9.0, 11.0)
+        out[("b", c, "infraction_days_pct")] = (20.0, 10.0, 30.0)
+    if oracle:
+        out[("b", "Oracle", "reward")] = (0.0, -1.0, 1.0)
+    out[("b", "PEARL", "reward")] = pearl_reward
+    out[("b", "PEARL", "emissions_t")] = pearl_emissions
+    out[("b", "PEARL", "infraction_days_pct")] = pearl_infraction
+    return out, {("b", c): 3 for c in others + ["PEARL"]}
+
+
+def test_building_claims_when_pearl_dominates():
+    cis, n = _building_cis((-10.0, -12.0, -8.0), (5.0, 4.0, 6.0))
+    controllers = ["Random", "Constant", "RBC", "PPO", "SAC", "MPC-DNN", "Oracle", "PEARL"]
+    claims = X.building_claims(cis, n, "b", controllers)
+    assert [c.key for c in claims] == [
+        "b.pearl_emits_less", "b.pearl_comfort", "b.pearl_beats_random", "b.pearl_beats_constant",
+        "b.pearl_beats_rbc", "b.pearl_beats_ppo", "b.pearl_beats_sac", "b.pearl_beats_mpc_dnn",
+        "b.pearl_highest_reward", "b.pearl_emits_least_of_learners", "b.oracle_beats_pearl"]
+    assert all(c.holds for c in claims)
+    assert all(c.rule for c in claims)
+
+
+def test_building_claims_fail_where_the_rule_says():
+    # PEARL's reward CI overlaps SAC's only; its emissions overlap the RBC's; its comfort CI ends higher
+    cis, n = _building_cis((-95.0, -99.0, -80.0), (10.0, 9.5, 10.5), pearl_infraction=(25.0, 20.0, 31.0),
+                           oracle=False)
+    cis[("b", "SAC", "reward")] = (-98.0, -100.0, -96.0)
+    cis[("b", "PPO", "reward")] = (-130.0, -140.0, -120.0)
+    claims = {c.key: c for c in X.building_claims(cis, n, "b", ["RBC", "PPO", "SAC", "PEARL"])}
+    assert not claims["b.pearl_emits_less"].holds
+    assert not claims["b.pearl_comfort"].holds, "PEARL's CI upper end (31) above the RBC's (30)"
+    assert claims["b.pearl_beats_ppo"].holds and not claims["b.pearl_beats_sac"].holds
+    assert not claims["b.pearl_highest_reward"].holds
+    assert "does not beat: Random, Constant, RBC, SAC" in claims["b.pearl_highest_reward"].evidence
+    assert "b.pearl_beats_mpc_dnn" not in claims, "only the learners that ran are compared"
+    assert "b.oracle_beats_pearl" not in claims, "no Oracle, no Oracle claim"
+
+
+def test_emits_least_of_learners_needs_a_learner():
+    cis, n = _building_cis((-10.0, -12.0, -8.0), (5.0, 4.0, 6.0))
+    claims = {c.key: c for c in X.building_claims(cis, n, "b", ["RBC", "PEARL"])}
+    assert not claims["b.pearl_emits_least_of_learners"].holds
+
+
+def _sysid(mv_72, rw_72, untrained, seeds=(0, 1, 2)):
+    rows = []
+    for k, s in enumerate(seeds):
+        for strategy, last in (("max_variance", mv_72), ("random_walk", rw_72)):
+            for h, e in ((0, untrained[k]), (3, 2.0 + 0.1 * k), (72, last[k])):
+                rows.append({"strategy": strategy, "seed": s, "hours": h, "error": e})
+    return pd.DataFrame(rows)
+
+
+def test_system_id_claims():
+    sysid = _sysid(mv_72=[0.5, 0.6, 0.55], rw_72=[1.5, 1.6, 1.4], untrained=[4.0, 4.2, 3.9])
+    claims = {c.key: c for c in X.system_id_claims(sysid, no_change=np.array([0.9, 1.0, 1.1]))}
+    assert list(claims) == ["system_id.mv_beats_rw", "system_id.mv_beats_untrained", "system_id.mv_beats_no_change",
+                            "system_id.mv_falls_with_data"]
+    assert all(c.holds for c in claims.values())
+    assert "after 72 h" in claims["system_id.mv_beats_rw"].evidence
+    worse = {c.key: c for c in X.system_id_claims(sysid, no_change=np.array([0.3, 0.35, 0.4]))}
+    assert not worse["system_id.mv_beats_no_change"].holds
+    one = _sysid(mv_72=[0.5], rw_72=[1.5], untrained=[4.0], seeds=(0,))
+    single = {c.key: c for c in X.system_id_claims(one, no_change=np.array([1.0]))}
+    assert not any(single[k].holds for k in ("system_id.mv_beats_rw", "system_id.mv_beats_untrained",
+                                             "system_id.mv_beats_no_change")), "one run: no CI, no verdict"
+    assert single["system_id.mv_falls_with_data"].holds, "a comparison of means, no CI needed"
+
+
+def test_record_writes_claims_in_order(tmp_path):
+    from thesislib.report import Report
+
+    report = Report(tmp_path, chapter=5, preset="smoke")
+    X.record(report, [X.Claim("a", True, "A", "ev", "rule"), X.Claim("b", False, "B")])
+    assert list(report.claims) == ["a", "b"]
+    assert report.claims["a"] == {"holds": True, "claim": "A", "evidence": "ev", "rule": "rule"}
+
+
+def test_grid_covers_the_preset():
+    bcfg = get_preset("smoke").buildings
+    g = X.build_grid(bcfg, ["office_mediterranean", "mixed_use"], "mixed_use")
+    controllers = [s.config.controller for s in g.building]
+    assert len(g.building) == 2 * len(bcfg.controllers) * bcfg.runs + 2 * bcfg.oracle_runs + 2 * bcfg.decomposition_runs
+    assert controllers.count("det_mppi") == bcfg.decomposition_runs
+    assert {s.config.building for s in g.building if s.config.controller == "prob_rs"} == {"mixed_use"}
+    assert [s.config.strategy for s in g.system_id] == ["max_variance"] * bcfg.system_id_runs + [
+        "random_walk"] * bcfg.system_id_runs
+
+
+# ---------------------------------------------------------------------------- configs
+def test_controller_and_climate_names_match_the_code():
+    from thesislib.envs.buildings.office import CLIMATES
+    from thesislib.experiments.ch05_runs import CONTROLLERS
+
+    assert set(BUILDING_CONTROLLERS) == set(CONTROLLERS)
+    assert set(OFFICE_CLIMATES) == set(CLIMATES)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: PEARLConfig(activation="gelu"), r"PEARLConfig.activation must be one of \('tanh', 'relu'\)"),
+    (lambda: PEARLConfig(planner="cem"), r"PEARLConfig.planner must be one of"),
+    (lambda: PEARLConfig(system_id="none"), r"PEARLConfig.system_id must be one of"),
+    (lambda: PEARLConfig(discount=0.0), r"PEARLConfig.discount must lie in \(0, 1\]"),
+    (lambda: PEARLConfig(candidates=0), r"PEARLConfig.candidates must be positive"),
+    (lambda: PEARLConfig(history=-1), r"history and system_id_minutes must be >= 0"),
+    (lambda: PEARLConfig(probabilistic=False), r"use system_id='random_walk'"),
+    (lambda: PPOConfig(activation="sigmoid"), r"PPOConfig.activation must be one of"),
+    (lambda: PPOConfig(gae_lambda=1.5), r"PPOConfig.gae_lambda must lie in \(0, 1\]"),
+    (lambda: SACConfig(reward_scale=0.0), r"SACConfig.reward_scale must be positive"),
+    (lambda: SACConfig(polyak=0.0), r"SACConfig.polyak must lie in"),
+    (lambda: BuildingsConfig(controllers=("rbc", "dqn")), r"BuildingsConfig.controllers must be one of"),
+    (lambda: BuildingsConfig(climates=("tropical",)), r"BuildingsConfig.climates must be one of"),
+    (lambda: BuildingsConfig(runs=0), r"BuildingsConfig.runs must be positive"),
+    (lambda: BuildingsConfig(system_id_hours=(0,)), r"at least one above 0"),
+    (lambda: BuildingsConfig(start=(30, 2)), r"start must be a \(day, month\) of 2017"),
+])
+def test_bad_chapter5_configs_are_clear_errors(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+def test_every_chapter5_preset_config_is_valid_and_every_field_documented():
+    import ast
+    import inspect
+
+    import thesislib.presets as presets
+
+    for name in ("smoke", "default", "full"):
+        b = get_preset(name).buildings
+        assert dataclasses.replace(b) == b  # __post_init__ passes
+    tree = ast.parse(inspect.getsource(presets))
+    for cls in ("PEARLConfig", "PPOConfig", "SACConfig", "BuildingsConfig"):
+        [node] = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls]
+        body = node.body
+        for i, stmt in enumerate(body):
+            if isinstance(stmt, ast.AnnAssign):
+                doc = body[i + 1] if i + 1 < len(body) else None
+                assert isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant), \
+                    f"{cls}.{stmt.target.id} has no docstring"
+    fields = {f.name for c in (PEARLConfig, PPOConfig, SACConfig, BuildingsConfig) for f in dataclasses.fields(c)}
+    assert not fields & {"emissions_phi", "control_step_minutes"}, "fields nothing reads are gone"
