@@ -69,15 +69,24 @@ def oracle_config(building: str) -> SACConfig:
 
 @dataclass(frozen=True)
 class BuildingRunConfig:
+    """One :func:`run_building`: a controller in a building for a simulated period."""
+
     controller: str = "rbc"
+    """One of :data:`CONTROLLERS`."""
     building: str = "office_mediterranean"
     """A name of :data:`thesislib.envs.buildings.BUILDING_NAMES`."""
     days: int = 14
+    """Simulated days, from ``start``."""
     start: tuple[int, int] = (1, 1)
+    """(day, month) the period starts."""
     seed: int = 0
+    """Seeds Python, numpy, torch, the controller and the building."""
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    """PEARL's hyperparameters (the model-based variants override those of :data:`VARIANTS`)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO's hyperparameters."""
     sac: SACConfig = field(default_factory=SACConfig)
+    """SAC's hyperparameters (the Oracle uses :func:`oracle_config` instead)."""
     oracle_periods: int = 10
     """Passes over the building's period the Oracle is pre-trained for (thesis: 10 years)."""
     device: str = "cpu"
@@ -265,17 +274,24 @@ def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
 # ========================================================================== system ID
 @dataclass(frozen=True)
 class SystemIDConfig:
+    """One :func:`system_id_curve`: commissioning with one strategy, then a held-out RBC day."""
+
     building: str = "office_mediterranean"
+    """A name of :data:`thesislib.envs.buildings.BUILDING_NAMES`."""
     strategy: str = "max_variance"
     """"max_variance" (PEARL) or "random_walk"."""
     hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
     """Commissioning durations at which the model is evaluated."""
     holdout_days: int = 1
+    """Days the RBC runs after commissioning: the held-out trajectory."""
     start: tuple[int, int] = (1, 1)
+    """(day, month) the commissioning starts."""
     refit_every: int = 1
     """Model updates every this many commissioning steps (1: after every step, as PEARL)."""
     seed: int = 0
+    """Seeds the agent, the building and every generator of the run."""
     pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    """PEARL's hyperparameters (``system_id_minutes`` is set from ``hours``)."""
     device: str = "cpu"
     """Torch device of PEARL's ensemble and planner (see :attr:`BuildingRunConfig.device`)."""
 
