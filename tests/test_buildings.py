@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 # the package's own modules are imported plainly: an ImportError in them is a failure
-from thesislib.envs.buildings import office
+from thesislib.envs.buildings import interface, office
 from thesislib.envs.buildings.reward import reward
 
 # what may be missing is the optional third-party simulator stack (pip extra "buildings")
@@ -17,7 +17,7 @@ needs_sinergym = pytest.mark.skipif(importlib.util.find_spec("sinergym") is None
 
 def _run(b, action):
     obs, info = b.reset()
-    temps, energy, rewards, infos = [], [], [], []
+    temps, energy, rewards, infos, observations = [], [], [], [], [obs]
     done = False
     while not done:
         obs, r, term, trunc, info = b.step(action)
@@ -26,7 +26,8 @@ def _run(b, action):
         energy.append(info["energy_kwh"])
         rewards.append(r)
         infos.append(info)
-    return np.array(temps), np.array(energy), np.array(rewards), infos, obs
+        observations.append(obs)
+    return np.array(temps), np.array(energy), np.array(rewards), infos, np.array(observations)
 
 
 @pytest.fixture(scope="module")
@@ -43,9 +44,14 @@ def summer_runs(tmp_path_factory):
 
 @needs_sinergym
 def test_two_days_run_with_plausible_values(summer_runs):
-    temps, energy, rewards, infos, obs = summer_runs["cool"]
+    temps, energy, rewards, infos, observations = summer_runs["cool"]
     assert len(temps) == 2 * 24 * 6, "10-minute steps"
-    assert obs.shape == (40,) and np.all(np.isfinite(obs))
+    assert observations.shape == (2 * 24 * 6 + 1, 40) and np.all(np.isfinite(observations))
+    # the hour-of-day pair turns by one 2 pi / 144 step every step (fractional hour, as in
+    # Energym); Sinergym's last step repeats the previous observation (the simulation has ended)
+    s_h, c_h, per_day = interface.layout(len(office.ZONES))["clock"][0]
+    angle = np.unwrap(np.arctan2(observations[:, s_h], observations[:, c_h]))
+    np.testing.assert_allclose(np.diff(angle)[:-1], 2 * np.pi / per_day, atol=1e-4)
     assert 15 < temps.min() and temps.max() < 35
     assert np.all(energy >= 0) and energy.sum() > 0
     assert all(i["gas_kwh"] >= 0 for i in infos)
@@ -162,3 +168,21 @@ def test_sanity_baselines():
     assert not np.array_equal(r.act({}), r.act({}))
     with pytest.raises(ValueError, match="unknown sanity"):
         Sanity("zero", 5, 0)
+
+
+def test_office_hour_feature_is_fractional():
+    """The hour-of-day feature is EnergyPlus's hour plus minutes / 60, as in the Energym
+    buildings (checked on a raw Sinergym observation, no simulation needed)."""
+    b = office.OfficeBuilding.__new__(office.OfficeBuilding)
+    b.carbon = np.arange(8760.0)
+    b.names = ([f"T_{z}" for z in office.ZONES] + [f"RH_{z}" for z in office.ZONES]
+               + ["T_out", "RH_out", "solar", "month", "day_of_month", "hour", "minutes", "day_of_year",
+                  "hvac_electricity", "gas"])
+    n = len(office.ZONES)
+    raw = np.r_[np.full(n, 21.0), np.full(n, 40.0), 10.0, 50.0, 0.0, 1, 2, 13, 20, 2, 3.6e6, 0.0]
+    obs, info = b._observe(raw)
+    s_h, c_h, _ = interface.layout(n)["clock"][0]
+    hour = 13 + 20 / 60
+    assert obs[s_h] == pytest.approx(np.sin(2 * np.pi * hour / 24), abs=1e-6)
+    assert obs[c_h] == pytest.approx(np.cos(2 * np.pi * hour / 24), abs=1e-6)
+    assert info["hour"] == 13 and info["carbon"] == 24 + 13, "carbon is hourly: the integer hour"

@@ -102,6 +102,9 @@ def carbon_at(carbon: np.ndarray, day_of_year: int, hour: int) -> float:
 
 def observation(temps, hums, t_out, rh_out, solar, hour: float, day_of_year: int, carbon: float,
                 energy_kwh: float, gas_kwh: float) -> np.ndarray:
+    """One observation (the module docstring's layout). ``hour`` is the *fractional* hour of
+    day, EnergyPlus's hour plus minutes / 60 in every building, so its sin/cos pair turns by
+    exactly 2 pi / :data:`STEPS_PER_DAY` per control step (``layout()["clock"]``)."""
     return np.r_[temps, hums, t_out, rh_out, solar,
                  np.sin(2 * np.pi * hour / 24), np.cos(2 * np.pi * hour / 24),
                  np.sin(2 * np.pi * day_of_year / 365), np.cos(2 * np.pi * day_of_year / 365), carbon,

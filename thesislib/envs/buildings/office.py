@@ -5,7 +5,7 @@ Interface shared by every Chapter 5 building (:mod:`.interface`; the Energym bui
 :mod:`.energym` share it):
 
 * observation: zone air temperatures, zone relative humidities, outdoor temperature,
-  humidity and solar radiation, time features (sin/cos of hour and day of year), grid
+  humidity and solar radiation, time features (sin/cos of the fractional hour and of the day of year), grid
   carbon intensity, and the HVAC electricity and natural gas of the last step (so that a
   model can predict the emissions term; the AHU heating coils burn gas);
 * action: one setpoint per conditioned zone, scaled to [-1, 1] over ``setpoint_range``
@@ -113,7 +113,7 @@ class OfficeBuilding:
             weather_files=CLIMATES[climate],
             action_space=gym.spaces.Box(low=self.lo - deadband, high=self.hi + deadband,
                                         shape=(2 * len(ZONES),), dtype=np.float32),
-            time_variables=["month", "day_of_month", "hour", "day_of_year"],
+            time_variables=["month", "day_of_month", "hour", "minutes", "day_of_year"],
             variables=variables, meters={"hvac_electricity": "Electricity:HVAC", "gas": "NaturalGas:Facility"},
             actuators=actuators,
             reward=LinearReward,
@@ -146,9 +146,13 @@ class OfficeBuilding:
         temps = np.array([v[f"T_{z}"] for z in ZONES])
         hums = np.array([v[f"RH_{z}"] for z in ZONES])
         month, day, hour, doy = v["month"], v["day_of_month"], int(v["hour"]), int(v["day_of_year"])
+        # the hour-of-day feature is fractional (EnergyPlus's minutes into the hour, 1-60), as in
+        # the Energym buildings: it then advances by exactly one 2 pi / 144 turn per step, the
+        # rotation PEARL's planner applies to the calendar features
+        t_hour = hour + v["minutes"] / 60
         carbon = interface.carbon_at(self.carbon, doy, hour)
         energy_kwh, gas_kwh = v["hvac_electricity"] / 3.6e6, v["gas"] / 3.6e6  # meters are J per step
-        obs = interface.observation(temps, hums, v["T_out"], v["RH_out"], v["solar"], hour, doy, carbon,
+        obs = interface.observation(temps, hums, v["T_out"], v["RH_out"], v["solar"], t_hour, doy, carbon,
                                     energy_kwh, gas_kwh)
         return obs, {"zone_temperatures": temps, "energy_kwh": energy_kwh, "gas_kwh": gas_kwh, "carbon": carbon,
                      "month": month, "day": day, "hour": hour, "day_of_year": doy}
