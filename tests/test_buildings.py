@@ -186,3 +186,53 @@ def test_office_hour_feature_is_fractional():
     assert obs[s_h] == pytest.approx(np.sin(2 * np.pi * hour / 24), abs=1e-6)
     assert obs[c_h] == pytest.approx(np.cos(2 * np.pi * hour / 24), abs=1e-6)
     assert info["hour"] == 13 and info["carbon"] == 24 + 13, "carbon is hourly: the integer hour"
+
+
+class _FakeSim:
+    def __init__(self, complete=False):
+        self.simulation_complete = complete
+
+    def failed(self):
+        return False
+
+
+class _FakeEplusEnv:
+    """What finish_late_step touches of Sinergym's EplusEnv: queues, counters, the simulator."""
+
+    def __init__(self, complete=False, action_in=True):
+        import queue
+        self.energyplus_simulator = _FakeSim(complete)
+        self.obs_queue, self.info_queue, self.act_queue = (queue.Queue(maxsize=1) for _ in range(3))
+        self.timestep, self.last_action, self.last_obs, self.last_info = 5, None, {"T": 1.0}, {}
+        self.action_in = action_in
+
+
+def test_a_step_sinergym_gave_up_on_is_finished_not_read_one_step_late():
+    """Sinergym waits 2 s for EnergyPlus and then returns the previous state; a state that
+    comes later must be read by this step (else every later observation lags its action)."""
+    import threading
+    env = _FakeEplusEnv()
+    action = np.zeros(4, np.float32)
+    env.last_action = action  # Sinergym queued the action, then the 2-s wait ran out
+    late = threading.Timer(0.3, lambda: (env.obs_queue.put({"T": 2.0, "RH": 0.5}), env.info_queue.put({"i": 1})))
+    late.start()
+    obs = office.finish_late_step(env, action, wait_s=5.0, poll_s=0.05)
+    np.testing.assert_array_equal(obs, np.array([2.0, 0.5], np.float32))
+    assert env.timestep == 6 and env.last_obs == {"T": 2.0, "RH": 0.5}
+    # the action did not get in (queue full at first): it is queued, then the state read
+    env = _FakeEplusEnv()
+    env.act_queue.put("previous action")
+    threading.Timer(0.2, lambda: (env.act_queue.get(), env.obs_queue.put({"T": 3.0}), env.info_queue.put({}))).start()
+    obs = office.finish_late_step(env, action, wait_s=5.0, poll_s=0.05)
+    assert env.act_queue.get_nowait() is action and obs[0] == 3.0
+    # the real end of the run period: truncated stays (None), nothing waits for long
+    assert office.finish_late_step(_FakeEplusEnv(complete=True), action, wait_s=5.0) is None
+    env = _FakeEplusEnv()
+    env.last_action = action
+    threading.Timer(0.2, lambda: setattr(env.energyplus_simulator, "simulation_complete", True)).start()
+    assert office.finish_late_step(env, action, wait_s=5.0, poll_s=0.05) is None
+    # a simulation that neither answers nor ends is an error, not a stale state
+    env = _FakeEplusEnv()
+    env.last_action = action
+    with pytest.raises(office.BuildingTimeoutError, match="no next state for 0.3 s"):
+        office.finish_late_step(env, action, wait_s=0.3, poll_s=0.05)

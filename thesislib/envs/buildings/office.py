@@ -24,7 +24,9 @@ context manager).
 from __future__ import annotations
 
 import os
+import queue
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +47,62 @@ CLIMATES = {
 STEPS_PER_HOUR = interface.STEPS_PER_HOUR  # set once, by interface.CONTROL_STEP_MINUTES
 #: outdoor-temperature bounds per climate (Energym's [-10, 40] C for Athens)
 OUTDOOR_T = {"mediterranean": (-10.0, 40.0), "cold": (-30.0, 35.0)}
+
+
+STEP_WAIT_S = 600.0
+"""How long a step waits for EnergyPlus's next state in total (Sinergym itself waits 2 s)."""
+
+
+class BuildingTimeoutError(RuntimeError):
+    """EnergyPlus produced no next state within :data:`STEP_WAIT_S`."""
+
+
+def finish_late_step(env, raw_action: np.ndarray, wait_s: float = STEP_WAIT_S, poll_s: float = 0.5):
+    """Finish a step that Sinergym gave up on; returns the real next observation, or None
+    when the simulation has really ended.
+
+    Sinergym's ``EplusEnv.step`` waits only 2 s for EnergyPlus's next state and otherwise
+    calls the episode truncated and returns the *previous* observation — its way of
+    noticing the end of the run period. On a loaded machine an ordinary EnergyPlus
+    timestep can take longer than that while the simulation goes on, and the state it
+    then delivers is read one step late: every later observation lags its action by one
+    control step, and the run's numbers depend on the machine's load (seen on this
+    package's office runs). Here the step is finished: the action is queued if it did not
+    get in, and the next state is awaited in short polls until it comes, the simulation
+    ends or fails (None: truncated for real), or ``wait_s`` passes (an error).
+    """
+    sim = env.energyplus_simulator
+    deadline = time.monotonic() + wait_s
+
+    def ended() -> bool:
+        return bool(sim.simulation_complete or sim.failed())
+
+    if ended():
+        return None
+    if env.last_action is not raw_action:  # the action itself timed out on a full queue
+        while True:
+            try:
+                env.act_queue.put(raw_action, timeout=poll_s)
+                env.last_action = raw_action
+                break
+            except queue.Full:
+                if ended():
+                    return None
+                if time.monotonic() > deadline:
+                    raise BuildingTimeoutError(f"EnergyPlus took no action for {wait_s:g} s")
+    while True:
+        try:
+            obs = env.obs_queue.get(timeout=poll_s)
+            break
+        except queue.Empty:
+            if ended():
+                return None
+            if time.monotonic() > deadline:
+                raise BuildingTimeoutError(f"EnergyPlus gave no next state for {wait_s:g} s") from None
+    info = env.info_queue.get(timeout=wait_s)  # put right after the observation
+    env.timestep += 1  # Sinergym rolled its counter back when it gave up
+    env.last_obs, env.last_info = obs, info
+    return np.fromiter(obs.values(), dtype=np.float32)
 
 
 class EnergyPlusMissingError(RuntimeError):
@@ -185,6 +243,10 @@ class OfficeBuilding:
         raw_action = np.empty(2 * len(ZONES), np.float32)
         raw_action[0::2], raw_action[1::2] = sp - self.deadband / 2, sp + self.deadband / 2
         raw, _, terminated, truncated, _ = self._env.step(raw_action)
+        if truncated:  # maybe only Sinergym's 2-second wait running out: see finish_late_step
+            late = finish_late_step(self._env, raw_action)
+            if late is not None:
+                raw, truncated = late, False
         obs, info = self._observe(raw)
         r, info = interface.score(info, self.phi, sp, self.comfort)
         return obs, r, bool(terminated), bool(truncated), info
