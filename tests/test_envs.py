@@ -51,6 +51,21 @@ def test_unknown_name_lists_close_matches():
         envs.make("walker_wlak")
     with pytest.raises(envs.UnknownTaskError, match="Known tasks"):
         envs.make("humanoid_dance")
+    with pytest.raises(envs.UnknownTaskError, match="did you mean walker_walk, .* or walker_run\\?"):
+        envs.make("walker_wal")
+
+
+def test_unknown_task_message_is_punctuated():
+    """Each part of the message ends in punctuation, with or without suggestions."""
+    with pytest.raises(envs.UnknownTaskError) as err:
+        envs.make("hopper_hop")
+    text = str(err.value)
+    assert text.startswith("unknown task 'hopper_hop'. Known tasks: walker_stand, walker_walk, ")
+    assert text.endswith(".")
+    with pytest.raises(envs.UnknownTaskError) as err:
+        envs.make("walker_wlak")
+    assert str(err.value).startswith("unknown task 'walker_wlak'; did you mean walker_walk")
+    assert "? Known tasks: " in str(err.value)
     with pytest.raises(envs.UnknownTaskError, match="did you mean jaco_reach_top_left"):
         envs.make("jaco_reach_top_lft")
 

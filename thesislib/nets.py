@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from collections.abc import Sequence
 
@@ -45,16 +44,3 @@ def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
     """Polyak averaging: theta^- <- (1 - tau) theta^- + tau theta."""
     for t, o in zip(target.parameters(), online.parameters()):
         t.lerp_(o, tau)
-
-
-@contextlib.contextmanager
-def eval_mode(*nets: nn.Module):
-    """Put ``nets`` in eval mode inside the block and restore their previous modes."""
-    modes = [n.training for n in nets]
-    for n in nets:
-        n.train(False)
-    try:
-        yield
-    finally:
-        for n, m in zip(nets, modes):
-            n.train(m)

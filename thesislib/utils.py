@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import random
 
 import numpy as np
@@ -80,8 +79,3 @@ def run_device(name: str):
         raise DeviceUnavailableError(f"this run was configured for device {name!r} but torch sees no CUDA GPU "
                                      "here; run it with --device cpu (a different run: the device is part of its key)")
     return torch.device(name)
-
-
-def num_threads() -> int:
-    """Threads a single process should use (respects OMP_NUM_THREADS when set)."""
-    return int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1))

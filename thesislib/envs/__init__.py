@@ -47,8 +47,9 @@ def split_name(name: str) -> tuple[str, str]:
                 return domain, task
             break
     close = difflib.get_close_matches(name, all_tasks(), n=4, cutoff=0.5)
-    hint = f"; did you mean {', '.join(close)}?" if close else ""
-    raise UnknownTaskError(f"unknown task {name!r}{hint} Known tasks: {', '.join(all_tasks())}")
+    choices = " or ".join([", ".join(close[:-1]), close[-1]] if len(close) > 1 else close)
+    hint = f"; did you mean {choices}?" if close else "."
+    raise UnknownTaskError(f"unknown task {name!r}{hint} Known tasks: {', '.join(all_tasks())}.")
 
 
 def make(name: str, seed: int = 0, *, observation: str = "full", noise_std: float = 0.2,
