@@ -173,9 +173,18 @@ _KERNELS: set[int] = set()
 
 
 def _tracked_kernel_manager():
+    """The kernel manager papermill starts kernels with: it records each kernel's process
+    id (for :func:`stop_kernels`) and talks to the kernel over local IPC sockets (files in
+    Jupyter's runtime folder) instead of TCP ports, which the kernel would report as
+    unencrypted network traffic on every start."""
     from jupyter_client.manager import AsyncKernelManager
+    from traitlets import default
 
     class TrackedKernelManager(AsyncKernelManager):
+        @default("transport")
+        def _transport_default(self):
+            return "ipc"
+
         async def _async_post_start_kernel(self, **kw):
             await super()._async_post_start_kernel(**kw)
             pid = getattr(self.provisioner, "pid", None)

@@ -17,6 +17,8 @@ killed notebook or ``regenerate`` leaves no workers behind.
 
 Every worker computes through :func:`thesislib.results.cached_run`, so finished runs are
 stored in the shared results root and a re-run of the sweep only computes what is missing.
+What a run prints (a simulator's logs included) goes to ``run.log`` beside its result
+(:mod:`thesislib.runlog`), not to the notebook or the terminal.
 The results root must therefore be visible to every worker (a shared filesystem on a
 cluster).
 
@@ -47,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from .results import RunStore, cached_run, run_name
+from .runlog import LOG_FILE, output_to
 
 EXECUTORS = ("serial", "local", "submitit", "ray")
 
@@ -145,10 +148,13 @@ def _limit_threads() -> None:
 
 
 def execute(spec: RunSpec, root: str, limit_threads: bool = False) -> dict:
-    """Worker entry point: compute (or load) one run into the results root."""
+    """Worker entry point: compute (or load) one run into the results root. What the run
+    prints goes to ``run.log`` in its results folder (:mod:`thesislib.runlog`)."""
     if limit_threads:
         _limit_threads()
-    return cached_run(spec.fn, spec.config, store=root, name=spec.name)
+    store = RunStore(root)
+    with output_to(store.run_dir(spec.fn, spec.config, name=spec.name) / LOG_FILE):
+        return cached_run(spec.fn, spec.config, store=store, name=spec.name)
 
 
 # --------------------------------------------------------------------------------------
