@@ -37,7 +37,6 @@ from thesislib.plotting import set_style
 from thesislib.presets import get_preset
 from thesislib.regenerate import notebook_paths
 from thesislib.report import Report
-from thesislib.stats import interval_estimate
 from thesislib.sweep import make_executor
 from thesislib.utils import resolve_device
 
@@ -53,13 +52,6 @@ report = Report(OUT_DIR, chapter=2, preset=PRESET)
 set_style()
 print(f"preset {preset.name!r}: {preset.description}; seeds {bg.seeds}; device {device}")
 print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
-
-
-def mean_ci(values, seed=0):
-    """Mean over seeds with a 95% bootstrap CI (one task, so the stratified bootstrap
-    resamples seeds)."""
-    return interval_estimate(np.asarray(values, float)[:, None], np.mean, reps=2000, rng=seed)
-
 
 # %% [markdown]
 # ## 1. MDPs, value iteration and the Bellman optimality equation
@@ -94,7 +86,7 @@ report.figure(FIG.value_iteration_figure(vi), "value_iteration")
 control = X.control_curves(bg, desc="Q-learning vs REINFORCE", **sweep)
 reach = X.steps_to_fraction(control, 0.9)
 for method, g in control[control.step == control.step.max()].groupby("method"):
-    m, lo, hi = mean_ci(g["return"])
+    m, lo, hi = X.seed_mean_ci(g["return"])
     report.value(f"control.final_return.{method}", m, note=f"95% CI [{lo:.3f}, {hi:.3f}], "
                  f"after {control.step.max()} steps; J* = {vi['optimal_return']:.3f}")
 summary = reach.groupby("method")["steps"].agg(["median", lambda s: int(s.isna().sum())])
@@ -125,7 +117,7 @@ over = X.overestimation_curves(bg, device=device, desc="overestimation", **sweep
 late = over[over.step > over.step.max() / 2].groupby(["critic", "seed"])["bias"].mean().reset_index()
 bias = {}
 for critic, g in late.groupby("critic"):
-    m, lo, hi = mean_ci(g["bias"])
+    m, lo, hi = X.seed_mean_ci(g["bias"])
     bias[critic] = m
     report.value(f"overestimation.bias.{critic}", m,
                  note=f"mean of Q_pred - true return over the second half of training; 95% CI [{lo:.2f}, {hi:.2f}]")
@@ -171,7 +163,7 @@ report.check("successor.sr_exact", succ["table"]["SR max error"].max() < 1e-9,
 # %%
 fb = X.fb_zero_shot(bg, device=device, desc="FB", **sweep)
 per_seed = fb.groupby("seed")["normalised"].mean()
-m, lo, hi = mean_ci(per_seed)
+m, lo, hi = X.seed_mean_ci(per_seed)
 report.value("fb.zero_shot_normalised_return", m, note=f"mean over 4 goals; 95% CI over seeds [{lo:.2f}, {hi:.2f}]")
 report.value("fb.q_correlation", fb["q_correlation"].mean(),
              note="corr. of F(s,a,z)^T E[R B] with the exact Q of pi_z")
@@ -266,7 +258,7 @@ mem = X.memory_curves(bg, device=device, desc="memory", **sweep)
 fin = mem[mem["update"] == mem["update"].max()]
 rates = {}
 for policy, g in fin.groupby("policy"):
-    m, lo, hi = mean_ci(g["success"])
+    m, lo, hi = X.seed_mean_ci(g["success"])
     rates[policy] = m
     report.value(f"memory.success.{policy}", m, note=f"95% CI [{lo:.2f}, {hi:.2f}]")
 report.claim("memory.gru_solves", rates["GRU (memory)"] > 0.9 and rates["MLP (memoryless)"] < 0.6,

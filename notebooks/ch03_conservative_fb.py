@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import display
 
-from thesislib.data.coverage import coverage_figure, coverage_fraction
+from thesislib.data.coverage import coverage_figure
 from thesislib.experiments import ch03 as X
 from thesislib.experiments import ch03_figures as FIG
 from thesislib.plotting import set_style
@@ -67,19 +67,7 @@ report = Report(OUT_DIR, chapter=3, preset=PRESET)
 set_style()
 L = X.METHOD_LABELS
 thesis = thesis_reported(chapter=3)
-
-
-def thesis_value(artefact, setting, method, metric="iqm_score"):
-    """The thesis's number for one cell (None where it reports none)."""
-    row = thesis[(thesis["artefact"] == artefact) & (thesis["setting"] == setting)
-                 & (thesis["method"] == method) & (thesis["metric"] == metric)]
-    return float(row["value"].iloc[0]) if len(row) else None
-
-
-def poi_text(poi):
-    return f"P = {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
-
-
+poi_text = X.poi_text
 print(f"preset {preset.name!r}: seeds {preset.seeds}; device {device}; "
       f"{fb_cfg.learning_steps:,} learning steps, batch {fb_cfg.batch_size}, F/B widths "
       f"{fb_cfg.forward_hidden}/{fb_cfg.backward_hidden}, d = {fb_cfg.d} (maze {fb_cfg.d_maze}), "
@@ -115,21 +103,10 @@ report.table(src_table.set_index(["domain", "dataset"]), "datasets",
 # the agents.
 
 # %%
-cover = {}
-for algo in ("rnd", "random"):
-    if (X.MAZE, algo) not in sources:
-        continue
-    src = sources[(X.MAZE, algo)]
-    cover[f"{X.DATASET_LABELS[algo]} base ({src.transitions:,})"] = X.maze_positions(src)
-    if cc.transitions < src.transitions:
-        cover[f"{X.DATASET_LABELS[algo]} {cc.transitions:,}"] = X.maze_positions(src, cc.transitions)
-coverage_rows = []
-for name, pos in cover.items():
-    rooms = X.rooms_reached(pos)
-    coverage_rows.append({"dataset": name, "cells visited (30x30)": coverage_fraction(pos), "rooms": len(rooms),
-                          "rooms reached": ", ".join(rooms)})
-    report.value(f"coverage.{name}", coverage_fraction(pos), note=f"rooms reached: {', '.join(rooms)}")
-coverage_table = pd.DataFrame(coverage_rows).set_index("dataset")
+cover = X.coverage_sets(sources, cc.transitions)
+coverage_table = X.coverage_table(cover)
+for name, row in coverage_table.iterrows():
+    report.value(f"coverage.{name}", row["cells visited (30x30)"], note=f"rooms reached: {row['rooms reached']}")
 display(coverage_table)
 report.table(coverage_table, "maze_coverage", caption="Maze state coverage of the base collections and 100k sets")
 report.figure(coverage_figure(cover), "maze_coverage")
@@ -207,14 +184,7 @@ if cc.transitions < len(no_left):
     no_left = no_left.subsample(cc.transitions, seed=42)
 field = X.mean_action_field(no_left)
 report.figure(FIG.didactic_figure(field, did, cc.didactic_tasks), "didactic")
-did_rows = []
-for m, res in did.items():
-    for t in cc.didactic_tasks:
-        paths, rets = np.asarray(res["paths"][t]), np.asarray(res["path_returns"][t])
-        did_rows.append({"method": L[m], "task": t.split("reach_")[-1], "best return": rets.max(),
-                         "mean return": rets.mean(), "seeds reaching the goal":
-                         sum(X.reached(p, t) for p in paths), "seeds": len(rets)})
-did_table = pd.DataFrame(did_rows).set_index(["method", "task"])
+did_table = X.didactic_table(did, cc.didactic_tasks)
 display(did_table)
 report.table(did_table, "didactic", caption="Didactic example: rollouts from the top-left room, no-left data")
 solved = {m: all(did_table.loc[(L[m], t.split("reach_")[-1]), "seeds reaching the goal"] > 0
@@ -248,8 +218,9 @@ else:  # nothing to normalise by: the raw IQM is shown (and said so)
 profiles = X.profiles(main, methods, np.linspace(0, 1, 101))
 report.figure(FIG.all_task_figure(norm, profiles, by_cql=by_cql), "all_task_performance")
 shown = norm.assign(method=norm["method"].map(L)).set_index("method")
-shown["thesis"] = [thesis_value("fig:chapter3/all-task-performance", "exorl-100k/ALL/all-domains/all-tasks", m,
-                                "iqm_normalised_to_CQL") for m in shown.index]
+shown["thesis"] = [X.thesis_value(thesis, "fig:chapter3/all-task-performance",
+                                  "exorl-100k/ALL/all-domains/all-tasks", m, "iqm_normalised_to_CQL")
+                   for m in shown.index]
 display(shown)
 report.table(shown, "all_task_performance",
              caption=("IQM normalised to CQL" if by_cql else "raw IQM (CQL's IQM below the normalisation floor)")
@@ -300,7 +271,8 @@ for m in ("vcfb", "mcfb"):
     if {m, "fb"} <= set(methods):
         a = agg.set_index("method")["IQM"]
         report.value(f"ratio_to_FB.{L[m]}", a[m] / a["fb"] if a["fb"] > 0 else None,
-                     thesis=thesis_value("text:chapter3/results", "exorl-100k/ALL", L[m], "ratio_to_FB_iqm"),
+                     thesis=X.thesis_value(thesis, "text:chapter3/results", "exorl-100k/ALL", L[m],
+                                           "ratio_to_FB_iqm"),
                      note="IQM ratio (None: FB's IQM is 0)")
 rnd_main = main[main["dataset"] == "rnd"]
 if {"vcfb", "fb"} <= set(rnd_main["method"]):
@@ -315,8 +287,8 @@ if {"vcfb", "fb"} <= set(rnd_main["method"]):
 # %%
 dvc_methods = [m for m in ("fb", "dvcfb", "mcfb", "vcfb") if m in methods]
 dvc = X.iqm_table(main, dvc_methods).assign(method=lambda t: t["method"].map(L)).set_index("method")
-dvc["thesis"] = [thesis_value("table:chapter/dvcfb-exposition", "exorl-100k/ALL/all-domains/all-tasks", m)
-                 for m in dvc.index]
+dvc["thesis"] = [X.thesis_value(thesis, "table:chapter/dvcfb-exposition",
+                                "exorl-100k/ALL/all-domains/all-tasks", m) for m in dvc.index]
 display(dvc)
 report.table(dvc, "dvcfb_exposition", caption="DVC-FB vs MC-FB vs VC-FB (IQM, 100k), thesis beside")
 if {"dvcfb", "mcfb", "vcfb"} <= set(methods):
@@ -338,8 +310,8 @@ full_methods = [m for m in cc.full_methods if m in set(full["method"])]
 full_table = X.iqm_table(full, full_methods, by=["dataset"])
 full_all = X.iqm_table(full, full_methods).assign(dataset="ALL")
 full_table = pd.concat([full_table, full_all]).assign(method=lambda t: t["method"].map(L))
-full_table["thesis"] = [thesis_value("table:chapter3/full-dataset-summary",
-                                     f"exorl-full/{X.DATASET_LABELS.get(d, d)}/all-domains/all-tasks", m)
+full_table["thesis"] = [X.thesis_value(thesis, "table:chapter3/full-dataset-summary",
+                                       f"exorl-full/{X.DATASET_LABELS.get(d, d)}/all-domains/all-tasks", m)
                         for d, m in zip(full_table["dataset"], full_table["method"])]
 full_table = full_table.set_index(["dataset", "method"])
 display(full_table)
@@ -365,14 +337,7 @@ display(size_table.assign(method=size_table["method"].map(L)).set_index(["transi
 report.table(size_table.assign(method=size_table["method"].map(L)).set_index(["transitions", "method"]),
              "dataset_size_performance", caption="IQM vs RND size")
 if "fb" in size_methods and len(set(size_scores["size"])) > 1:
-    small, large = min(size_scores["size"]), max(size_scores["size"])
-    parts = []
-    shrinks = True
-    for m in [m for m in size_methods if m != "fb"]:
-        p_small = X.compare(size_scores[size_scores["size"] == small], m, "fb")
-        p_large = X.compare(size_scores[size_scores["size"] == large], m, "fb")
-        shrinks &= p_small[1] > p_large[2]
-        parts.append(f"{L[m]}: {small:,} {poi_text(p_small)}, {large:,} {poi_text(p_large)}")
+    shrinks, parts = X.size_gap(size_scores, size_methods)
     report.claim("size.gap_shrinks", shrinks, "The conservative advantage over FB shrinks as RND grows",
                  "; ".join(parts),
                  rule="holds if, for each conservative variant, the CI of P(variant > FB) at the smallest size "

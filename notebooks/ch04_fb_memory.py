@@ -44,6 +44,7 @@ RESULTS_DIR = None  # None: $THESISLIB_RESULTS, else results/ (relative paths: f
 PROGRESS = True
 
 # %%
+import functools
 import time
 
 import numpy as np
@@ -75,31 +76,9 @@ report = Report(OUT_DIR, chapter=4, preset=PRESET)
 set_style()
 L = X.METHOD_LABELS
 thesis = thesis_reported(chapter=4)
-
-
-def thesis_value(artefact, setting, method, metric="iqm_score"):
-    """The thesis's number for one cell (None where it reports none)."""
-    row = thesis[(thesis["artefact"] == artefact) & (thesis["setting"] == setting)
-                 & (thesis["method"] == method) & (thesis["metric"] == metric)]
-    return float(row["value"].iloc[0]) if len(row) else None
-
-
-def poi_text(poi):
-    return f"P = {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
-
-
-SINGLE_SEED = len(preset.seeds) < 2
-
-
-def claim(key, holds, text, evidence, *, rule, kind="claim"):
-    """Record a verdict; with one seed the bootstrap over seeds has no spread (a zero-width
-    CI), so no claim holds: the evidence says so."""
-    if SINGLE_SEED:
-        holds, evidence = False, f"{evidence} (one seed: the CI has no width, no verdict)"
-        rule = f"{rule}; with a single seed nothing holds"
-    return (report.check if kind == "check" else report.claim)(key, bool(holds), text, evidence, rule=rule)
-
-
+poi_text = X.poi_text
+# a verdict; with one seed the CI over seeds has no width, so no claim holds (X.claim says so)
+claim = functools.partial(X.claim, report, single_seed=len(preset.seeds) < 2)
 print(f"preset {preset.name!r}: seeds {preset.seeds}; device {device}; {fb_cfg.learning_steps:,} learning steps, "
       f"batch {fb_cfg.batch_size}, d = {fb_cfg.d}, F/B widths {fb_cfg.forward_hidden}/{fb_cfg.backward_hidden}; "
       f"GRU {fb_cfg.gru_hidden}, context L = {fb_cfg.context_length} (F/π) / {fb_cfg.context_length_backward} (B); "
@@ -164,23 +143,19 @@ oracle_failure = X.iqm_table(oracle_rows[oracle_rows["domain"] == pc.failure_dom
 oracle_iqm = float(oracle_failure["IQM"].iloc[0]) if len(oracle_failure) else None
 report.figure(FIG.failure_mode_figure(fail_table, oracle_iqm), "bfm_failure_mode")
 shown = fail_table.assign(route=fail_table["route"].map(X.ROUTE_LABELS)).set_index("route").drop(columns="method")
-shown["thesis"] = [thesis_value("fig:chapter4/memory-models", f"exorl-rnd/walker_flickering/{X.ROUTE_REFERENCE[r]}",
-                                "FB") for r in fail_table["route"]]
+shown["thesis"] = [X.thesis_value(thesis, "fig:chapter4/memory-models",
+                                  f"exorl-rnd/walker_flickering/{X.ROUTE_REFERENCE[r]}", "FB")
+                   for r in fail_table["route"]]
 display(shown)
 report.table(shown, "bfm_failure_mode", caption=f"FB on {pc.failure_observation} {pc.failure_domain}: IQM by "
              "which networks see the partial view (thesis beside: 500k steps, read from its chart)")
 for r, row in shown.iterrows():
     report.value(f"failure.iqm.{r}", row["IQM"], thesis=row["thesis"])
-report.value("failure.oracle_iqm", oracle_iqm, thesis=thesis_value("fig:chapter4/memory-models", "exorl-rnd/walker/MDP",
-                                                                    "FB"))
+report.value("failure.oracle_iqm", oracle_iqm,
+             thesis=X.thesis_value(thesis, "fig:chapter4/memory-models", "exorl-rnd/walker/MDP", "FB"))
 routes_present = set(failure["size"])
 if {"all", "f_pi_only", "b_only"} <= routes_present and oracle_iqm is not None:
-    parts, hold = [], True
-    for r in ("all", "f_pi_only", "b_only"):
-        sub = X.with_oracle(failure[failure["size"] == r], oracle_rows[oracle_rows["domain"] == pc.failure_domain])
-        poi = X.compare(sub, "oracle", "fb")
-        hold &= X.better(poi)
-        parts.append(f"{X.ROUTE_LABELS[r]}: P(oracle > FB) {poi_text(poi)}")
+    hold, parts = X.failure_modes(failure, oracle_rows[oracle_rows["domain"] == pc.failure_domain])
     claim("failure.both_modes_hurt", hold,
                  "FB falls below FB on the MDP whether the partial view reaches F and π, B, or all networks",
                  "; ".join(parts), rule="holds if, for each routing, the 95% CI of P(oracle > FB) lies above 1/2")
@@ -197,8 +172,8 @@ methods = [m for m in ("fb", "hilp", "fb_stack", "fbm") if m in set(states["meth
 st_table = X.states_table(states, methods)
 report.figure(FIG.states_figure(st_table), "pomdp_states")
 shown = st_table.assign(method=st_table["method"].map(L)).set_index(["domain", "dataset", "method"])
-shown["thesis (IQM / oracle)"] = [thesis_value("fig:chapter4/pomdp-states", f"exorl-rnd/{d}_{o}/all-tasks", L[m],
-                                               "iqm_relative_to_FB_on_MDP")
+shown["thesis (IQM / oracle)"] = [X.thesis_value(thesis, "fig:chapter4/pomdp-states", f"exorl-rnd/{d}_{o}/all-tasks",
+                                                 L[m], "iqm_relative_to_FB_on_MDP")
                                   for d, o, m in zip(st_table["domain"], st_table["dataset"], st_table["method"])]
 display(shown)
 report.table(shown, "partially_observed_states", caption="IQM on noisy / flickering states, its ratio to the "
@@ -314,8 +289,9 @@ if not mem.empty:
     mem_table = X.iqm_table(mem, mem_methods, by=["route"])
     report.figure(FIG.memory_models_figure(mem_table), "memory_models")
     shown = mem_table.assign(method=mem_table["method"].map(L), route=mem_table["route"].map(X.ROUTE_LABELS))
-    shown["thesis"] = [thesis_value("fig:chapter4/memory-models", f"exorl-rnd/walker_flickering/{X.ROUTE_REFERENCE[r]}",
-                                    {"fb": "FB", "fbm_gru": "FB-M(GRU)"}.get(m, ""))
+    shown["thesis"] = [X.thesis_value(thesis, "fig:chapter4/memory-models",
+                                      f"exorl-rnd/walker_flickering/{X.ROUTE_REFERENCE[r]}",
+                                      {"fb": "FB", "fbm_gru": "FB-M(GRU)"}.get(m, ""))
                        for r, m in zip(mem_table["route"], mem_table["method"])]
     shown = shown.set_index(["route", "method"])
     display(shown)

@@ -153,3 +153,14 @@ def test_single_critic_overestimates_more_than_clipped_double_q():
     twin = run_overestimation(OverestimationConfig(twin=True, **kw))
     assert single["mean_bias_second_half"] > twin["mean_bias_second_half"]
     assert single["mean_bias_second_half"] > 0.3
+
+
+def test_seed_mean_ci_is_the_bootstrap_over_seeds():
+    from thesislib.background import experiments as X
+    from thesislib.stats import interval_estimate
+
+    values = [0.2, 0.4, 0.9, 0.5]
+    m, lo, hi = X.seed_mean_ci(values)
+    assert m == pytest.approx(0.5) and lo <= m <= hi
+    assert (m, lo, hi) == tuple(interval_estimate(np.array(values)[:, None], np.mean, reps=2000, rng=0))
+    assert X.seed_mean_ci(values, seed=0) == X.seed_mean_ci(values, seed=0)

@@ -135,6 +135,56 @@ def test_returns_in_the_tolerance_tail_are_ties_not_wins():
     assert not bool(t.loc[("point_mass_maze", "FB", "random actions"), "beats"])
 
 
+def test_poi_text_and_thesis_value():
+    assert X.poi_text((0.5, 0.25, 0.755)) == "P = 0.50 [0.25, 0.76]"
+    thesis = pd.DataFrame([{"artefact": "fig:a", "setting": "s", "method": "FB", "metric": "iqm_score", "value": 12.5},
+                           {"artefact": "fig:a", "setting": "s", "method": "FB", "metric": "ratio", "value": 2.0}])
+    assert X.thesis_value(thesis, "fig:a", "s", "FB") == 12.5
+    assert X.thesis_value(thesis, "fig:a", "s", "FB", "ratio") == 2.0
+    assert X.thesis_value(thesis, "fig:a", "s", "VC-FB") is None
+
+
+def test_size_gap_holds_only_when_the_advantage_shrinks():
+    small = _scores({"vcfb": 600.0, "mcfb": 600.0, "fb": 300.0}).assign(size=1000)
+    large_same = _scores({"vcfb": 300.0, "mcfb": 300.0, "fb": 300.0}, seed=1).assign(size=5000)
+    shrinks, parts = X.size_gap(pd.concat([small, large_same]), ["fb", "vcfb", "mcfb"])
+    assert shrinks and len(parts) == 2
+    assert parts[0].startswith("VC-FB: 1,000 P = 1.00 [1.00, 1.00], 5,000 P = ")
+    large_better = _scores({"vcfb": 600.0, "mcfb": 300.0, "fb": 300.0}, seed=1).assign(size=5000)
+    shrinks, _ = X.size_gap(pd.concat([small, large_better]), ["fb", "vcfb", "mcfb"])
+    assert not shrinks  # VC-FB's advantage did not shrink
+
+
+def test_coverage_sets_and_table(monkeypatch):
+    def positions(src, transitions=None, seed=42):
+        return np.array([[-0.2, 0.2], [0.2, 0.2]]) if transitions is None else np.array([[-0.2, 0.2]])
+
+    monkeypatch.setattr(X, "maze_positions", positions)
+    src = X.DataSource(domain=X.MAZE, algo="rnd", root="/nowhere", tag="exorl", transitions=2_000, collected=False)
+    cover = X.coverage_sets({(X.MAZE, "rnd"): src, ("walker", "rnd"): src}, transitions=1_000)
+    assert list(cover) == ["RND base (2,000)", "RND 1,000"]
+    assert list(X.coverage_sets({(X.MAZE, "rnd"): src}, transitions=2_000)) == ["RND base (2,000)"]
+    table = X.coverage_table(cover)
+    assert table.loc["RND base (2,000)", "rooms reached"] == "top_left, top_right"
+    assert table.loc["RND 1,000", "rooms"] == 1
+    assert table.loc["RND 1,000", "cells visited (30x30)"] == pytest.approx(1 / 900)
+
+
+def test_didactic_table_counts_the_seeds_that_reach_each_goal():
+    from thesislib.envs.tasks import MAZE_GOALS
+
+    goal = np.array(MAZE_GOALS["reach_top_right"])
+    task = "point_mass_maze_reach_top_right"
+    did = {"fb": {"paths": {task: [[[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], goal]]}, "path_returns": {task: [1.0, 3.0]}},
+           "vcfb": {"paths": {task: [[goal], [goal]]}, "path_returns": {task: [5.0, 7.0]}}}
+    table = X.didactic_table(did, [task])
+    assert table.loc[("FB", "top_right"), "seeds reaching the goal"] == 1
+    assert table.loc[("VC-FB", "top_right"), "seeds reaching the goal"] == 2
+    assert table.loc[("FB", "top_right"), "best return"] == 3.0
+    assert table.loc[("VC-FB", "top_right"), "mean return"] == 6.0
+    assert list(table.columns) == ["best return", "mean return", "seeds reaching the goal", "seeds"]
+
+
 def test_sanity_run_scores_random_and_zero_actions(tmp_path):
     from thesislib.experiments.ch03_runs import SanityRun, sanity_run
     from thesislib.results import RunStore

@@ -260,6 +260,43 @@ def test_claim_rules():
     assert X.better(X.compare(both, "oracle", "bad"))
 
 
+def test_failure_modes_need_every_routing_below_the_oracle():
+    rng = np.random.default_rng(0)
+
+    def rows(method, route, base):
+        return [{"method": method, "domain": "walker", "dataset": "flickering", "size": route, "seed": s,
+                 "task": t, "score": base + rng.normal(0, 1)} for s in range(3) for t in ("a", "b", "c", "d")]
+
+    oracle = pd.DataFrame(rows("oracle", None, 500.0)).assign(dataset="full")
+    low = pd.DataFrame(rows("fb", "all", 0.0) + rows("fb", "f_pi_only", 0.0) + rows("fb", "b_only", 0.0))
+    hold, parts = X.failure_modes(low, oracle)
+    assert hold and [p.split(":")[0] for p in parts] == ["all", "F and π only", "B only"]
+    mixed = pd.DataFrame(rows("fb", "all", 0.0) + rows("fb", "f_pi_only", 0.0) + rows("fb", "b_only", 900.0))
+    assert not X.failure_modes(mixed, oracle)[0]
+
+
+class _Verdicts:
+    def __init__(self):
+        self.rows = []
+
+    def claim(self, key, holds, text, evidence, *, rule):
+        self.rows.append(("claim", key, holds, evidence, rule))
+
+    def check(self, key, holds, text, evidence, *, rule):
+        self.rows.append(("check", key, holds, evidence, rule))
+
+
+def test_claim_with_one_seed_never_holds():
+    report = _Verdicts()
+    X.claim(report, "a", True, "A", "P = 0.9", rule="CI above 1/2")
+    X.claim(report, "b", True, "B", "P = 0.9", rule="CI above 1/2", kind="check", single_seed=True)
+    assert report.rows[0] == ("claim", "a", True, "P = 0.9", "CI above 1/2")
+    kind, key, holds, evidence, rule = report.rows[1]
+    assert (kind, key, holds) == ("check", "b", False)
+    assert evidence.endswith("(one seed: the CI has no width, no verdict)")
+    assert rule == "CI above 1/2; with a single seed nothing holds"
+
+
 # ------------------------------------------------------------------------------ notebook
 CH04_FIGURES = ["bfm_failure_mode", "pomdp_states", "generalisation", "memory_models", "context_sweep",
                 "pomdp_hyperparameters"]

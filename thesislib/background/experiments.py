@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from ..presets import BackgroundConfig
+from ..stats import interval_estimate
 from ..sweep import RunSpec, grid, run_grid
 from . import mdp as M
 from . import offline as O
@@ -20,6 +21,12 @@ from . import successor as SU
 from .memory import MemoryConfig, run_memory
 from .overestimation import OverestimationConfig, run_overestimation
 from .planning import PLANNERS, PlanningConfig, run_planning
+
+
+def seed_mean_ci(values, seed: int = 0) -> tuple[float, float, float]:
+    """Mean over seeds with a 95% bootstrap CI, as ``(mean, low, high)``: one task, so the
+    stratified bootstrap resamples seeds."""
+    return interval_estimate(np.asarray(values, float)[:, None], np.mean, reps=2000, rng=seed)
 
 
 # ----------------------------------------------------------------------------- (a) MDPs

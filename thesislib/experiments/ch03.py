@@ -303,6 +303,32 @@ def maze_positions(src: DataSource, transitions: int | None = None, seed: int = 
     return data.observation[data.transitions, :2]
 
 
+def coverage_sets(sources: dict[tuple[str, str], DataSource], transitions: int) -> dict[str, np.ndarray]:
+    """Maze positions of the coverage figure, by label: each maze base collection (RND,
+    RANDOM) and, when it is larger, its ``transitions``-sized sub-sample."""
+    cover = {}
+    for algo in ("rnd", "random"):
+        if (MAZE, algo) not in sources:
+            continue
+        src = sources[(MAZE, algo)]
+        cover[f"{DATASET_LABELS[algo]} base ({src.transitions:,})"] = maze_positions(src)
+        if transitions < src.transitions:
+            cover[f"{DATASET_LABELS[algo]} {transitions:,}"] = maze_positions(src, transitions)
+    return cover
+
+
+def coverage_table(cover: dict[str, np.ndarray]) -> pd.DataFrame:
+    """Per dataset: the fraction of the 30 x 30 grid's cells visited and the rooms reached."""
+    from ..data.coverage import coverage_fraction
+
+    rows = []
+    for name, pos in cover.items():
+        rooms = rooms_reached(pos)
+        rows.append({"dataset": name, "cells visited (30x30)": coverage_fraction(pos), "rooms": len(rooms),
+                     "rooms reached": ", ".join(rooms)})
+    return pd.DataFrame(rows).set_index("dataset")
+
+
 # --------------------------------------------------------------------------------------
 # Aggregates and comparisons (IQM with stratified-bootstrap CIs, rliable's protocol)
 # --------------------------------------------------------------------------------------
@@ -362,6 +388,34 @@ def better(poi: tuple[float, float, float]) -> bool:
 def similar(poi: tuple[float, float, float]) -> bool:
     """The rule of every "A ≈ B" claim: the 95% CI of P(A > B) contains 1/2."""
     return poi[1] <= 0.5 <= poi[2]
+
+
+def poi_text(poi: tuple[float, float, float]) -> str:
+    """A probability of improvement with its CI, as the verdicts' evidence shows it."""
+    return f"P = {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
+
+
+def thesis_value(thesis: pd.DataFrame, artefact: str, setting: str, method: str,
+                 metric: str = "iqm_score") -> float | None:
+    """The thesis's number for one cell of ``thesis`` (:func:`thesislib.reference.thesis_reported`),
+    None where it reports none."""
+    row = thesis[(thesis["artefact"] == artefact) & (thesis["setting"] == setting)
+                 & (thesis["method"] == method) & (thesis["metric"] == metric)]
+    return float(row["value"].iloc[0]) if len(row) else None
+
+
+def size_gap(size_scores: pd.DataFrame, methods: Sequence[str]) -> tuple[bool, list[str]]:
+    """The "advantage shrinks as RND grows" rule: for every method but FB, whether the CI of
+    P(method > FB) at the smallest size lies wholly above its CI at the largest, and the
+    evidence per method."""
+    small, large = min(size_scores["size"]), max(size_scores["size"])
+    shrinks, parts = True, []
+    for m in [m for m in methods if m != "fb"]:
+        p_small = compare(size_scores[size_scores["size"] == small], m, "fb")
+        p_large = compare(size_scores[size_scores["size"] == large], m, "fb")
+        shrinks &= p_small[1] > p_large[2]
+        parts.append(f"{METHOD_LABELS[m]}: {small:,} {poi_text(p_small)}, {large:,} {poi_text(p_large)}")
+    return shrinks, parts
 
 
 NORMALISE_FLOOR = 10.0
@@ -491,3 +545,16 @@ def reached(path: np.ndarray, task: str, radius: float | None = None) -> bool:
     # twice the target's radius (0.015, point_mass_maze.xml): the reward there is still 0.1
     radius = 0.03 if radius is None else radius
     return bool(np.linalg.norm(np.asarray(path)[-1] - goal) <= radius)
+
+
+def didactic_table(did: dict[str, dict], tasks: Sequence[str]) -> pd.DataFrame:
+    """Per (method label, goal): best and mean return of the rollouts from the top-left room,
+    and how many seeds reach the goal (:func:`reached`)."""
+    rows = []
+    for m, res in did.items():
+        for t in tasks:
+            paths, rets = np.asarray(res["paths"][t]), np.asarray(res["path_returns"][t])
+            rows.append({"method": METHOD_LABELS[m], "task": t.split("reach_")[-1], "best return": rets.max(),
+                         "mean return": rets.mean(), "seeds reaching the goal": sum(reached(p, t) for p in paths),
+                         "seeds": len(rets)})
+    return pd.DataFrame(rows).set_index(["method", "task"])

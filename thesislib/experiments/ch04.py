@@ -41,13 +41,13 @@ from ..results import RunStore
 from ..sweep import RunSpec, run_grid
 from ..training import domain_tasks
 from . import ch03 as X3
-from .ch03 import DOMAIN_LABELS, MAX_SCORE, better, compare, iqm_table, similar  # noqa: F401 (re-exported)
+from .ch03 import (DOMAIN_LABELS, MAX_SCORE, better, compare, iqm_table, poi_text, similar,  # noqa: F401
+                   thesis_value)  # (re-exported)
 from .ch04_runs import DataPart, DynamicsCollection, POMDPRun, collect_dynamics, pomdp_run
 
 METHOD_LABELS = {"fb": "FB", "hilp": "HILP", "fb_stack": "FB-stack", "fbm": "FB-M", "oracle": "oracle",
                  "fbm_gru": "FB-M (GRU)", "fbm_transformer": "FB-M (transformer)", "fbm_s4d": "FB-M (S4d)",
                  "random actions": "random actions", "zero actions": "zero actions"}
-OBSERVATION_LABELS = {"noisy": "noisy", "flickering": "flickering", "full": "MDP"}
 ROUTE_LABELS = {"all": "all", "f_pi_only": "F and π only", "b_only": "B only"}
 #: the thesis's reference rows name the routes so (thesis_reported.csv, Fig. chapter4/memory-models)
 ROUTE_REFERENCE = {"all": "memory_in_all", "f_pi_only": "memory_in_F_and_pi_only", "b_only": "memory_in_B_only"}
@@ -403,3 +403,26 @@ def collapsed(scores: pd.DataFrame, sanity: pd.DataFrame, method: str, domain: s
     t = X3.sanity_table(scores[scores["method"] == method].assign(size=None), sanity[sanity["domain"] == domain],
                         [method])
     return not bool(t.xs("random actions", level="baseline")["beats"].all())
+
+
+def failure_modes(failure: pd.DataFrame, oracle: pd.DataFrame) -> tuple[bool, list[str]]:
+    """The rule of "both failure modes hurt": for each routing of the partial view (all
+    networks, F and π only, B only), whether the 95% CI of P(oracle > FB) lies above 1/2,
+    and the evidence per routing (``oracle``: the oracle's rows on the failure domain)."""
+    hold, parts = True, []
+    for route in ("all", "f_pi_only", "b_only"):
+        poi = compare(with_oracle(failure[failure["size"] == route], oracle), "oracle", "fb")
+        hold &= better(poi)
+        parts.append(f"{ROUTE_LABELS[route]}: P(oracle > FB) {poi_text(poi)}")
+    return hold, parts
+
+
+def claim(report, key: str, holds: bool, text: str, evidence: str, *, rule: str, kind: str = "claim",
+          single_seed: bool = False):
+    """Record a verdict in ``report`` (a claim, or with ``kind="check"`` a check). With one
+    seed (``single_seed``) the bootstrap over seeds has no spread (a zero-width CI), so no
+    verdict holds, and the evidence and rule say so."""
+    if single_seed:
+        holds, evidence = False, f"{evidence} (one seed: the CI has no width, no verdict)"
+        rule = f"{rule}; with a single seed nothing holds"
+    return (report.check if kind == "check" else report.claim)(key, bool(holds), text, evidence, rule=rule)
