@@ -123,6 +123,19 @@ def test_paired_ipynb_matches_the_percent_source(stem):
     assert src == paired, f"{ipynb.name} is out of date: run jupytext --sync notebooks/{py.name}"
 
 
+@pytest.mark.parametrize("stem", [RG.NOTEBOOKS[c] for c in (2, 3, 4)])
+def test_papermill_reads_every_parameter_of_the_parameters_cell(stem, caplog):
+    """papermill infers the parameters from the tagged cell; a line it cannot parse (an "="
+    in a comment) is a warning on every run and a parameter it reports as unknown."""
+    from papermill.translators import PythonTranslator
+
+    [cell] = [c for c in jupytext.read(ROOT / "notebooks" / f"{stem}.py").cells
+              if "parameters" in c.metadata.get("tags", [])]
+    found = [p.name for p in PythonTranslator.inspect(cell)]
+    assert "Unable to parse" not in caplog.text
+    assert found == ["PRESET", "DEVICE", "EXECUTOR", "EXECUTOR_OPTIONS", "OUT_DIR", "RESULTS_DIR", "PROGRESS"]
+
+
 @pytest.mark.notebook
 def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
     monkeypatch.delenv("THESISLIB_ENERGYM", raising=False)  # the shipped Energym files, nothing else
