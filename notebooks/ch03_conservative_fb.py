@@ -366,11 +366,7 @@ report.value("d4rl.run", 0, note="D4RL is not part of this preset's grid")
 # penalty, Appendix C "α tuning") or N (action samples per source of Eq. logsumexp) changed.
 
 # %%
-sens = {}
-for exp, field, name in (("tau", "conservative_budget", "budget τ"), ("samples", "ood_action_samples", "samples N")):
-    if grid.runs[exp]:
-        frame = X.sweep_frame(grid, results, exp, field)
-        sens[name] = X.iqm_table(frame, sorted(set(frame["method"])), by=["value"])
+sens = X.sensitivity_tables(grid, results)
 if sens:
     report.figure(FIG.sensitivity_figure(sens), "sensitivity")
     for name, t in sens.items():

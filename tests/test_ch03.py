@@ -245,6 +245,20 @@ def test_sweep_frame_labels_each_score_with_its_swept_value():
     assert (frame["score"] == 10.0 * frame["value"]).all()
 
 
+def test_sensitivity_tables_hold_the_sweeps_in_the_grid():
+    preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
+        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), samples_sweep=()))
+    grid = X.build_grid(preset, _sources(preset))
+    results = {run: {"seeds": [0], "tasks": list(run.tasks), "best_scores": [[10.0 * run.config.conservative_budget] * len(run.tasks)]}
+               for *_, run in grid.runs["tau"]}
+    tables = X.sensitivity_tables(grid, results)
+    assert list(tables) == ["budget τ"], "no samples sweep in this grid"
+    frame = X.sweep_frame(grid, results, "tau", "conservative_budget")
+    expected = X.iqm_table(frame, sorted(set(frame["method"])), by=["value"])
+    pd.testing.assert_frame_equal(tables["budget τ"], expected)
+    assert sorted(set(tables["budget τ"]["value"])) == [5.0, 20.0]
+
+
 def test_needed_pairs_cover_every_experiment():
     preset = get_preset("default")
     pairs = X.needed_pairs(preset)

@@ -232,6 +232,18 @@ def sweep_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str, fiel
     return scores_frame(grid, results, experiment).assign(value=values)
 
 
+def sensitivity_tables(grid: Grid, results: dict[TrainRun, dict]) -> dict[str, pd.DataFrame]:
+    """The appendix sweeps in the grid (the conservative budget τ, the action samples N):
+    IQM by swept value and method, keyed by the swept quantity's name."""
+    tables = {}
+    for experiment, field, name in (("tau", "conservative_budget", "budget τ"),
+                                    ("samples", "ood_action_samples", "samples N")):
+        if grid.runs[experiment]:
+            frame = sweep_frame(grid, results, experiment, field)
+            tables[name] = iqm_table(frame, sorted(set(frame["method"])), by=["value"])
+    return tables
+
+
 def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:
     """Train (or load) every run of the grid; returns the grid and ``{run: result}``."""
     grid = build_grid(preset, sources, device)

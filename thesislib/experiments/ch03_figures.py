@@ -165,8 +165,10 @@ def sensitivity_figure(tables: Mapping[str, pd.DataFrame]) -> plt.Figure:
         for m, g in t.groupby("method", sort=False):
             g = g.sort_values("value")
             c = COLOURS.get(_label(m))
-            ax.errorbar(g["value"], g["IQM"], yerr=[g["IQM"] - g["low"], g["high"] - g["IQM"]], marker="o",
-                        capsize=3, color=c, label=_label(m))
+            # arrays, not Series: matplotlib calls float() on a one-row Series (deprecated in pandas)
+            yerr = [(g["IQM"] - g["low"]).to_numpy(), (g["high"] - g["IQM"]).to_numpy()]
+            ax.errorbar(g["value"].to_numpy(), g["IQM"].to_numpy(), yerr=yerr, marker="o", capsize=3, color=c,
+                        label=_label(m))
         ax.set(xscale="log", xlabel=name, ylabel="IQM score")
         ax.legend(fontsize=7)
     return fig
