@@ -110,14 +110,29 @@ def tiny_building_run(cfg: TinyBuilding, ctx) -> dict:
     return {"rewards": rewards}
 
 
+def test_a_progress_bar_left_open_is_closed_into_the_log(tmp_path, capfd):
+    from tqdm import tqdm
+
+    log = tmp_path / runlog.LOG_FILE
+    with runlog.output_to(log):
+        bar = tqdm(total=10, desc="left open")
+        bar.update(10)
+    del bar  # a bar still open would draw its last frame here, on the terminal
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    assert "left open: 100%" in log.read_text()
+
+
 @pytest.mark.skipif(importlib.util.find_spec("sinergym") is None, reason="needs sinergym and EnergyPlus")
-def test_a_building_run_prints_nothing_on_the_terminal(tmp_path, capfd):
-    """Sinergym's INFO lines and progress bars, and EnergyPlus's own output, land in the
-    run's log; the terminal stays quiet."""
-    [result] = sweep.run_grid([sweep.RunSpec(tiny_building_run, TinyBuilding())], executor="serial",
-                              store=tmp_path, progress=False)
-    assert len(result["rewards"]) == 3
+def test_building_runs_print_nothing_on_the_terminal(tmp_path, capfd):
+    """Two runs of the default building on a local pool (workers that start, simulate and
+    exit): Sinergym's INFO lines and progress bars, and EnergyPlus's own output, land in
+    each run's log; the terminal stays quiet (the threshold leaves room for one line)."""
+    specs = [sweep.RunSpec(tiny_building_run, TinyBuilding(steps)) for steps in (2, 3)]
+    results = sweep.run_grid(specs, executor="local", max_workers=2, store=tmp_path, progress=False)
+    assert [len(r["rewards"]) for r in results] == [2, 3]
     out, err = capfd.readouterr()
     assert len(out) + len(err) < 200, (out + err)[:2000]
-    log = (RunStore(tmp_path).run_dir(tiny_building_run, TinyBuilding()) / runlog.LOG_FILE).read_text()
-    assert "[ENVIRONMENT] (INFO)" in log  # the simulator did talk, into the log
+    for spec in specs:
+        log = (RunStore(tmp_path).run_dir(spec.fn, spec.config) / runlog.LOG_FILE).read_text()
+        assert "[ENVIRONMENT] (INFO)" in log and "Simulation Progress" in log  # the simulator talked, into the log

@@ -9,7 +9,8 @@ building runs it buries the progress lines of ``regenerate``.
 So a sweep computes each run inside :func:`output_to`: the run's standard output and
 error (file descriptors 1 and 2, so output from compiled code and from every library is
 included) go to ``run.log`` (:data:`LOG_FILE`) beside the run's ``result.json``; each
-attempt appends a header line. Python warnings raised during the run are written there
+attempt appends a header line. Progress bars the run leaves open are closed when it ends,
+so that their last frame goes to the log too, not to the terminal when the process exits. Python warnings raised during the run are written there
 too and, unless :func:`is_noise` says they are known noise, also to the error stream the
 run would have written to, so a warning that matters is still seen (``regenerate``
 repeats the notebook's warnings after it).
@@ -45,6 +46,12 @@ def _fd_stream(fd: int):
     return _fd_streams[fd]
 
 
+def _open_bars() -> set:
+    """The tqdm progress bars open in this process (none if tqdm is not loaded)."""
+    tqdm = sys.modules.get("tqdm")
+    return set(tqdm.tqdm._instances) if tqdm is not None else set()
+
+
 def is_noise(category: type[Warning], filename: str) -> bool:
     """Whether a warning of ``category`` raised from ``filename`` is listed in :data:`NOISE`."""
     parts = Path(filename).parts
@@ -75,6 +82,7 @@ def output_to(path: str | os.PathLike) -> Iterator[Path]:
             sys.stderr.flush()
             os.write(terminal, text.encode("utf-8", errors="replace"))
 
+    bars_before = _open_bars()
     try:
         with open(path, "ab", buffering=0) as log:
             started = datetime.datetime.now().isoformat(timespec="seconds")
@@ -86,6 +94,11 @@ def output_to(path: str | os.PathLike) -> Iterator[Path]:
             warnings.showwarning = show
             yield path
     finally:
+        # a bar the run left open (Sinergym's, of an episode it started) would draw its last
+        # frame when the process exits, on the terminal: it is closed here, into the log
+        for bar in _open_bars() - bars_before:
+            with contextlib.suppress(Exception):
+                bar.close()
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(Exception):
                 stream.flush()
