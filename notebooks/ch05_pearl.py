@@ -66,7 +66,7 @@
 PRESET = "default"
 DEVICE = "auto"
 EXECUTOR = "local"
-EXECUTOR_OPTIONS = {}  # submitit options (--slurm-* of regenerate), with EXECUTOR = "submitit"
+EXECUTOR_OPTIONS = {}  # submitit options (the --slurm-* flags of regenerate) for EXECUTOR "submitit"
 OUT_DIR = None  # None: _build/direct/<preset>/chNN/; regenerate --preset default: figures/chNN/
 RESULTS_DIR = None  # None: $THESISLIB_RESULTS, else results/ (relative paths: from the repo root)
 PROGRESS = True

@@ -211,28 +211,56 @@ def test_a_step_sinergym_gave_up_on_is_finished_not_read_one_step_late():
     """Sinergym waits 2 s for EnergyPlus and then returns the previous state; a state that
     comes later must be read by this step (else every later observation lags its action)."""
     import threading
-    env = _FakeEplusEnv()
     action = np.zeros(4, np.float32)
-    env.last_action = action  # Sinergym queued the action, then the 2-s wait ran out
-    late = threading.Timer(0.3, lambda: (env.obs_queue.put({"T": 2.0, "RH": 0.5}), env.info_queue.put({"i": 1})))
-    late.start()
-    obs = office.finish_late_step(env, action, wait_s=5.0, poll_s=0.05)
+
+    def late_env(**kw):
+        env = _FakeEplusEnv(**kw)
+        env.last_action = action  # Sinergym queued the action, then the 2-s wait ran out
+        return env, env.last_obs
+
+    env, prev = late_env()
+    threading.Timer(0.3, lambda: (env.obs_queue.put({"T": 2.0, "RH": 0.5}), env.info_queue.put({"i": 1}))).start()
+    obs = office.finish_late_step(env, action, prev, wait_s=5.0, poll_s=0.05)
     np.testing.assert_array_equal(obs, np.array([2.0, 0.5], np.float32))
-    assert env.timestep == 6 and env.last_obs == {"T": 2.0, "RH": 0.5}
+    assert env.timestep == 6 and env.last_obs == {"T": 2.0, "RH": 0.5} and env.last_info == {"i": 1}
+    # the state came in time but its info did not: only the info is awaited
+    env, prev = late_env()
+    env.last_obs = {"T": 4.0}
+    threading.Timer(0.2, lambda: env.info_queue.put({"i": 2})).start()
+    assert office.finish_late_step(env, action, prev, wait_s=5.0, poll_s=0.05)[0] == 4.0
+    assert env.last_info == {"i": 2} and env.obs_queue.empty()
     # the action did not get in (queue full at first): it is queued, then the state read
     env = _FakeEplusEnv()
     env.act_queue.put("previous action")
     threading.Timer(0.2, lambda: (env.act_queue.get(), env.obs_queue.put({"T": 3.0}), env.info_queue.put({}))).start()
-    obs = office.finish_late_step(env, action, wait_s=5.0, poll_s=0.05)
+    obs = office.finish_late_step(env, action, env.last_obs, wait_s=5.0, poll_s=0.05)
     assert env.act_queue.get_nowait() is action and obs[0] == 3.0
     # the real end of the run period: truncated stays (None), nothing waits for long
-    assert office.finish_late_step(_FakeEplusEnv(complete=True), action, wait_s=5.0) is None
-    env = _FakeEplusEnv()
-    env.last_action = action
+    done = _FakeEplusEnv(complete=True)
+    assert office.finish_late_step(done, action, done.last_obs, wait_s=5.0) is None
+    env, prev = late_env()
     threading.Timer(0.2, lambda: setattr(env.energyplus_simulator, "simulation_complete", True)).start()
-    assert office.finish_late_step(env, action, wait_s=5.0, poll_s=0.05) is None
+    assert office.finish_late_step(env, action, prev, wait_s=5.0, poll_s=0.05) is None
     # a simulation that neither answers nor ends is an error, not a stale state
-    env = _FakeEplusEnv()
-    env.last_action = action
+    env, prev = late_env()
     with pytest.raises(office.BuildingTimeoutError, match="no next state for 0.3 s"):
-        office.finish_late_step(env, action, wait_s=0.3, poll_s=0.05)
+        office.finish_late_step(env, action, prev, wait_s=0.3, poll_s=0.05)
+
+
+def test_a_reset_that_sinergym_filled_with_a_random_state_reads_the_real_one():
+    import threading
+    real = np.array([1.0], np.float32)
+    # in time: nothing to do
+    env = _FakeEplusEnv()
+    raw, info = office.finish_late_reset(env, real, {"timestep": 0, "month": 1})
+    assert raw is real and info == {"timestep": 0, "month": 1}
+    # the state came after the 10-s wait (info in time): it is waiting in the queue
+    env = _FakeEplusEnv()
+    env.obs_queue.put({"T": 7.0})
+    raw, info = office.finish_late_reset(env, np.array([99.0], np.float32), {"timestep": 0, "month": 1})
+    assert raw[0] == 7.0 and env.obs_queue.empty() and info["month"] == 1
+    # neither came in time: both are awaited
+    env = _FakeEplusEnv()
+    threading.Timer(0.2, lambda: (env.obs_queue.put({"T": 8.0}), env.info_queue.put({"month": 1}))).start()
+    raw, info = office.finish_late_reset(env, np.array([99.0], np.float32), {"timestep": 0}, wait_s=5.0, poll_s=0.05)
+    assert raw[0] == 8.0 and info == {"month": 1}

@@ -123,7 +123,7 @@ def test_paired_ipynb_matches_the_percent_source(stem):
     assert src == paired, f"{ipynb.name} is out of date: run jupytext --sync notebooks/{py.name}"
 
 
-@pytest.mark.parametrize("stem", [RG.NOTEBOOKS[c] for c in (2, 3, 4)])
+@pytest.mark.parametrize("stem", [RG.NOTEBOOKS[c] for c in (2, 3, 4, 5)])
 def test_papermill_reads_every_parameter_of_the_parameters_cell(stem, caplog):
     """papermill infers the parameters from the tagged cell; a line it cannot parse (an "="
     in a comment) is a warning on every run and a parameter it reports as unknown."""
@@ -133,7 +133,8 @@ def test_papermill_reads_every_parameter_of_the_parameters_cell(stem, caplog):
               if "parameters" in c.metadata.get("tags", [])]
     found = [p.name for p in PythonTranslator.inspect(cell)]
     assert "Unable to parse" not in caplog.text
-    assert found == ["PRESET", "DEVICE", "EXECUTOR", "EXECUTOR_OPTIONS", "OUT_DIR", "RESULTS_DIR", "PROGRESS"]
+    common = ["PRESET", "DEVICE", "EXECUTOR", "EXECUTOR_OPTIONS", "OUT_DIR", "RESULTS_DIR", "PROGRESS"]
+    assert found == common + (["BUILDINGS"] if stem == RG.NOTEBOOKS[5] else [])
 
 
 @pytest.mark.notebook

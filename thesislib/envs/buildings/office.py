@@ -57,18 +57,32 @@ class BuildingTimeoutError(RuntimeError):
     """EnergyPlus produced no next state within :data:`STEP_WAIT_S`."""
 
 
-def finish_late_step(env, raw_action: np.ndarray, wait_s: float = STEP_WAIT_S, poll_s: float = 0.5):
+def _poll(q, ended, deadline: float, poll_s: float, what: str):
+    """The next item of queue ``q``, waiting in ``poll_s`` polls; None once ``ended()``;
+    :class:`BuildingTimeoutError` after ``deadline``."""
+    while True:
+        try:
+            return q.get(timeout=poll_s)
+        except queue.Empty:
+            if ended():
+                return None
+            if time.monotonic() > deadline:
+                raise BuildingTimeoutError(f"EnergyPlus gave no {what} in time") from None
+
+
+def finish_late_step(env, raw_action: np.ndarray, prev_obs, wait_s: float = STEP_WAIT_S, poll_s: float = 0.5):
     """Finish a step that Sinergym gave up on; returns the real next observation, or None
     when the simulation has really ended.
 
-    Sinergym's ``EplusEnv.step`` waits only 2 s for EnergyPlus's next state and otherwise
-    calls the episode truncated and returns the *previous* observation — its way of
-    noticing the end of the run period. On a loaded machine an ordinary EnergyPlus
-    timestep can take longer than that while the simulation goes on, and the state it
-    then delivers is read one step late: every later observation lags its action by one
-    control step, and the run's numbers depend on the machine's load (seen on this
-    package's office runs). Here the step is finished: the action is queued if it did not
-    get in, and the next state is awaited in short polls until it comes, the simulation
+    Sinergym's ``EplusEnv.step`` waits only 2 s for EnergyPlus's next state (and 2 s for
+    its info) and otherwise calls the episode truncated and returns the *previous*
+    observation — its way of noticing the end of the run period. On a loaded machine an
+    ordinary EnergyPlus timestep can take longer than that while the simulation goes on,
+    and the state it then delivers is read one step late: every later observation lags
+    its action by one control step, and the run's numbers depend on the machine's load
+    (seen on this package's office runs). Here the step is finished: the action is queued
+    if it did not get in, the state (unless it came: ``env.last_obs`` is no longer
+    ``prev_obs``) and its info are awaited in short polls until they come, the simulation
     ends or fails (None: truncated for real), or ``wait_s`` passes (an error).
     """
     sim = env.energyplus_simulator
@@ -89,20 +103,39 @@ def finish_late_step(env, raw_action: np.ndarray, wait_s: float = STEP_WAIT_S, p
                 if ended():
                     return None
                 if time.monotonic() > deadline:
-                    raise BuildingTimeoutError(f"EnergyPlus took no action for {wait_s:g} s")
-    while True:
-        try:
-            obs = env.obs_queue.get(timeout=poll_s)
-            break
-        except queue.Empty:
-            if ended():
-                return None
-            if time.monotonic() > deadline:
-                raise BuildingTimeoutError(f"EnergyPlus gave no next state for {wait_s:g} s") from None
-    info = env.info_queue.get(timeout=wait_s)  # put right after the observation
+                    raise BuildingTimeoutError(f"EnergyPlus took no action for {wait_s:g} s") from None
+    obs = env.last_obs if env.last_obs is not prev_obs else _poll(env.obs_queue, ended, deadline, poll_s,
+                                                                  f"next state for {wait_s:g} s")
+    if obs is None:
+        return None
+    info = _poll(env.info_queue, ended, deadline, poll_s, f"info for {wait_s:g} s")  # put right after the state
     env.timestep += 1  # Sinergym rolled its counter back when it gave up
-    env.last_obs, env.last_info = obs, info
+    env.last_obs, env.last_info = obs, info if info is not None else env.last_info
     return np.fromiter(obs.values(), dtype=np.float32)
+
+
+def finish_late_reset(env, raw: np.ndarray, info: dict, wait_s: float = STEP_WAIT_S, poll_s: float = 0.5):
+    """The real first observation after ``EplusEnv.reset``, which waits only 10 s for it
+    (and 10 s for its info) and otherwise starts the episode from a *random* observation.
+    Either the state came late and sits in the queue, or it has not come yet (then the
+    info has not either: it holds only Sinergym's ``timestep``); both are read here."""
+    state_late = not env.obs_queue.empty()
+    info_missing = set(info) <= {"timestep"}
+    if not state_late and not info_missing:
+        return raw, info
+    sim = env.energyplus_simulator
+    deadline = time.monotonic() + wait_s
+
+    def ended() -> bool:
+        return bool(sim.simulation_complete or sim.failed())
+
+    obs = _poll(env.obs_queue, ended, deadline, poll_s, f"first state for {wait_s:g} s")
+    if obs is None:
+        raise BuildingTimeoutError("EnergyPlus ended before its first state")
+    if info_missing:
+        info = _poll(env.info_queue, ended, deadline, poll_s, f"first info for {wait_s:g} s") or info
+    env.last_obs, env.last_info = obs, info
+    return np.fromiter(obs.values(), dtype=np.float32), info
 
 
 class EnergyPlusMissingError(RuntimeError):
@@ -235,16 +268,18 @@ class OfficeBuilding:
     def reset(self):
         if self._closed:
             raise RuntimeError("this building was closed (its work folder may be gone); make a new one")
-        raw, _ = self._env.reset()
+        raw, info = self._env.reset()
+        raw, _ = finish_late_reset(self._env, raw, info)  # Sinergym waits only 10 s for the first state
         return self._observe(raw)
 
     def step(self, action):
         sp = self.setpoints(action)
         raw_action = np.empty(2 * len(ZONES), np.float32)
         raw_action[0::2], raw_action[1::2] = sp - self.deadband / 2, sp + self.deadband / 2
+        prev_obs = self._env.last_obs
         raw, _, terminated, truncated, _ = self._env.step(raw_action)
         if truncated:  # maybe only Sinergym's 2-second wait running out: see finish_late_step
-            late = finish_late_step(self._env, raw_action)
+            late = finish_late_step(self._env, raw_action, prev_obs)
             if late is not None:
                 raw, truncated = late, False
         obs, info = self._observe(raw)
