@@ -237,3 +237,34 @@ def test_ray_executor(tmp_path):
     assert [r["y"] for r in out] == [9, 16]
     assert all(r["pid"] != os.getpid() for r in out)
     assert not ray.is_initialized()
+
+
+def test_serial_runs_compute_with_one_thread_like_pool_workers(tmp_path):
+    """The serial executor runs in the caller's process: each run is held to one torch
+    (and OpenBLAS) thread, as a local-pool worker is, and the caller's counts come back."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        blas = S.blas_threads()
+        out = run_grid([RunSpec(_threads_run, _ThreadsConfig())], executor="serial", store=tmp_path,
+                       progress=False)[0]
+        assert out["torch"] == 1
+        if blas is not None:
+            assert out["blas"] == 1
+            assert S.blas_threads() == blas, "the caller's BLAS thread count is restored"
+        assert torch.get_num_threads() == 2, "the caller's torch thread count is restored"
+    finally:
+        torch.set_num_threads(before)
+
+
+@dataclasses.dataclass(frozen=True)
+class _ThreadsConfig:
+    tag: str = "threads"
+
+
+def _threads_run(cfg: _ThreadsConfig, ctx) -> dict:
+    import torch
+
+    return {"torch": torch.get_num_threads(), "blas": S.blas_threads()}

@@ -33,6 +33,7 @@ sweeps show their progress without the notebooks doing anything.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import ctypes
 import dataclasses
 import itertools
@@ -145,6 +146,49 @@ def _limit_threads() -> None:
                 break
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
+
+
+def _set_blas_threads(lib, n: int) -> None:
+    for sym in _OPENBLAS_SET:
+        fn = getattr(lib, sym, None)
+        if fn is not None:
+            fn(n)
+            return
+
+
+def _get_blas_threads(lib) -> int | None:
+    for sym in _OPENBLAS_GET:
+        fn = getattr(lib, sym, None)
+        if fn is not None:
+            return int(fn())
+    return None
+
+
+@contextlib.contextmanager
+def one_thread():
+    """Hold torch and the loaded OpenBLAS builds to one thread, then restore their counts.
+
+    The serial executor runs in the caller's process (a notebook kernel), which otherwise
+    keeps a thread per core: a run then computes with other thread counts than in a
+    local-pool worker (and so with other floating-point reduction orders), and beside any
+    other job on the machine its threads wait on each other. Measured here: a walker RND
+    collection with two torch threads ran at 17 steps/s while two one-thread workers shared
+    the 2 cores, and at 230 steps/s once they finished."""
+    torch = sys.modules.get("torch")
+    torch_before = torch.get_num_threads() if torch is not None else None
+    libs = [(lib, _get_blas_threads(lib)) for lib in _openblas_libraries()]
+    try:
+        if torch is not None:
+            torch.set_num_threads(1)
+        for lib, _ in libs:
+            _set_blas_threads(lib, 1)
+        yield
+    finally:
+        if torch is not None and torch_before is not None:
+            torch.set_num_threads(torch_before)
+        for lib, n in libs:
+            if n is not None:
+                _set_blas_threads(lib, n)
 
 
 def execute(spec: RunSpec, root: str, limit_threads: bool = False) -> dict:
@@ -409,7 +453,9 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
         if serial:  # one run at a time, so the progress names the run being computed
             for i in todo:
                 tracker.started(i, labels[i])
-                collect(i, pool.submit(execute, specs[i], str(store.root), limit))
+                with one_thread():  # as a local-pool worker computes it
+                    fut = pool.submit(execute, specs[i], str(store.root), limit)
+                collect(i, fut)
         else:
             futures = {}
             for i in todo:
