@@ -64,6 +64,8 @@ def test_ensemble_nll_falls_and_is_uncertain_off_data():
 
 def test_mppi_finds_the_optimum_of_a_known_quadratic():
     target = torch.tensor([0.4, -0.6])
+    cfg = P.PlannerConfig(horizon=3, candidates=64, particles=1, iterations=8)
+    planner = P.MPPIPlanner(2, cfg, seed=0)
 
     def step(s, a):  # the state is the last action
         return a
@@ -71,54 +73,9 @@ def test_mppi_finds_the_optimum_of_a_known_quadratic():
     def reward(s, a):
         return -((a - target) ** 2).sum(-1)
 
-    # independent steps: the update itself; held noise (PEARL's default) gets there more slowly
-    for beta, atol in ((0.0, 0.03), (P.PlannerConfig().noise_correlation, 0.1)):
-        cfg = P.PlannerConfig(horizon=3, candidates=64, particles=1, iterations=8, noise_correlation=beta)
-        planner = P.MPPIPlanner(2, cfg, seed=0)
-        for _ in range(5):  # replanning with warm starts, as in MPC
-            action = planner.plan(step, reward, np.zeros(2))
-        np.testing.assert_allclose(action, target.numpy(), atol=atol)
-
-
-def _heat_a_cold_building(noise_correlation: float, steps: int = 48):
-    """PEARL's planner at its real sizes (H = 30, U = 25, 5 iterations, 15 zones) on a
-    known model: heating power grows with the action, heat leaks to 5 C outside, comfort
-    needs 19 C; from 16 C, full heat (a = 1) is best."""
-    Z = 15
-    planner = P.MPPIPlanner(Z, P.PlannerConfig(particles=1, noise_correlation=noise_correlation), seed=0)
-
-    def step(s, a):
-        return s + 0.25 * (a + 1) - 0.03 * (s - 5)
-
-    def reward(s, a):
-        return -((19 - s).clamp_min(0) ** 2).sum(-1) - 0.05 * (a + 1).sum(-1)
-
-    s, actions = torch.full((Z,), 16.0), []
-    for _ in range(steps):
-        a = torch.as_tensor(planner.plan(step, reward, s.numpy()))
-        s = step(s, a)
-        actions.append(a)
-    A = torch.stack(actions)
-    return A[12:].mean().item(), (A[1:] - A[:-1]).abs().mean().item(), s.mean().item()
-
-
-def test_mppi_at_pearls_sizes_heats_a_cold_building():
-    """With noise held over the horizon the planner finds "heat every zone" and keeps it;
-    with independent steps (beta = 0) it dithered (mean action 0.59, step-to-step change
-    0.48, zones at 17.3 C): the cold office's PEARL did worse than random actions."""
-    mean_a, change, temp = _heat_a_cold_building(P.PlannerConfig().noise_correlation)
-    assert mean_a > 0.9 and change < 0.15 and temp > 19.3, (mean_a, change, temp)
-    mean_a0, change0, temp0 = _heat_a_cold_building(0.0)
-    assert mean_a0 < mean_a - 0.2 and change0 > 2 * change and temp0 < temp - 1.0, (mean_a0, change0, temp0)
-
-
-def test_noise_correlation_out_of_range_is_refused():
-    from thesislib.planning import MPPISettings
-
-    with pytest.raises(ValueError, match="noise_correlation"):
-        MPPISettings(iterations=1, candidates=4, noise_correlation=1.5)
-    with pytest.raises(ValueError, match="noise_correlation"):
-        PEARLConfig(noise_correlation=-0.1)
+    for _ in range(5):  # replanning with warm starts, as in MPC
+        action = planner.plan(step, reward, np.zeros(2))
+    np.testing.assert_allclose(action, target.numpy(), atol=0.03)
 
 
 def test_particles_are_tied_to_members_and_evaluated_in_one_batch():

@@ -10,8 +10,7 @@ Two callers use it, each with its own settings:
   by ``exp(tau z)`` with ``z`` their return standardised over the elites, the spread
   refitted to the elites each iteration, and momentum on the mean.
 
-One iteration samples ``candidates`` sequences ``U ~ N(mean, std)`` (optionally with
-noise correlated over the horizon, ``noise_correlation``) clipped to
+One iteration samples ``candidates`` sequences ``U ~ N(mean, std)`` clipped to
 ``[-bound, bound]``, scores them, and moves the mean to the weighted mean of the kept
 sequences:
 
@@ -55,11 +54,6 @@ class MPPISettings:
     """Replace the first candidate of every round by the current mean, so it competes."""
     bound: float = 1.0
     """Sequences are clipped to ``[-bound, bound]``."""
-    noise_correlation: float = 0.0
-    """beta: each candidate's noise is ``beta * e + sqrt(1 - beta^2) * e_t``, ``e`` one draw
-    per action dimension held over the horizon and ``e_t`` a fresh draw per step: unit
-    variance at every step and correlation beta^2 between any two steps (temporally
-    correlated exploration, as in iCEM, Pinneri et al. 2020). 0: independent steps."""
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.candidates < 2:
@@ -69,8 +63,6 @@ class MPPISettings:
             raise ValueError(f"elites must lie in [2, candidates={self.candidates}], not {self.elites}")
         if not 0.0 <= self.momentum < 1.0:
             raise ValueError(f"momentum must lie in [0, 1), not {self.momentum}")
-        if not 0.0 <= self.noise_correlation <= 1.0:
-            raise ValueError(f"noise_correlation must lie in [0, 1], not {self.noise_correlation}")
 
 
 def mppi(score: Score, mean: torch.Tensor, std: torch.Tensor | float, settings: MPPISettings, *,
@@ -82,11 +74,7 @@ def mppi(score: Score, mean: torch.Tensor, std: torch.Tensor | float, settings: 
     s = settings
     std = torch.as_tensor(std, dtype=mean.dtype, device=mean.device).expand_as(mean)
     for _ in range(s.iterations):
-        noise = torch.randn(s.candidates, *mean.shape, generator=gen, device=gen.device)
-        if s.noise_correlation:  # axis 1 is the horizon
-            b = s.noise_correlation
-            noise = b * noise[:, :1].expand_as(noise) + (1.0 - b * b) ** 0.5 * noise
-        noise = noise.to(mean.device)
+        noise = torch.randn(s.candidates, *mean.shape, generator=gen, device=gen.device).to(mean.device)
         U = (mean + std * noise).clamp(-s.bound, s.bound)
         if s.keep_mean:
             U[0] = mean

@@ -438,10 +438,6 @@ class PEARLConfig:
     """Largest step of the random walk per control step, in the [-1, 1] action scale."""
     discount: float = 1.0
     """gamma of the planned return sum_t gamma^t r_t over the horizon (Appendix C: 1)."""
-    noise_correlation: float = 0.8
-    """beta: MPPI's sampling noise correlated over the horizon (the thesis is silent; 0 gives
-    independent steps, with which 25 candidates plan like noise in 30 x 15 dimensions:
-    :attr:`thesislib.agents.pearl.PlannerConfig.noise_correlation`)."""
 
     def __post_init__(self) -> None:
         owner = "PEARLConfig"
@@ -453,8 +449,6 @@ class PEARLConfig:
                         mppi_iterations=self.mppi_iterations, layers=self.layers, width=self.width,
                         ensemble=self.ensemble, random_walk_delta=self.random_walk_delta)
         _check_unit_interval(owner, discount=self.discount)
-        if not 0.0 <= self.noise_correlation <= 1.0:
-            raise ValueError(f"{owner}.noise_correlation must lie in [0, 1], not {self.noise_correlation!r}")
         if self.history < 0 or self.system_id_minutes < 0:
             raise ValueError(f"{owner}.history and system_id_minutes must be >= 0, not {self.history}, "
                              f"{self.system_id_minutes}")

@@ -203,13 +203,6 @@ class PlannerConfig:
     """Floor of the refitted spread."""
     discount: float = 1.0
     """gamma of the return over the horizon, sum_t gamma^t r_t (Appendix C: 1)."""
-    noise_correlation: float = 0.8
-    """beta of :class:`~thesislib.planning.MPPISettings`: the sampling noise of a candidate
-    is correlated over the horizon (the thesis does not say; 0 = independent steps). With
-    independent steps, 25 candidates in a 30 x 15 action space plan like noise: on a known
-    15-zone heating model from 16 C (``tests/test_pearl.py``) the executed action averaged
-    0.59 with a step-to-step change of 0.48 and the zones ended at 17.3 C; with beta = 0.8
-    it averaged 0.97 (full heat is best), changed by 0.05 and the zones reached 19.8 C."""
 
 
 class MPPIPlanner:
@@ -230,8 +223,7 @@ class MPPIPlanner:
         # Eq. "mppi update" with this package's deviations (the notebook's "Planner" paragraph)
         self.settings = MPPISettings(iterations=cfg.iterations, candidates=cfg.candidates, tau=cfg.temperature,
                                      elites=max(2, int(round(cfg.elite_frac * cfg.candidates))), standardise=True,
-                                     momentum=cfg.momentum, refit_std=True, min_std=cfg.min_std, keep_mean=True,
-                                     noise_correlation=cfg.noise_correlation)
+                                     momentum=cfg.momentum, refit_std=True, min_std=cfg.min_std, keep_mean=True)
 
     def reset(self) -> None:
         self.mean.zero_()
@@ -371,7 +363,7 @@ class PEARL:
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
             horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
             particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations,
-            discount=cfg.discount, noise_correlation=cfg.noise_correlation), seed=seed,
+            discount=cfg.discount), seed=seed,
             device=self.device)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
