@@ -120,32 +120,12 @@ def _openblas_libraries() -> list[ctypes.CDLL]:
     return libs
 
 
-def blas_threads() -> int | None:
-    """The largest thread count of the OpenBLAS libraries loaded here (None: none found)."""
-    counts = []
-    for lib in _openblas_libraries():
-        for sym in _OPENBLAS_GET:
-            fn = getattr(lib, sym, None)
-            if fn is not None:
-                counts.append(int(fn()))
-                break
-    return max(counts) if counts else None
-
-
-def _limit_threads() -> None:
-    """One BLAS/torch thread in this (already running) worker: for executors whose workers
-    are started by someone else (submitit, Ray), where the variables come too late for
-    libraries already loaded, the loaded OpenBLAS and torch are told directly."""
-    for var in THREAD_VARS:
-        os.environ[var] = "1"
-    for lib in _openblas_libraries():
-        for sym in _OPENBLAS_SET:
-            fn = getattr(lib, sym, None)
-            if fn is not None:
-                fn(1)
-                break
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+def _get_blas_threads(lib) -> int | None:
+    for sym in _OPENBLAS_GET:
+        fn = getattr(lib, sym, None)
+        if fn is not None:
+            return int(fn())
+    return None
 
 
 def _set_blas_threads(lib, n: int) -> None:
@@ -156,12 +136,22 @@ def _set_blas_threads(lib, n: int) -> None:
             return
 
 
-def _get_blas_threads(lib) -> int | None:
-    for sym in _OPENBLAS_GET:
-        fn = getattr(lib, sym, None)
-        if fn is not None:
-            return int(fn())
-    return None
+def blas_threads() -> int | None:
+    """The largest thread count of the OpenBLAS libraries loaded here (None: none found)."""
+    counts = [n for n in map(_get_blas_threads, _openblas_libraries()) if n is not None]
+    return max(counts) if counts else None
+
+
+def _limit_threads() -> None:
+    """One BLAS/torch thread in this (already running) worker: for executors whose workers
+    are started by someone else (submitit, Ray), where the variables come too late for
+    libraries already loaded, the loaded OpenBLAS and torch are told directly."""
+    for var in THREAD_VARS:
+        os.environ[var] = "1"
+    for lib in _openblas_libraries():
+        _set_blas_threads(lib, 1)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 @contextlib.contextmanager
@@ -184,7 +174,7 @@ def one_thread():
             _set_blas_threads(lib, 1)
         yield
     finally:
-        if torch is not None and torch_before is not None:
+        if torch is not None:
             torch.set_num_threads(torch_before)
         for lib, n in libs:
             if n is not None:
