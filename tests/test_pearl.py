@@ -534,3 +534,75 @@ def test_no_change_error_is_the_mean_absolute_change_over_the_horizon():
     # from every start, the changes over a 2-step horizon are 1, 2 (column 0) and 2, 4 (column 1)
     assert P.persistence_error(obs, horizon=2, dims=[0, 1], every=3) == pytest.approx((1 + 2 + 2 + 4) / 4)
     assert P.persistence_error(obs, horizon=2, dims=[0], every=1, history=2) == pytest.approx(1.5)
+
+
+def _cold_office_branches(days: int, t0: int, seed: int = 1):
+    """EnergyPlus's cold office under a random walk of setpoints (delta 0.1) for ``t0`` steps,
+    then every setpoint held at its highest (+1) or lowest (-1) for one hour: the
+    observations and actions of the walk, and the observation one hour after ``t0`` under each."""
+    from thesislib.agents.baselines import random_walk
+    from thesislib.envs.buildings import make_building
+
+    after, walk = {}, None
+    for a_end in (1.0, -1.0):
+        rng, obs, acts = np.random.default_rng(seed), [], []
+        with make_building("office_cold", days=days, start=(1, 1), seed=seed) as b:
+            o, _ = b.reset()
+            a = np.zeros(b.action_dim)
+            for t in range(t0):
+                obs.append(o)
+                a = random_walk(a, -1, 1, 0.1, rng)
+                acts.append(a.astype(np.float32))
+                o, *_ = b.step(acts[-1])
+            obs.append(o)
+            for _ in range(6):
+                o, *_ = b.step(np.full(b.action_dim, a_end, np.float32))
+            after[a_end] = o
+            layout, bounds = b.layout, b.obs_bounds
+        if walk is not None:  # EnergyPlus is deterministic: both branches share the walk
+            np.testing.assert_allclose(np.array(obs), walk[0], atol=1e-4)
+        walk = np.array(obs), np.array(acts)
+    return walk[0], walk[1], after, layout, bounds
+
+
+def _heating_response(cfg, train_days: int = 4):
+    """(predicted, EnergyPlus) mean comfort-zone temperature one hour after day
+    ``train_days + 1``, 07:00, under the highest and the lowest setpoints, for a model with
+    ``cfg`` trained on ``train_days`` of a random walk (refitted on PEARL's schedule)."""
+    from thesislib.envs.buildings.reward import torch_reward
+
+    torch.set_num_threads(1)
+    per_day = 144
+    t0 = train_days * per_day + 42
+    O, A, after, lay, (low, high) = _cold_office_branches(train_days + 1, t0)
+    agent = P.PEARL(O.shape[1], A.shape[1], torch_reward(lay), cfg, obs_low=low, obs_high=high, clock=lay["clock"],
+                    seed=0)
+    for t in range(train_days * per_day):
+        agent.observe(O[t], A[t], O[t + 1], refit=t + 1 == agent.commissioning_steps or (t + 1) % per_day == 0)
+    agent.history = [O[t0 - 2], O[t0 - 1]]
+    s = torch.as_tensor(agent.state(O[t0])).expand(2, 10, -1)
+    a = torch.tensor([1.0, -1.0]).view(2, 1, 1).expand(2, 10, A.shape[1])
+    step = agent._step_fn(torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for _ in range(6):
+            s = step(s, a)
+    zones = lay["zone_temperatures"]
+    pred = s[..., zones].mean(dim=(1, 2)).numpy()  # particle and zone mean: highest, lowest
+    return pred, np.array([after[1.0][zones].mean(), after[-1.0][zones].mean()])
+
+
+def test_cold_office_model_learns_the_heating_response():
+    """The regression test of PEARL's cold-office failure: trained on 4 days of random-walk
+    setpoints in EnergyPlus's cold office (the network PEARL runs with, refitted on its
+    schedule), the model's 1-hour prediction from a held-out morning (day 5, 07:00) is
+    warmer under the highest setpoints than under the lowest, by a clearly non-zero
+    amount, and within 1 C of EnergyPlus under each. Measured: EnergyPlus 19.90 / 17.60 C;
+    the change model (``predict_delta=True``, the presets') 19.17 / 18.29 C; the thesis's
+    next-state model 18.18 / 16.04 C, 1.7 C too cold under the highest setpoints."""
+    pytest.importorskip("sinergym")
+    from thesislib.presets import get_preset
+
+    pred, true = _heating_response(get_preset("default").buildings.pearl)
+    assert true[0] - true[1] > 1.0, f"EnergyPlus barely responds to heating here ({true})"
+    assert pred[0] - pred[1] > 0.25, f"the model's temperature hardly rises with the setpoint: {pred} (EnergyPlus {true})"
+    assert np.all(np.abs(pred - true) < 1.0), f"predicted {pred}, EnergyPlus {true}"

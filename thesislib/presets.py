@@ -419,10 +419,17 @@ class PEARLConfig:
     """K: members of the probabilistic ensemble (a deterministic network is one)."""
     system_id_minutes: int = 180
     """C: length of the commissioning period (max-variance or random-walk exploration)."""
-    predict_delta: bool = False
-    """False (the thesis's code, SPEC): networks predict the next normalised observation
-    o_{t+1}, with a bounded mean. True: its change o_{t+1} - o_t (Chua et al. 2018), bounded
-    to half the observation's range per step. Measured in Mixed-Use (72 h of random-walk
+    predict_delta: bool = True
+    """True (this package, every preset): networks predict the change o_{t+1} - o_t of each
+    learned observation (Chua et al. 2018), bounded to half the observation's range per
+    step. False (the thesis's code, SPEC): the next normalised observation o_{t+1}, with a
+    bounded mean. Why the deviation: in the cold office the next-state model learnt the
+    heating response wrongly (trained on 7 days of random-walk setpoints, it predicted that
+    one hour at the lowest setpoints leaves the zones 0.7-2.0 C warmer than EnergyPlus does
+    and burns 2.4-3.2x more gas than the highest setpoints, the opposite of EnergyPlus), and
+    PEARL failed to beat uniform-random actions; the change model follows EnergyPlus's
+    1-hour zone-temperature response to within 0.0-0.7 C (``tests/test_pearl.py``, README "Chapter 5").
+    Measured earlier in Mixed-Use (72 h of random-walk
     commissioning refitted every hour, open-loop zone-temperature error over 5 h on an
     RBC day; "no change" 0.45 C): next state 3.81 / 1.46 / 1.48 / 1.54 / 1.27 C after
     0 / 3 / 12 / 24 / 72 h, change 3.75 / 1.96 / 1.04 / 1.79 / 2.29 C."""
