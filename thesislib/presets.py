@@ -428,7 +428,7 @@ class PEARLConfig:
     one hour at the lowest setpoints leaves the zones 0.7-2.0 C warmer than EnergyPlus does
     and burns 2.4-3.2x more gas than the highest setpoints, the opposite of EnergyPlus), and
     PEARL failed to beat uniform-random actions; the change model follows EnergyPlus's
-    1-hour zone-temperature response to within 0.0-0.7 C (``tests/test_pearl.py``, README "Chapter 5").
+    1-hour zone-temperature response to within 0.0-0.75 C (``tests/test_pearl.py``, README "Chapter 5").
     Measured earlier in Mixed-Use (72 h of random-walk
     commissioning refitted every hour, open-loop zone-temperature error over 5 h on an
     RBC day; "no change" 0.45 C): next state 3.81 / 1.46 / 1.48 / 1.54 / 1.27 C after
