@@ -591,18 +591,20 @@ def _heating_response(cfg, train_days: int = 4):
     return pred, np.array([after[1.0][zones].mean(), after[-1.0][zones].mean()])
 
 
-def test_cold_office_model_learns_the_heating_response():
-    """The regression test of PEARL's cold-office failure: trained on 4 days of random-walk
-    setpoints in EnergyPlus's cold office (the network PEARL runs with, refitted on its
-    schedule), the model's 1-hour prediction from a held-out morning (day 5, 07:00) is
-    warmer under the highest setpoints than under the lowest, by a clearly non-zero
-    amount, and within 1 C of EnergyPlus under each. Measured: EnergyPlus 19.90 / 17.60 C;
-    the change model (``predict_delta=True``, the presets') 19.17 / 18.29 C; the thesis's
-    next-state model 18.18 / 16.04 C, 1.7 C too cold under the highest setpoints."""
+def test_cold_office_change_model_learns_the_heating_response():
+    """PEARL's ``predict_delta`` option in EnergyPlus's cold office: trained on 4 days of
+    random-walk setpoints (PEARL's network, refitted on its schedule), the change model's
+    1-hour prediction from a held-out morning (day 5, 07:00) is warmer under the highest
+    setpoints than under the lowest, by a clearly non-zero amount, and within 1 C of
+    EnergyPlus under each. Measured: EnergyPlus 19.90 / 17.60 C; the change model 19.17 /
+    18.29 C; the thesis's next-state model (the presets' default) 18.18 / 16.04 C, 1.7 C too
+    cold under the highest setpoints, which is why the option exists (README, "Chapter 5")."""
     pytest.importorskip("sinergym")
+    import dataclasses
+
     from thesislib.presets import get_preset
 
-    pred, true = _heating_response(get_preset("default").buildings.pearl)
+    pred, true = _heating_response(dataclasses.replace(get_preset("default").buildings.pearl, predict_delta=True))
     assert true[0] - true[1] > 1.0, f"EnergyPlus barely responds to heating here ({true})"
     assert pred[0] - pred[1] > 0.25, f"the model's temperature hardly rises with the setpoint: {pred} (EnergyPlus {true})"
     assert np.all(np.abs(pred - true) < 1.0), f"predicted {pred}, EnergyPlus {true}"

@@ -419,19 +419,21 @@ class PEARLConfig:
     """K: members of the probabilistic ensemble (a deterministic network is one)."""
     system_id_minutes: int = 180
     """C: length of the commissioning period (max-variance or random-walk exploration)."""
-    predict_delta: bool = True
-    """True (this package, every preset): networks predict the change o_{t+1} - o_t of each
-    learned observation (Chua et al. 2018), bounded to half the observation's range per
-    step. False (the thesis's code, SPEC): the next normalised observation o_{t+1}, with a
-    bounded mean. Why the deviation: in the cold office the next-state model learnt the
-    heating response wrongly (trained on 7 days of random-walk setpoints, it predicted that
-    one hour at the lowest setpoints leaves the zones 0.7-2.0 C warmer than EnergyPlus does
-    and burns 2.4-3.2x more gas than the highest setpoints, the opposite of EnergyPlus), and
-    PEARL failed to beat uniform-random actions; the change model follows EnergyPlus's
-    1-hour zone-temperature response to within 0.0-0.75 C (``tests/test_pearl.py``, README "Chapter 5").
-    Measured earlier in Mixed-Use (72 h of random-walk
-    commissioning refitted every hour, open-loop zone-temperature error over 5 h on an
-    RBC day; "no change" 0.45 C): next state 3.81 / 1.46 / 1.48 / 1.54 / 1.27 C after
+    predict_delta: bool = False
+    """False (the thesis's code, SPEC): networks predict the next normalised observation
+    o_{t+1}, with a bounded mean. True: its change o_{t+1} - o_t (Chua et al. 2018), bounded
+    to half the observation's range per step. Measured (session 7): in the cold office the
+    change model follows EnergyPlus's 1-hour response to the highest vs the lowest
+    setpoints far better (``tests/test_pearl.py``; the next-state model put the zones
+    0.7-2.0 C too warm under the lowest setpoints and gave them more gas than the highest),
+    but the whole `default` Chapter 5 regeneration with it held fewer of Issue 11's checks:
+    PEARL vs Random in Mixed-Use -8.73k [-10.8, -6.66] (overlaps Random's -9.31k; next
+    state: -8.28k [-8.93, -7.63], beats it), office Mediterranean -8.32k [-8.38, -8.26] (next
+    state -9.07k), cold office -54.0k [-56.4, -51.5] vs Random -54.3k (next state -60.8k,
+    both fail); the system-ID error no longer falls with data (3 h 1.66, 72 h 1.89 C) and
+    MPPI no longer beats random shooting in the decomposition. So the thesis's target is
+    kept. Mixed-Use, earlier (72 h of random-walk commissioning, open-loop 5-h error,
+    "no change" 0.45 C): next state 3.81 / 1.46 / 1.48 / 1.54 / 1.27 C after
     0 / 3 / 12 / 24 / 72 h, change 3.75 / 1.96 / 1.04 / 1.79 / 2.29 C."""
     probabilistic: bool = True
     """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
