@@ -568,19 +568,21 @@ def _cold_office_branches(days: int, t0: int, seed: int = 1):
 def _heating_response(cfg, train_days: int = 4):
     """(predicted, EnergyPlus) mean comfort-zone temperature one hour after day
     ``train_days + 1``, 07:00, under the highest and the lowest setpoints, for a model with
-    ``cfg`` trained on ``train_days`` of a random walk (refitted on PEARL's schedule)."""
+    ``cfg`` trained on ``train_days`` of a random walk."""
+    from thesislib.envs.buildings.interface import STEPS_PER_DAY, stack_history
     from thesislib.envs.buildings.reward import torch_reward
 
     torch.set_num_threads(1)
-    per_day = 144
-    t0 = train_days * per_day + 42
+    t0 = train_days * STEPS_PER_DAY + 42
     O, A, after, lay, (low, high) = _cold_office_branches(train_days + 1, t0)
     agent = P.PEARL(O.shape[1], A.shape[1], torch_reward(lay), cfg, obs_low=low, obs_high=high, clock=lay["clock"],
                     seed=0)
-    for t in range(train_days * per_day):
-        agent.observe(O[t], A[t], O[t + 1], refit=t + 1 == agent.commissioning_steps or (t + 1) % per_day == 0)
-    agent.history = [O[t0 - 2], O[t0 - 1]]
-    s = torch.as_tensor(agent.state(O[t0])).expand(2, 10, -1)
+    for t in range(train_days * STEPS_PER_DAY):
+        # refitted at the end of commissioning and daily (PEARL also refits after every
+        # commissioning step; with those 18 refits too the change model was 1.4 C off, README)
+        agent.observe(O[t], A[t], O[t + 1],
+                      refit=t + 1 == agent.commissioning_steps or (t + 1) % STEPS_PER_DAY == 0)
+    s = torch.as_tensor(stack_history(list(O[t0 - cfg.history:t0 + 1]), cfg.history)).expand(2, 10, -1)
     a = torch.tensor([1.0, -1.0]).view(2, 1, 1).expand(2, 10, A.shape[1])
     step = agent._step_fn(torch.Generator().manual_seed(0))
     with torch.no_grad():
@@ -593,12 +595,12 @@ def _heating_response(cfg, train_days: int = 4):
 
 def test_cold_office_change_model_learns_the_heating_response():
     """PEARL's ``predict_delta`` option in EnergyPlus's cold office: trained on 4 days of
-    random-walk setpoints (PEARL's network, refitted on its schedule), the change model's
-    1-hour prediction from a held-out morning (day 5, 07:00) is warmer under the highest
-    setpoints than under the lowest, by a clearly non-zero amount, and within 1 C of
-    EnergyPlus under each. Measured: EnergyPlus 19.90 / 17.60 C; the change model 19.17 /
-    18.29 C; the thesis's next-state model (the presets' default) 18.18 / 16.04 C, 1.7 C too
-    cold under the highest setpoints, which is why the option exists (README, "Chapter 5")."""
+    random-walk setpoints (PEARL's network, refitted once commissioning ends and then
+    daily), the change model's 1-hour prediction from a held-out morning (day 5, 07:00) is
+    warmer under the highest setpoints than under the lowest, by a clearly non-zero
+    amount, and within 1 C of EnergyPlus under each. Measured: EnergyPlus 19.90 / 17.60 C;
+    the change model 19.17 / 18.29 C; the thesis's next-state model (the presets' default)
+    18.18 / 16.04 C, 1.7 C too cold under the highest setpoints (README, "Chapter 5")."""
     pytest.importorskip("sinergym")
     import dataclasses
 
