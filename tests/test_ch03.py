@@ -268,6 +268,26 @@ def test_needed_pairs_cover_every_experiment():
     assert cfgs[("point_mass_maze", "rnd")].episodes == 300 and cfgs[("walker", "rnd")].episodes == 100
 
 
+def test_the_presets_explorer_reaches_the_collector():
+    """The preset's explorer (width, step size, lock-step environments) is what a base
+    collection and a changed-dynamics collection collect with; RANDOM needs none."""
+    from thesislib.data.explore import explore_config
+    from thesislib.experiments import ch04
+
+    preset = get_preset("default")
+    ds = preset.datasets
+    base = X.base_collections(preset, [("point_mass_maze", "rnd"), ("point_mass_maze", "random")])
+    dyn = ch04.dynamics_collections(preset, [("walker", 0.5)])[("walker", 0.5)]
+    for cfg in (base[("point_mass_maze", "rnd")], dyn):
+        explore = explore_config("rnd", cfg)
+        assert (explore.hidden, explore.lr, explore.envs, explore.update_every) == \
+            (ds.explore_hidden, ds.explore_lr, ds.explore_envs, ds.explore_update_every)
+    assert explore_config("random", base[("point_mass_maze", "random")]) is None
+    assert (ds.explore_hidden, ds.explore_lr, ds.explore_envs) == (128, 1e-3, 16)
+    full = get_preset("full").datasets
+    assert (full.explore_hidden, full.explore_lr) == (1024, 1e-4), "full keeps URLB's explorer"
+
+
 def test_default_grid_covers_what_the_issue_requires():
     cc = get_preset("default").conservative
     settings = {(d, a): set(m) for d, a, m in cc.settings}

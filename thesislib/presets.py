@@ -221,6 +221,8 @@ class DatasetsConfig:
     """Width of the RND/DIAYN actor-critic (URLB: 1024)."""
     explore_batch: int = 256
     """RND/DIAYN batch size (URLB: 1024)."""
+    explore_lr: float = 1e-4
+    """Adam step size of the RND/DIAYN networks (URLB: 1e-4)."""
     explore_envs: int = 8
     """Environments the RND/DIAYN collector steps in lock-step (one batched actor call per step)."""
     explore_update_every: int = 8
@@ -795,6 +797,11 @@ def _default() -> Preset:
         ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
                                   system_id_runs=2, system_id_refit_every=6),
+        # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments (URLB:
+        # 1024 wide, lr 1e-4, one environment): on the maze it reaches all four rooms within
+        # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300
+        # (README, "Chapter 3: what `default` needs")
+        datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16),
         seeds=(0, 1, 2),
     )
 

@@ -26,6 +26,7 @@ class BaseCollection:
     seed: int = 0
     explore_hidden: int = 256
     explore_batch: int = 256
+    explore_lr: float = 1e-4
     explore_envs: int = 8
     explore_update_every: int = 8
 
@@ -36,11 +37,9 @@ def collect_base(cfg: BaseCollection, ctx: RunContext) -> dict:
     collector's own checkpoints) and report its size and throughput."""
     from . import exorl
     from .collect import COLLECTION_TASK, collect
-    from .explore import ExploreConfig
+    from .explore import explore_config
 
-    explore = None if cfg.algo == "random" else ExploreConfig(
-        agent=cfg.algo, hidden=cfg.explore_hidden, batch_size=cfg.explore_batch, envs=cfg.explore_envs,
-        update_every=cfg.explore_update_every)
+    explore = explore_config(cfg.algo, cfg)
     info = collect(COLLECTION_TASK[cfg.domain], cfg.episodes, ctx.dir / "exorl", agent=cfg.algo, seed=cfg.seed,
                    explore=explore, progress=ctx.progress)
     files = exorl.episode_files(ctx.dir / "exorl", cfg.domain, cfg.algo)

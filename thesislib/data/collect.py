@@ -220,15 +220,13 @@ COLLECTION_TASK = {"walker": "walker_stand", "quadruped": "quadruped_stand",
 def collect_preset(preset, root, *, domains=None, agents=None, progress: bool = True) -> list[dict]:
     """Collect every (domain, agent) dataset of a preset's :class:`DatasetsConfig`."""
     from ..presets import get_preset
-    from .explore import ExploreConfig
+    from .explore import explore_config
 
     cfg = get_preset(preset).datasets
     out = []
     for domain in domains or cfg.domains:
         for agent in agents or cfg.agents:
-            explore = None if agent == "random" else ExploreConfig(
-                agent=agent, hidden=cfg.explore_hidden, batch_size=cfg.explore_batch, envs=cfg.explore_envs,
-                update_every=cfg.explore_update_every)
+            explore = explore_config(agent, cfg)
             info = collect(COLLECTION_TASK[domain], cfg.episodes, root, agent=agent, explore=explore,
                            progress=progress)
             print(f"{domain}/{agent}: {info['new_episodes']} new episodes, "

@@ -47,9 +47,9 @@ class ExploreConfig:
     """Uniform random actions before learning starts (URLB: num_seed_frames)."""
     update_every: int = 8
     """One gradient update every ``update_every`` environment steps, counted over all the
-    lock-step environments (URLB: 2 with one environment). With ``envs`` environments and
-    ``update_every == envs`` that is one update per lock-step: 1/8 update per environment
-    step at the defaults, a quarter of URLB's rate, which is what makes collection fast."""
+    lock-step environments (URLB: 2 with one environment). At the default 8, 1/8 update
+    per environment step (one per lock-step of 8 environments, two of 16), a quarter of
+    URLB's rate, which is what makes collection fast."""
     envs: int = 8
     """Environments of the same task stepped in lock-step, one batched actor call per step
     for all of them; each runs its own episode (seeded by its episode index)."""
@@ -58,6 +58,16 @@ class ExploreConfig:
     diayn_skills: int = 16
     diayn_scale: float = 1.0
     skill_every: int = 50
+
+
+def explore_config(agent: str, source) -> ExploreConfig | None:
+    """The collector's :class:`ExploreConfig` for ``agent`` from ``source``'s ``explore_*``
+    fields (a preset's :class:`~thesislib.presets.DatasetsConfig` or a cached collection's
+    config); None for ``random``, which needs none."""
+    if agent == "random":
+        return None
+    return ExploreConfig(agent=agent, hidden=source.explore_hidden, batch_size=source.explore_batch,
+                         lr=source.explore_lr, envs=source.explore_envs, update_every=source.explore_update_every)
 
 
 class RunningMeanStd:

@@ -46,6 +46,7 @@ class DynamicsCollection:
     seed: int = 0
     explore_hidden: int = 256
     explore_batch: int = 256
+    explore_lr: float = 1e-4
     explore_envs: int = 8
     explore_update_every: int = 8
 
@@ -62,11 +63,9 @@ def collect_dynamics(cfg: DynamicsCollection, ctx: RunContext) -> dict:
     from ..data import exorl
     from ..data.base_collection import count_transitions
     from ..data.collect import COLLECTION_TASK, collect
-    from ..data.explore import ExploreConfig
+    from ..data.explore import explore_config
 
-    explore = None if cfg.algo == "random" else ExploreConfig(
-        agent=cfg.algo, hidden=cfg.explore_hidden, batch_size=cfg.explore_batch, envs=cfg.explore_envs,
-        update_every=cfg.explore_update_every)
+    explore = explore_config(cfg.algo, cfg)
     info = collect(COLLECTION_TASK[cfg.domain], cfg.episodes, ctx.dir / "exorl", agent=cfg.algo, seed=cfg.seed,
                    dynamics_scale=float(cfg.dynamics_scale), explore=explore, progress=ctx.progress)
     files = exorl.episode_files(ctx.dir / "exorl", cfg.domain, cfg.folder_algo)
