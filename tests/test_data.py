@@ -298,3 +298,29 @@ def test_collection_under_changed_dynamics(tmp_path):
     # same seeds and actions, heavier bodies: the trajectories part ways
     np.testing.assert_array_equal(heavy.action, normal.action)
     assert not np.allclose(heavy.observation[100:], normal.observation[100:])
+
+
+def test_uniform_maze_data_cover_every_room_and_resume(tmp_path):
+    """The control data of Chapter 3's overestimation (benchmarks/bench_fb_maze_coverage.py):
+    every episode starts at rest at a free position, all four rooms are in the data, the
+    ExORL loader reads them, and a second call keeps the first call's episodes."""
+    from thesislib.data import exorl
+    from thesislib.data.uniform_maze import ALGO, collect_uniform_maze, is_free
+    from thesislib.experiments.ch03 import rooms_reached
+
+    folder = collect_uniform_maze(tmp_path, episodes=24, steps=20, seed=3)
+    first = sorted(folder.glob("*.npz"))
+    before = {p.name: np.load(p)["observation"].copy() for p in first}
+    data = exorl.load("point_mass_maze", ALGO, root=tmp_path)
+    assert len(data) == 24 * 20 and data.obs_dim == 4 and data.action_dim == 2
+    starts = np.stack([np.load(p)["observation"][0] for p in first])
+    assert all(is_free(x, y) for x, y in starts[:, :2]) and np.allclose(starts[:, 2:], 0.0)
+    assert sorted(rooms_reached(data.observation[:, :2])) == ["bottom_left", "bottom_right", "top_left", "top_right"]
+    actions = data.action[data.transitions]
+    assert actions.min() < -0.9 and actions.max() > 0.9, "uniform actions span the action box"
+    collect_uniform_maze(tmp_path, episodes=30, steps=20, seed=3)
+    after = sorted(folder.glob("*.npz"))
+    assert len(after) == 30
+    for p in first:
+        np.testing.assert_array_equal(np.load(folder / p.name)["observation"], before[p.name])
+    assert not is_free(0.0, 0.0) and not is_free(0.1, 0.0) and is_free(-0.15, 0.15)
