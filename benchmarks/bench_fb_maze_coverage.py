@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 
@@ -35,9 +34,8 @@ import torch
 def main(argv=None) -> None:
     from thesislib.data.uniform_maze import ALGO, collect_uniform_maze
     from thesislib.presets import get_preset
-    from thesislib.results import atomic_write_json
+    from thesislib.results import RunStore, atomic_write_json
     from thesislib.training import TrainRun, train_run
-    from thesislib.results import RunStore
     from thesislib.sweep import RunSpec, run_grid
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

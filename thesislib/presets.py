@@ -229,6 +229,14 @@ class DatasetsConfig:
     """One RND/DIAYN update every this many environment steps, all environments counted
     (URLB: 2 with one environment; 8 with 8 environments = one update per lock-step)."""
 
+    def explore_fields(self) -> dict:
+        """The explorer's ``explore_*`` fields, as a cached collection's config
+        (:class:`~thesislib.data.base_collection.BaseCollection`, Chapter 4's
+        ``DynamicsCollection``) takes them."""
+        return {"explore_hidden": self.explore_hidden, "explore_batch": self.explore_batch,
+                "explore_lr": self.explore_lr, "explore_envs": self.explore_envs,
+                "explore_update_every": self.explore_update_every}
+
 
 # --------------------------------------------------------------------------------------
 # Chapter 3: conservative zero-shot RL from low-quality data
@@ -800,7 +808,7 @@ def _default() -> Preset:
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments (URLB:
         # 1024 wide, lr 1e-4, one environment): on the maze it reaches all four rooms within
         # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300
-        # (README, "Chapter 3: what `default` needs")
+        # (README, "Datasets" and "Chapter 3: probes of session 8")
         datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16),
         seeds=(0, 1, 2),
     )

@@ -90,10 +90,7 @@ def full_settings(cc) -> tuple[tuple[str, str], ...]:
 def base_collections(preset, pairs: Iterable[tuple[str, str]]) -> dict[tuple[str, str], BaseCollection]:
     cc, ds = preset.conservative, preset.datasets
     episodes = {(d, a): n for d, a, n in cc.base_episodes}
-    return {(d, a): BaseCollection(d, a, episodes.get((d, a), cc.default_base_episodes),
-                                   explore_hidden=ds.explore_hidden, explore_batch=ds.explore_batch,
-                                   explore_lr=ds.explore_lr, explore_envs=ds.explore_envs,
-                                   explore_update_every=ds.explore_update_every)
+    return {(d, a): BaseCollection(d, a, episodes.get((d, a), cc.default_base_episodes), **ds.explore_fields())
             for d, a in pairs}
 
 

@@ -94,9 +94,8 @@ def needed(preset) -> tuple[list[str], list[tuple[str, float]]]:
 
 def dynamics_collections(preset, keys: Iterable[tuple[str, float]]) -> dict[tuple[str, float], DynamicsCollection]:
     pc, ds = preset.partial, preset.datasets
-    return {(d, s): DynamicsCollection(d, pc.algo, pc.dynamics_episodes, float(s), explore_hidden=ds.explore_hidden,
-                                       explore_batch=ds.explore_batch, explore_lr=ds.explore_lr,
-                                       explore_envs=ds.explore_envs, explore_update_every=ds.explore_update_every) for d, s in keys}
+    return {(d, s): DynamicsCollection(d, pc.algo, pc.dynamics_episodes, float(s), **ds.explore_fields())
+            for d, s in keys}
 
 
 def data_sources(preset, store: RunStore | str | os.PathLike, *, exorl_root: str | os.PathLike | None = None,
