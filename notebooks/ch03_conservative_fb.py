@@ -100,13 +100,19 @@ report.table(src_table.set_index(["domain", "dataset"]), "datasets",
 # **Coverage** (the thesis's appendix heat map): the maze's state visitation for the base
 # collections and their 100k sub-samples. A goal in a room the data never enter cannot be
 # learnt by any method, so the number of rooms reached is a property of the data, not of
-# the agents.
+# the agents. The last column says how much of the data piles up in a few places (the
+# share of states in the 10 most-visited of 100 x 100 cells; uniform data: ~0.002): an
+# explorer that holds the point mass against a wall fills the data with copies of one
+# state, over which FB's B cannot be orthonormal, and FB's values then diverge whatever
+# the actions (README, "Chapter 3: probes of session 9").
 
 # %%
 cover = X.coverage_sets(sources, cc.transitions)
 coverage_table = X.coverage_table(cover)
 for name, row in coverage_table.iterrows():
     report.value(f"coverage.{name}", row["cells visited (30x30)"], note=f"rooms reached: {row['rooms reached']}")
+    report.value(f"concentration.{name}", row["share in the 10 most-visited cells (100x100)"],
+                 note="share of the states in the 10 most-visited of 100 x 100 cells")
 display(coverage_table)
 report.table(coverage_table, "maze_coverage", caption="Maze state coverage of the base collections and 100k sets")
 report.figure(coverage_figure(cover), "maze_coverage")

@@ -168,6 +168,8 @@ def test_coverage_sets_and_table(monkeypatch):
     assert table.loc["RND base (2,000)", "rooms reached"] == "top_left, top_right"
     assert table.loc["RND 1,000", "rooms"] == 1
     assert table.loc["RND 1,000", "cells visited (30x30)"] == pytest.approx(1 / 900)
+    # one state per dataset row: all of it in the most-visited cell(s)
+    assert table["share in the 10 most-visited cells (100x100)"].tolist() == [1.0, 1.0]
 
 
 def test_didactic_table_counts_the_seeds_that_reach_each_goal():
@@ -283,9 +285,10 @@ def test_the_presets_explorer_reaches_the_collector():
         assert (explore.hidden, explore.lr, explore.envs, explore.update_every) == \
             (ds.explore_hidden, ds.explore_lr, ds.explore_envs, ds.explore_update_every)
     assert explore_config("random", base[("point_mass_maze", "random")]) is None
-    assert (ds.explore_hidden, ds.explore_lr, ds.explore_envs) == (128, 1e-3, 16)
+    assert (ds.explore_hidden, ds.explore_lr, ds.explore_envs, ds.explore_update_every) == (128, 1e-3, 16, 4)
     full = get_preset("full").datasets
-    assert (full.explore_hidden, full.explore_lr) == (1024, 1e-4), "full keeps URLB's explorer"
+    assert (full.explore_hidden, full.explore_lr, full.explore_update_every) == (1024, 1e-4, 2), \
+        "full keeps URLB's explorer (one update every 2 environment steps)"
 
 
 def test_default_grid_covers_what_the_issue_requires():

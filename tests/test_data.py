@@ -327,3 +327,19 @@ def test_uniform_maze_data_cover_every_room_and_resume(tmp_path):
     collect_uniform_maze(tmp_path, episodes=30, steps=20, seed=3)
     np.testing.assert_array_equal(np.load(first[5])["observation"], before[first[5].name])
     assert not is_free(0.0, 0.0) and not is_free(0.1, 0.0) and is_free(-0.15, 0.15)
+
+
+def test_concentration_measures_how_much_data_piles_up_in_a_few_cells():
+    from thesislib.data.coverage import concentration
+
+    rng = np.random.default_rng(0)
+    spread = rng.uniform(-0.3, 0.3, size=(200_000, 2))
+    # uniform states: near 10 of 10,000 cells' worth (the top cells' counts sit a few
+    # Poisson standard deviations above the mean of 20 states per cell)
+    assert 10 / 100 ** 2 < concentration(spread) < 2 * 10 / 100 ** 2
+    # half the data held at one point (a mass pinned against a wall): at least one half
+    pinned = np.concatenate([spread, np.full((200_000, 2), [0.29, -0.29])])
+    assert 0.5 <= concentration(pinned) < 0.51
+    assert concentration(np.full((5, 2), 0.1)) == 1.0
+    with pytest.raises(ValueError, match="no positions inside"):
+        concentration(np.full((3, 2), 5.0))

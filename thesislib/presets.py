@@ -773,15 +773,22 @@ def _default() -> Preset:
             overestimate_sizes=(10_000, 100_000, 300_000),
             tau_sweep=(),  # the appendix sweeps are left to `full`
             samples_sweep=(),
-            # narrower networks, fewer steps and N = 1 penalty samples per source than the
-            # thesis (Appendix C): what makes the grid fit an hour on 2 cores (README)
-            fb=FBConfig(d=32, d_maze=32, forward_hidden=(128, 128), backward_hidden=(128, 128),
-                        preprocessor_hidden=(128,), preprocessor_out=128, actor_hidden=(128,),
-                        learning_steps=1_500, batch_size=256, lr=3e-4, actor_lr_conservative=1e-4,
-                        z_inference_labels=5_000, eval_every=750, eval_episodes=3,
-                        ood_action_samples=1),
-            offline=OfflineBaselineConfig(critic_hidden=(128, 128), actor_hidden=(128, 128), learning_steps=1_500,
-                                          batch_size=256, lr=3e-4),
+            # narrower networks (64 wide), a smaller batch, 8,000 steps and N = 1 penalty
+            # samples per source instead of the thesis's (Appendix C): what fits the grid in
+            # the issue's 75 minutes on 2 cores. Session 8's probes: at this width FB learns a
+            # maze goal from full-coverage data within 8k updates, where 1,500 updates of
+            # 128-wide nets learnt nothing (README, "Chapter 3: probes of session 8")
+            fb=FBConfig(d=32, d_maze=32, forward_hidden=(64, 64), backward_hidden=(64, 64),
+                        preprocessor_hidden=(64,), preprocessor_out=64, actor_hidden=(64,),
+                        learning_steps=8_000, batch_size=128, lr=3e-4, actor_lr_conservative=1e-4,
+                        z_inference_labels=5_000, eval_every=2_000, eval_episodes=3,
+                        ood_action_samples=1,
+                        # α's step size scaled to the run's length, so that log α can move as
+                        # far as the thesis's 1e-4 x 1M updates allow (100): at 1e-4 α stays
+                        # near its initial 1 for all 8,000 updates (README, probes of session 9)
+                        alpha_lr=1e-4 * 1_000_000 / 8_000),
+            offline=OfflineBaselineConfig(critic_hidden=(64, 64), actor_hidden=(64, 64), learning_steps=8_000,
+                                          batch_size=128, lr=3e-4),
         ),
         partial=PartialObservabilityConfig(
             # the issue's minimum (noisy and flickering walker; the failure modes; one
@@ -808,8 +815,11 @@ def _default() -> Preset:
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments (URLB:
         # 1024 wide, lr 1e-4, one environment): on the maze it reaches all four rooms within
         # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300
-        # (README, "Datasets" and "Chapter 3: probes of session 8")
-        datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16),
+        # (README, "Datasets" and "Chapter 3: probes of session 8"); one update every 4
+        # environment steps (URLB: 2): with one every 8 its deterministic actor held the point
+        # mass against a wall for long stretches (20% of the maze base was one pinned state,
+        # 18% of it in 10 cells), and FB diverged on that data (README, "probes of session 9")
+        datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16, explore_update_every=4),
         seeds=(0, 1, 2),
     )
 
@@ -834,7 +844,8 @@ def _full() -> Preset:
         offline=OfflineBaselineConfig(),
         partial=PartialObservabilityConfig(),
         buildings=BuildingsConfig(),
-        datasets=DatasetsConfig(episodes=5_000, explore_hidden=1024, explore_batch=1024),
+        # URLB's explorer: 1024 wide, batch 1024, one update every 2 environment steps
+        datasets=DatasetsConfig(episodes=5_000, explore_hidden=1024, explore_batch=1024, explore_update_every=2),
         seeds=(0, 1, 2, 3, 4),
     )
 

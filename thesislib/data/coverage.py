@@ -29,6 +29,22 @@ def coverage_fraction(positions: np.ndarray, bins: int = 30) -> float:
     return float((histogram(positions, bins) > 0).mean())
 
 
+def concentration(positions: np.ndarray, top: int = 10, bins: int = 100) -> float:
+    """Share of the states that lie in the ``top`` most-visited of ``bins x bins`` cells.
+
+    Coverage counts cells visited at least once; this says how much of the data piles
+    up in a few places, e.g. a point mass held against a wall by an explorer whose
+    saturated actions push into it. On the maze, FB's backward embedding B cannot be
+    orthonormal over a dataset that is a few repeated states, and FB's values diverge
+    (README, "Chapter 3: probes of session 9"). Uniform data gives a little
+    more than ``top / bins**2``; a dataset of one repeated state gives 1.
+    """
+    hist = histogram(np.asarray(positions, float), bins).ravel()
+    if hist.sum() == 0:
+        raise ValueError("no positions inside the maze arena")
+    return float(np.sort(hist)[::-1][:top].sum() / hist.sum())
+
+
 def coverage_figure(datasets: dict[str, np.ndarray], bins: int = 30):
     """One log-scaled visitation heat map per dataset (positions: N x 2)."""
     import matplotlib.pyplot as plt

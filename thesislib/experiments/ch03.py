@@ -328,14 +328,17 @@ def coverage_sets(sources: dict[tuple[str, str], DataSource], transitions: int) 
 
 
 def coverage_table(cover: dict[str, np.ndarray]) -> pd.DataFrame:
-    """Per dataset: the fraction of the 30 x 30 grid's cells visited and the rooms reached."""
-    from ..data.coverage import coverage_fraction
+    """Per dataset: the fraction of the 30 x 30 grid's cells visited, the rooms reached and
+    the share of the states in the 10 most-visited of 100 x 100 cells (how much of the
+    data piles up in a few places, :func:`thesislib.data.coverage.concentration`)."""
+    from ..data.coverage import concentration, coverage_fraction
 
     rows = []
     for name, pos in cover.items():
         rooms = rooms_reached(pos)
         rows.append({"dataset": name, "cells visited (30x30)": coverage_fraction(pos), "rooms": len(rooms),
-                     "rooms reached": ", ".join(rooms)})
+                     "rooms reached": ", ".join(rooms),
+                     "share in the 10 most-visited cells (100x100)": concentration(pos)})
     return pd.DataFrame(rows).set_index("dataset")
 
 
