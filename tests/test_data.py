@@ -325,7 +325,10 @@ def test_uniform_maze_data_cover_every_room_and_resume(tmp_path):
         np.testing.assert_array_equal(np.load(folder / p.name)["observation"], before[p.name])
     first[5].unlink()  # an episode depends only on the seed and its index: recollected exactly
     collect_uniform_maze(tmp_path, episodes=30, steps=20, seed=3)
-    np.testing.assert_array_equal(np.load(first[5])["observation"], before[first[5].name])
+    # its file name starts with the time it was written, so find it by index and length
+    _, idx, length = first[5].stem.split("_")
+    [again] = folder.glob(f"*_{idx}_{length}.npz")
+    np.testing.assert_array_equal(np.load(again)["observation"], before[first[5].name])
     assert not is_free(0.0, 0.0) and not is_free(0.1, 0.0) and is_free(-0.15, 0.15)
 
 
