@@ -101,7 +101,8 @@ report.table(src_table.set_index(["domain", "dataset"]), "datasets",
 # collections and their 100k sub-samples. A goal in a room the data never enter cannot be
 # learnt by any method, so the number of rooms reached is a property of the data, not of
 # the agents. The last column says how much of the data piles up in a few places (the
-# share of states in the 10 most-visited of 100 x 100 cells; uniform data: ~0.002): an
+# share of states in the 10 most-visited of 100 x 100 cells; states spread uniformly over
+# the arena: ~0.002, the package's full-coverage uniform-action maze data: 0.015): an
 # explorer that holds the point mass against a wall fills the data with copies of one
 # state, over which FB's B cannot be orthonormal, and FB's values then diverge whatever
 # the actions (README, "Chapter 3: probes of session 9").

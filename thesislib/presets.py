@@ -738,6 +738,7 @@ def _smoke() -> Preset:
 
 
 def _default() -> Preset:
+    ch3_steps = 8_000  # Chapter 3's learning steps (FB family and offline baselines)
     return Preset(
         name="default",
         description="at most an hour per chapter on a 2-core CPU; the qualitative claims show",
@@ -780,14 +781,14 @@ def _default() -> Preset:
             # 128-wide nets learnt nothing (README, "Chapter 3: probes of session 8")
             fb=FBConfig(d=32, d_maze=32, forward_hidden=(64, 64), backward_hidden=(64, 64),
                         preprocessor_hidden=(64,), preprocessor_out=64, actor_hidden=(64,),
-                        learning_steps=8_000, batch_size=128, lr=3e-4, actor_lr_conservative=1e-4,
+                        learning_steps=ch3_steps, batch_size=128, lr=3e-4, actor_lr_conservative=1e-4,
                         z_inference_labels=5_000, eval_every=2_000, eval_episodes=3,
                         ood_action_samples=1,
                         # α's step size scaled to the run's length, so that log α can move as
                         # far as the thesis's 1e-4 x 1M updates allow (100): at 1e-4 α stays
                         # near its initial 1 for all 8,000 updates (README, probes of session 9)
-                        alpha_lr=1e-4 * 1_000_000 / 8_000),
-            offline=OfflineBaselineConfig(critic_hidden=(64, 64), actor_hidden=(64, 64), learning_steps=8_000,
+                        alpha_lr=1e-4 * 1_000_000 / ch3_steps),
+            offline=OfflineBaselineConfig(critic_hidden=(64, 64), actor_hidden=(64, 64), learning_steps=ch3_steps,
                                           batch_size=128, lr=3e-4),
         ),
         partial=PartialObservabilityConfig(
@@ -817,8 +818,8 @@ def _default() -> Preset:
         # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300
         # (README, "Datasets" and "Chapter 3: probes of session 8"); one update every 4
         # environment steps (URLB: 2): with one every 8 its deterministic actor held the point
-        # mass against a wall for long stretches (20% of the maze base was one pinned state,
-        # 18% of it in 10 cells), and FB diverged on that data (README, "probes of session 9")
+        # mass against a wall for long stretches (20% of the maze base's states pinned, 18% of
+        # them in 10 cells), and FB diverged on that data (README, "probes of session 9")
         datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16, explore_update_every=4),
         seeds=(0, 1, 2),
     )
