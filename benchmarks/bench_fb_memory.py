@@ -24,9 +24,9 @@ environments) against re-encoding the last 32 steps from zeros each step (``eval
 and against re-encoding the whole history at step 1000 (what a rollout without a carried
 state would have to do).
 
-``default`` sizes: the ``default`` preset's FB networks with a 128-wide GRU memory
-(``gru_hidden=(128, 128)``); ``thesis``: Appendix C's (GRU 512, transformer / S4d model
-dimension 32, 4 heads). The CUDA path (cuDNN's fused GRU, flash attention) runs with
+``default`` sizes: the networks the Chapter 4 notebook trains at ``default``
+(``preset.partial.fb``: 64 wide, a 64-wide GRU), at the issue's L = 32 and batch 512;
+``thesis``: Appendix C's (GRU 512, transformer / S4d model dimension 32, 4 heads). The CUDA path (cuDNN's fused GRU, flash attention) runs with
 ``--device cuda`` when a GPU is present. Writes JSON; prints a table.
 """
 
@@ -52,7 +52,12 @@ L = 32
 
 
 def sizes(name: str) -> FBConfig:
-    base = FBConfig() if name == "thesis" else get_preset(name).fb
+    """The FB-M networks Chapter 4 trains at preset ``name`` (``thesis``: Appendix C's)."""
+    if name == "thesis":
+        base = FBConfig()
+    else:
+        preset = get_preset(name)
+        base = preset.partial.fb or preset.fb
     return dataclasses.replace(base, context_length=L, context_length_backward=L, batch_size=512)
 
 

@@ -86,7 +86,7 @@ print(f"writing to {OUT_DIR}; results cache {RESULTS_DIR}")
 # code or config changes) and are shared with Chapter 4.
 
 # %%
-sources = X.data_sources(preset, store, progress=PROGRESS)
+sources = X.data_sources(preset, store, executor=pool, progress=PROGRESS)
 src_table = X.sources_frame(sources, store, preset)
 display(src_table)
 for (domain, algo), s in sources.items():

@@ -98,7 +98,7 @@ print(f"domains {pc.domains}, views {pc.observations} (σ = {pc.noise_std}, p = 
 # environments draw them afresh (`thesislib.envs.wrappers.PartialObservation`).
 
 # %%
-sources = X.data_sources(preset, store, progress=PROGRESS)
+sources = X.data_sources(preset, store, executor=pool, progress=PROGRESS)
 src_table = X.sources_frame(sources)
 display(src_table)
 for (domain, scale), s in sources.items():
@@ -214,6 +214,12 @@ for other in ("fb", "fb_stack"):
         claim(f"states.fbm_beats_{other}", X.better(poi), f"FB-M > {L[other]} on partially observed states",
                      poi_text(poi), rule=f"holds if the 95% CI of P(FB-M > {L[other]}) over every seed x (domain, "
                                          "view, task) lies above 1/2")
+if {"fbm", "fb"} <= set(methods):  # the memory effect view by view (flickering: the issue's `default` check)
+    for obs in pc.observations:
+        poi = X.compare(states[states["observation"] == obs], "fbm", "fb")
+        claim(f"states.fbm_beats_fb.{obs}", X.better(poi), f"FB-M > FB on {obs} states", poi_text(poi),
+              rule=f"holds if the 95% CI of P(FB-M > FB) over every seed x (domain, task) of the {obs} view "
+                   "lies above 1/2")
 if "quadruped" in set(states["domain"]) and "fbm" in methods:
     q = states[states["domain"] == "quadruped"]
     poi = X.compare(X.with_oracle(q[q["method"] == "fbm"], q[q["method"] == "oracle"]), "fbm", "oracle")

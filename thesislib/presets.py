@@ -739,6 +739,7 @@ def _smoke() -> Preset:
 
 def _default() -> Preset:
     ch3_steps = 8_000  # Chapter 3's learning steps (FB family and offline baselines)
+    ch4_steps = 8_000  # Chapter 4's (every method)
     return Preset(
         name="default",
         description="at most an hour per chapter on a 2-core CPU; the qualitative claims show",
@@ -804,12 +805,16 @@ def _default() -> Preset:
             memory_state_size=None,  # GRU only: its width is gru_hidden's (the comparison is left to `full`)
             context_sweep=(),
             pomdp_sweep=(),
-            # a 64-wide GRU and L = 8 / 4 (thesis: 512 and 32 / 8): a GRU-512 update at L = 32 is
-            # seconds on 2 cores (benchmarks/bench_fb_memory.py)
-            fb=FBConfig(d=32, forward_hidden=(128, 128), backward_hidden=(128, 128), preprocessor_hidden=(128,),
-                        preprocessor_out=128, actor_hidden=(128,), gru_hidden=(64, 64), context_length=8,
-                        context_length_backward=4, learning_steps=1_500, batch_size=256, lr=3e-4,
-                        z_inference_labels=5_000, eval_every=750, eval_episodes=3, hilp_hidden=(128, 128)),
+            # Chapter 3's `default` size (64 wide, batch 128, 8,000 updates: walker's oracle FB
+            # scored stand 174 there, where 1,500 updates of 128-wide nets learnt nothing), a
+            # 64-wide GRU and L = 4 / 2 for F/π and B (thesis: GRU 512, L = 32 / 8): measured on
+            # one thread, an FB-M update takes 116 ms at L = 8 / 4 and 71 ms at L = 4 / 2, FB
+            # 22 ms (README, "Chapter 4"); a flicker gap longer than 3 steps has probability
+            # 0.2^4 = 0.0016, so L = 4 bridges almost every one
+            fb=FBConfig(d=32, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),
+                        preprocessor_out=64, actor_hidden=(64,), gru_hidden=(64, 64), context_length=4,
+                        context_length_backward=2, learning_steps=ch4_steps, batch_size=128, lr=3e-4,
+                        z_inference_labels=5_000, eval_every=2_000, eval_episodes=3, hilp_hidden=(64, 64)),
         ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
                                   system_id_runs=2, system_id_refit_every=6),

@@ -114,8 +114,9 @@ def data_sources(preset, store: RunStore | str | os.PathLike, *, exorl_root: str
             todo[pair] = None
     cfgs = base_collections(preset, todo)
     specs = [RunSpec(collect_base, cfgs[p]) for p in todo]
-    # collection is sequential (one collector uses both cores' worth of work already)
-    results = run_grid(specs, store=store, **(sweep_kw | {"executor": "serial"}))
+    # a collector is single-threaded (load 1.0 measured), so the notebook's pool runs
+    # collections side by side (``executor``; serial when none is given)
+    results = run_grid(specs, store=store, **({"executor": "serial"} | sweep_kw))
     for p, res in zip(todo, results):
         run_dir = store.run_dir(collect_base, cfgs[p])
         out[p] = DataSource(*p, root=str(run_dir / "exorl"), tag=f"collected:{run_dir.name}",

@@ -124,8 +124,9 @@ def data_sources(preset, store: RunStore | str | os.PathLike, *, exorl_root: str
     dyn = dynamics_collections(preset, changed)
     specs = [RunSpec(collect_base, base[(d, pc.algo)]) for d in todo] + [RunSpec(collect_dynamics, dyn[k])
                                                                         for k in changed]
-    # collection is sequential (one collector uses both cores' worth of work already)
-    results = run_grid(specs, store=store, **(sweep_kw | {"executor": "serial"}))
+    # a collector is single-threaded (load 1.0 measured), so the notebook's pool runs
+    # collections side by side (``executor``; serial when none is given)
+    results = run_grid(specs, store=store, **({"executor": "serial"} | sweep_kw))
     for spec, res in zip(specs, results):
         run_dir = store.run_dir(spec.fn, spec.config)
         cfg = spec.config
