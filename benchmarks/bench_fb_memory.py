@@ -26,8 +26,9 @@ state would have to do).
 
 ``default`` sizes: the networks the Chapter 4 notebook trains at ``default``
 (``preset.partial.fb``: 64 wide, a 64-wide GRU), at the issue's L = 32 and batch 512;
-``thesis``: Appendix C's (GRU 512, transformer / S4d model dimension 32, 4 heads). The CUDA path (cuDNN's fused GRU, flash attention) runs with
-``--device cuda`` when a GPU is present. Writes JSON; prints a table.
+``thesis``: Appendix C's (GRU 512, transformer / S4d model dimension 32, 4 heads). The
+CUDA path (cuDNN's fused GRU, flash attention) runs with ``--device cuda`` when a GPU is
+present. Writes JSON; prints a table.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ import torch
 from torch import nn
 
 from thesislib.agents import make
+from thesislib.experiments.ch04 import fb_config
 from thesislib.presets import FBConfig, get_preset
 
 OBS, ACT = 24, 6  # walker
@@ -53,11 +55,7 @@ L = 32
 
 def sizes(name: str) -> FBConfig:
     """The FB-M networks Chapter 4 trains at preset ``name`` (``thesis``: Appendix C's)."""
-    if name == "thesis":
-        base = FBConfig()
-    else:
-        preset = get_preset(name)
-        base = preset.partial.fb or preset.fb
+    base = FBConfig() if name == "thesis" else fb_config(get_preset(name))
     return dataclasses.replace(base, context_length=L, context_length_backward=L, batch_size=512)
 
 

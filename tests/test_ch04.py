@@ -303,7 +303,8 @@ CH04_FIGURES = ["bfm_failure_mode", "pomdp_states", "generalisation", "memory_mo
 CH04_TABLES = ["datasets", "bfm_failure_mode", "partially_observed_states", "sanity", "full_changed_dynamics",
                "memory_models", "context_sweep_f", "context_sweep_b", "pomdp_hyperparameters", "verdicts"]
 CH04_CLAIMS = ["failure.both_modes_hurt", "states.fb_below_half_oracle", "states.fbm_beats_fb",
-               "states.fbm_beats_fb.noisy", "states.fbm_beats_fb.flickering", "states.fbm_beats_fb_stack", "states.hilp_lowest", "dynamics.fbm_not_worse", "dynamics.hilp_lowest", "memory.gru_best",
+               "states.fbm_beats_fb.noisy", "states.fbm_beats_fb.flickering", "states.fbm_beats_fb_stack",
+               "states.hilp_lowest", "dynamics.fbm_not_worse", "dynamics.hilp_lowest", "memory.gru_best",
                "memory.non_gru_both_collapse"]
 
 

@@ -740,6 +740,10 @@ def _smoke() -> Preset:
 def _default() -> Preset:
     ch3_steps = 8_000  # Chapter 3's learning steps (FB family and offline baselines)
     ch4_steps = 8_000  # Chapter 4's (every method)
+    # the small FB networks and protocol Chapters 3 and 4 share at `default`
+    small_fb = dict(d=32, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),
+                    preprocessor_out=64, actor_hidden=(64,), batch_size=128, lr=3e-4, z_inference_labels=5_000,
+                    eval_every=2_000, eval_episodes=3)
     return Preset(
         name="default",
         description="at most an hour per chapter on a 2-core CPU; the qualitative claims show",
@@ -780,10 +784,7 @@ def _default() -> Preset:
             # the issue's 75 minutes on 2 cores. Session 8's probes: at this width FB learns a
             # maze goal from full-coverage data within 8k updates, where 1,500 updates of
             # 128-wide nets learnt nothing (README, "Chapter 3: probes of session 8")
-            fb=FBConfig(d=32, d_maze=32, forward_hidden=(64, 64), backward_hidden=(64, 64),
-                        preprocessor_hidden=(64,), preprocessor_out=64, actor_hidden=(64,),
-                        learning_steps=ch3_steps, batch_size=128, lr=3e-4, actor_lr_conservative=1e-4,
-                        z_inference_labels=5_000, eval_every=2_000, eval_episodes=3,
+            fb=FBConfig(**small_fb, d_maze=32, learning_steps=ch3_steps, actor_lr_conservative=1e-4,
                         ood_action_samples=1,
                         # α's step size scaled to the run's length, so that log α can move as
                         # far as the thesis's 1e-4 x 1M updates allow (100): at 1e-4 α stays
@@ -811,10 +812,8 @@ def _default() -> Preset:
             # one thread, an FB-M update takes 116 ms at L = 8 / 4 and 71 ms at L = 4 / 2, FB
             # 22 ms (README, "Chapter 4"); a flicker gap longer than 3 steps has probability
             # 0.2^4 = 0.0016, so L = 4 bridges almost every one
-            fb=FBConfig(d=32, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),
-                        preprocessor_out=64, actor_hidden=(64,), gru_hidden=(64, 64), context_length=4,
-                        context_length_backward=2, learning_steps=ch4_steps, batch_size=128, lr=3e-4,
-                        z_inference_labels=5_000, eval_every=2_000, eval_episodes=3, hilp_hidden=(64, 64)),
+            fb=FBConfig(**small_fb, gru_hidden=(64, 64), context_length=4, context_length_backward=2,
+                        learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
                                   system_id_runs=2, system_id_refit_every=6),
