@@ -315,13 +315,16 @@ if not mem.empty:
                           "task lies above 1/2")
         if "all" in set(mem["route"]):
             allr = mem[mem["route"] == "all"]
-            col = {m: X.collapsed(allr, sanity, m) for m in non_gru}
-            claim("memory.non_gru_both_collapse", all(col.values()),
+            col = {m: X.collapsed(allr, sanity, m) for m in ["fbm_gru", *non_gru]}
+            # a collapse is told apart from learning nothing only where the GRU's run learns
+            claim("memory.non_gru_both_collapse", not col["fbm_gru"] and all(col[m] for m in non_gru),
                          "Training collapses when both F and B use a non-GRU memory model",
                          ", ".join(f"{L[m]} (memory in all): {'collapsed' if c else 'beats random actions'}"
                                    for m, c in col.items()),
                          rule="a run 'collapses' when the 95% CI of P(run > uniform-random actions) does not lie above "
-                              "1/2; holds if every non-GRU model with memory in all networks collapses")
+                              "1/2; holds if every non-GRU model with memory in all networks collapses while the GRU's "
+                              "does not (where the GRU's run also fails to beat random actions, a collapse cannot be "
+                              "told from learning nothing, and the claim does not hold)")
 else:
     print("the memory-model comparison is not part of this preset")
 

@@ -795,17 +795,23 @@ def _default() -> Preset:
         ),
         partial=PartialObservabilityConfig(
             # the issue's minimum (noisy and flickering walker; the failure modes; one
-            # changed-dynamics setting); the other domains, memory models and the appendix
-            # sweeps are left to `full` until the notebook's wall time is measured
+            # changed-dynamics setting), the three memory models and the POMDP sweep; measured
+            # here (session 11) a run takes ~2 min (FB, 8,000 updates) to ~6 min (FB-M), so
+            # this grid fits the issue's 75 minutes. Left to `full`: cheetah and quadruped (a
+            # cheetah probe's oracle scored walk 16 after 8,000 updates: nothing to lose to
+            # partial views) and the context sweep (4 more FB-M runs)
             domains=("walker",),
             transitions=100_000,
             dynamics_domains=("walker",),
             dynamics_episodes=100,
-            memory_models=("gru",),
+            memory_models=("gru", "transformer", "s4d"),
             memory_routes=("b_only", "f_pi_only", "all"),
-            memory_state_size=None,  # GRU only: its width is gru_hidden's (the comparison is left to `full`)
+            # equal hidden state for the comparison: 64 numbers, the default GRU's width
+            # (thesis 32 x 32); S4d gets 32 channels x 2 states, the transformer's key cache
+            # is L x 32 (128 for F and π at L = 4, 64 for B at L = 2)
+            memory_state_size=64,
             context_sweep=(),
-            pomdp_sweep=(),
+            pomdp_sweep=(0.05, 0.1, 0.2),
             # Chapter 3's `default` size (64 wide, batch 128, 8,000 updates: walker's oracle FB
             # scored stand 174 there, where 1,500 updates of 128-wide nets learnt nothing), a
             # 64-wide GRU and L = 4 / 2 for F/π and B (thesis: GRU 512, L = 32 / 8): measured on

@@ -192,12 +192,15 @@ def make_run(preset, method: str, domain: str, parts: Sequence[Source], *, obser
 
 def memory_changes(cfg, model: str, state_size: int | None) -> dict:
     """The FBConfig fields of FB-M with ``model`` at hidden-state size ``state_size``; none
-    where ``fbm`` already builds that (a GRU of the config's width), so the run is shared
-    with the partially observed states grid's FB-M."""
+    where ``fbm`` already builds that (a GRU whose width is ``state_size``), so the run is
+    shared with the partially observed states grid's FB-M."""
     changes = {}
     if not (model == "gru" and getattr(cfg, "memory", "none") in ("none", "gru")):
         changes["memory"] = model
-    if state_size is not None and state_size != getattr(cfg, "memory_state_size", None):
+    builds = getattr(cfg, "memory_state_size", None)
+    if builds is None and model == "gru":  # the GRU's state is its width (memory.encoder_for)
+        builds = int(cfg.gru_hidden[-1])
+    if state_size is not None and state_size != builds:
         changes["memory_state_size"] = state_size
     return changes
 
