@@ -30,9 +30,12 @@
 # scored by the IQM of the returns; a run's task scores are those of the step where its
 # seed-averaged all-task IQM is highest; aggregates are IQMs over seeds × tasks with 95%
 # stratified-bootstrap CIs (`thesislib.stats`). Every "A > B" verdict is decided by the
-# probability of improvement $P(A > B)$: the claim holds when its 95% CI lies above ½. With
-# a single seed (`smoke`) the bootstrap over seeds has no spread, so no verdict holds; with
-# short training a verdict says what *this* run shows, nothing more.
+# probability of improvement $P(A > B)$: the claim holds when its 95% CI lies above ½ ("A is
+# similar to or better than B": the CI reaches ½). A comparison between methods that do not
+# beat uniform-random and zero actions (the sanity check) says nothing about the methods, so
+# such a claim is *not decided* and recorded as not holding, with the reason. With a single
+# seed (`smoke`) the bootstrap over seeds has no spread, so no verdict holds; with short
+# training a verdict says what *this* run shows, nothing more.
 
 # %% tags=["parameters"]
 PRESET = "default"
@@ -119,6 +122,12 @@ report.table(src_table.set_index(["domain", "dynamics"]), "datasets",
 grid, results = X.run_all(preset, sources, device=device, desc="Chapter 4 runs", **sweep)
 all_domains = sorted({run.domain for run in results})
 sanity = X.sanity_scores(preset, all_domains, desc="sanity baselines", **sweep)
+
+
+def broken(frame, *compared):
+    """The compared methods that fail the sanity check on ``frame``'s settings: a claim that
+    compares them is not decided (X.claim's ``broken``)."""
+    return X.sanity_failures(frame, sanity, compared)
 train_minutes = sum(r["train_seconds"] for r in results.values()) / 60
 print(f"{len(results)} training runs; {train_minutes:.1f} min of training (sum over runs)")
 report.value("runs.count", len(results))
@@ -158,7 +167,8 @@ if {"all", "f_pi_only", "b_only"} <= routes_present and oracle_iqm is not None:
     hold, parts = X.failure_modes(failure, oracle_rows[oracle_rows["domain"] == pc.failure_domain])
     claim("failure.both_modes_hurt", hold,
                  "FB falls below FB on the MDP whether the partial view reaches F and π, B, or all networks",
-                 "; ".join(parts), rule="holds if, for each routing, the 95% CI of P(oracle > FB) lies above 1/2")
+                 "; ".join(parts), rule="holds if, for each routing, the 95% CI of P(oracle > FB) lies above 1/2",
+                 broken=broken(oracle_rows[oracle_rows["domain"] == pc.failure_domain], "oracle"))
 
 # %% [markdown]
 # ## 4. Partially observed states (Fig. chapter4/pomdp-states, Table "partially observed states")
@@ -207,25 +217,27 @@ if "fb" in methods:
                            st_table[st_table["method"] == "fb"].set_index(["domain", "dataset"])["high / oracle"].items())
                  + f" ({int(below.sum())} of {len(below)} below 0.5)",
                  rule="holds if in more than half of the (domain, view) settings the upper end of FB's 95% CI "
-                      "of IQM is below half the oracle's IQM")
+                      "of IQM is below half the oracle's IQM", broken=broken(states, "oracle"))
 for other in ("fb", "fb_stack"):
     if {"fbm", other} <= set(methods):
         poi = X.compare(states, "fbm", other)
         claim(f"states.fbm_beats_{other}", X.better(poi), f"FB-M > {L[other]} on partially observed states",
                      poi_text(poi), rule=f"holds if the 95% CI of P(FB-M > {L[other]}) over every seed x (domain, "
-                                         "view, task) lies above 1/2")
+                                         "view, task) lies above 1/2", broken=broken(states, "fbm", other))
 if {"fbm", "fb"} <= set(methods):  # the memory effect view by view (flickering: the issue's `default` check)
     for obs in pc.observations:
-        poi = X.compare(states[states["observation"] == obs], "fbm", "fb")
+        view = states[states["observation"] == obs]
+        poi = X.compare(view, "fbm", "fb")
         claim(f"states.fbm_beats_fb.{obs}", X.better(poi), f"FB-M > FB on {obs} states", poi_text(poi),
               rule=f"holds if the 95% CI of P(FB-M > FB) over every seed x (domain, task) of the {obs} view "
-                   "lies above 1/2")
+                   "lies above 1/2", broken=broken(view, "fbm", "fb"))
 if "quadruped" in set(states["domain"]) and "fbm" in methods:
     q = states[states["domain"] == "quadruped"]
     poi = X.compare(X.with_oracle(q[q["method"] == "fbm"], q[q["method"] == "oracle"]), "fbm", "oracle")
     claim("states.fbm_near_oracle_quadruped", X.similar(poi) or X.better(poi),
                  "FB-M is close to the oracle on quadruped", poi_text(poi),
-                 rule="holds if the 95% CI of P(FB-M > oracle) on quadruped (both views) contains 1/2 or lies above it")
+                 rule="holds if the 95% CI of P(FB-M > oracle) on quadruped (both views) contains 1/2 or lies above it",
+                 broken=broken(q, "fbm", "oracle"))
 else:
     print("quadruped is not part of this preset: the claim 'FB-M near the oracle on quadruped' is left unchecked")
 if "hilp" in methods and len(methods) > 1:
@@ -233,7 +245,8 @@ if "hilp" in methods and len(methods) > 1:
     claim("states.hilp_lowest", all(X.better(p) for p in pois.values()),
                  "HILP scores lowest on partially observed states",
                  "; ".join(f"P({L[m]} > HILP) {poi_text(p)}" for m, p in pois.items()),
-                 rule="holds if, for every other method, the 95% CI of P(method > HILP) lies above 1/2")
+                 rule="holds if, for every other method, the 95% CI of P(method > HILP) lies above 1/2",
+                 broken=broken(states, *methods))
 
 # %% [markdown]
 # ## 5. Partially observed changes in dynamics (Fig. chapter4/generalisation, Table "full changed dynamics")
@@ -255,13 +268,17 @@ report.table(shown, "full_changed_dynamics", caption=f"Trained at dynamics x{', 
 for (d, s, m), row in shown.iterrows():
     report.value(f"dynamics.iqm.{d}.{s}.{m}", row["IQM"], note="no number of the thesis to compare with")
 others = [m for m in dyn_methods if m not in ("fbm", "oracle")]
+x1 = dyn[dyn["dataset"] == "x1"]  # the sanity baselines are scored at standard dynamics
 if "fbm" in dyn_methods and others:
-    pois = {m: X.compare(dyn[dyn["method"] != "oracle"], "fbm", m) for m in others}
+    learnt = dyn[dyn["method"] != "oracle"]
+    pois = {(s, m): X.compare(learnt[learnt["dataset"] == s], "fbm", m)
+            for s in sorted(set(learnt["dataset"])) for m in others}
     claim("dynamics.fbm_not_worse", all(X.not_worse(p) for p in pois.values()),
                  "FB-M performs similarly to, or better than, every other method under changed dynamics",
-                 "; ".join(f"P(FB-M > {L[m]}) {poi_text(p)}" for m, p in pois.items()),
-                 rule="holds if, for every other method, the 95% CI of P(FB-M > method) over all test scales reaches "
-                      "1/2 or above (no method is significantly better)")
+                 "; ".join(f"{s}: P(FB-M > {L[m]}) {poi_text(p)}" for (s, m), p in pois.items()),
+                 rule="holds if, at every test scale and for every other method, the 95% CI of P(FB-M > method) "
+                      "reaches 1/2 or above (no method is significantly better)",
+                 broken=broken(x1, "fbm", *others))
     if "hilp" in others:
         pois = {m: X.compare(dyn[dyn["method"] != "oracle"], m, "hilp") for m in dyn_methods
                 if m not in ("hilp", "oracle")}
@@ -269,14 +286,15 @@ if "fbm" in dyn_methods and others:
                      "HILP is the lowest-scoring method under changed dynamics",
                      "; ".join(f"P({L[m]} > HILP) {poi_text(p)}" for m, p in pois.items()),
                      rule="holds if, for every other method but the oracle, the 95% CI of P(method > HILP) over all "
-                          "test scales lies above 1/2")
+                          "test scales lies above 1/2", broken=broken(x1, "fbm", *others))
     if {"x1", "x2"} <= set(dyn["dataset"]) and "fb" in others:
         p1 = X.compare(dyn[dyn["dataset"] == "x1"], "fbm", "fb")
         p2 = X.compare(dyn[dyn["dataset"] == "x2"], "fbm", "fb")
-        claim("dynamics.fbm_gain_largest_in_extrapolation", p2[0] > p1[0],
+        claim("dynamics.fbm_gain_largest_in_extrapolation", X.better(p2) and p2[0] > p1[0],
                      "FB-M's advantage over FB is largest in extrapolation (x2.0)",
                      f"x1.0 {poi_text(p1)}; x2.0 {poi_text(p2)}",
-                     rule="holds if the point estimate of P(FB-M > FB) at x2.0 exceeds that at x1.0")
+                     rule="holds if the 95% CI of P(FB-M > FB) at x2.0 lies above 1/2 and its point estimate exceeds "
+                          "that at x1.0", broken=broken(x1, "fbm", "fb"))
     else:
         print("the extrapolation scale (x2.0) is not part of this preset: that claim is left unchecked")
 
@@ -307,24 +325,33 @@ if not mem.empty:
         report.value(f"memory.iqm.{r}.{m}", row["IQM"], thesis=row["thesis"])
     non_gru = [m for m in ("fbm_transformer", "fbm_s4d") if m in mem_methods]
     if "fbm_gru" in mem_methods and non_gru:
-        pois = {m: X.compare(mem, "fbm_gru", m) for m in non_gru}
+        routes = [r for r in pc.memory_routes if r in set(mem["route"])]
+        pois = {(r, m): X.compare(mem[mem["route"] == r], "fbm_gru", m) for r in routes for m in non_gru}
         claim("memory.gru_best", all(X.better(p) for p in pois.values()),
                      "The GRU outperforms the transformer and S4d memory models",
-                     "; ".join(f"P(GRU > {L[m]}) {poi_text(p)}" for m, p in pois.items()),
-                     rule="holds if, for each non-GRU model, the 95% CI of P(GRU > model) over every routing x seed x "
-                          "task lies above 1/2")
+                     "; ".join(f"{X.ROUTE_LABELS[r]}: P(GRU > {L[m]}) {poi_text(p)}" for (r, m), p in pois.items()),
+                     rule="holds if, in every routing and for each non-GRU model, the 95% CI of P(GRU > model) over "
+                          "seeds x tasks lies above 1/2",
+                     broken=sorted({b for r in routes for b in broken(mem[mem["route"] == r], "fbm_gru")}))
         if "all" in set(mem["route"]):
             allr = mem[mem["route"] == "all"]
             col = {m: X.collapsed(allr, sanity, m) for m in ["fbm_gru", *non_gru]}
-            # a collapse is told apart from learning nothing only where the GRU's run learns
-            claim("memory.non_gru_both_collapse", not col["fbm_gru"] and all(col[m] for m in non_gru),
+            # the thesis: non-GRU models do reasonably with memory in F or B alone, and a
+            # collapse is told apart from learning nothing only where the GRU's run learns
+            single = {(m, r): X.collapsed(mem[mem["route"] == r], sanity, m) for m in non_gru
+                      for r in ("b_only", "f_pi_only") if r in set(mem["route"])}
+            claim("memory.non_gru_both_collapse",
+                  not col["fbm_gru"] and all(col[m] for m in non_gru) and not any(single.values()),
                          "Training collapses when both F and B use a non-GRU memory model",
                          ", ".join(f"{L[m]} (memory in all): {'collapsed' if c else 'beats random actions'}"
-                                   for m, c in col.items()),
+                                   for m, c in col.items())
+                         + "".join(f", {L[m]} ({X.ROUTE_LABELS[r]}): {'collapsed' if c else 'beats random actions'}"
+                                   for (m, r), c in single.items()),
                          rule="a run 'collapses' when the 95% CI of P(run > uniform-random actions) does not lie above "
                               "1/2; holds if every non-GRU model with memory in all networks collapses while the GRU's "
-                              "does not (where the GRU's run also fails to beat random actions, a collapse cannot be "
-                              "told from learning nothing, and the claim does not hold)")
+                              "does not and the non-GRU models with memory in B only or F and π only do not (where the "
+                              "GRU's run also fails to beat random actions, a collapse cannot be told from learning "
+                              "nothing, and the claim does not hold)")
 else:
     print("the memory-model comparison is not part of this preset")
 

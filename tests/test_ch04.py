@@ -258,6 +258,32 @@ def test_claim_rules():
     oracle = scores[scores["method"] == "good"].assign(method="oracle", dataset="full")
     both = X.with_oracle(scores[scores["method"] == "bad"], oracle)
     assert X.better(X.compare(both, "oracle", "bad"))
+    # the sanity gate: "good" beats both baselines, "bad" neither; zero actions score like random ones
+    zero = sanity.assign(method="zero actions")
+    gate = pd.concat([sanity, zero])
+    assert X.sanity_failures(scores, gate, ["good"]) == []
+    assert X.sanity_failures(scores, gate, ["good", "bad"]) == ["bad"]
+    # a method that beats the baselines on one view but not on the other fails the check
+    mixed = pd.concat([scores[scores["method"] == "good"],
+                       scores[scores["method"] == "bad"].assign(method="good", dataset="noisy")])
+    assert X.sanity_failures(mixed, gate, ["good"]) == ["good"]
+
+
+def test_a_claim_comparing_broken_methods_is_not_decided():
+    book = []
+
+    class Book:
+        def claim(self, key, holds, text, evidence, rule):
+            book.append((key, holds, evidence, rule))
+            return holds
+
+    assert X.claim(Book(), "a", True, "A > B", "P 0.9", rule="CI above 1/2", broken=[])
+    assert not X.claim(Book(), "b", True, "A > B", "P 0.9", rule="CI above 1/2", broken=["FB"])
+    (_, _, _, rule_a), (_, holds, evidence, rule_b) = book
+    assert rule_a == rule_b and "sanity check" in rule_b and not holds
+    assert "not decided (would hold by the comparison alone): FB" in evidence
+    assert X.claim(Book(), "c", True, "A > B", "P 0.9", rule="CI above 1/2")  # not gated
+    assert book[-1][3] == "CI above 1/2"
 
 
 def test_failure_modes_need_every_routing_below_the_oracle():

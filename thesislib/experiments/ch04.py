@@ -420,11 +420,37 @@ def failure_modes(failure: pd.DataFrame, oracle: pd.DataFrame) -> tuple[bool, li
     return hold, parts
 
 
+def sanity_failures(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str]) -> list[str]:
+    """The labels of ``methods`` that fail the sanity check somewhere in ``scores``: in some
+    (domain, dataset) setting the 95% CI of P(method > uniform-random actions) or of
+    P(method > zero actions) does not lie above 1/2 (the baselines are scored at standard
+    dynamics, so pass the x1.0 rows of a changed-dynamics frame)."""
+    out = []
+    for m in methods:
+        sub = scores[scores["method"] == m]
+        ok = not sub.empty and all(bool(sanity_table(part, sanity, [m])["beats"].all())
+                                   for _, part in sub.groupby(["domain", "dataset"]))
+        if not ok:
+            out.append(label(m))
+    return out
+
+
 def claim(report, key: str, holds: bool, text: str, evidence: str, *, rule: str, kind: str = "claim",
-          single_seed: bool = False):
+          single_seed: bool = False, broken: Sequence[str] | None = None):
     """Record a verdict in ``report`` (a claim, or with ``kind="check"`` a check). With one
     seed (``single_seed``) the bootstrap over seeds has no spread (a zero-width CI), so no
-    verdict holds, and the evidence and rule say so."""
+    verdict holds, and the evidence and rule say so.
+
+    ``broken`` (:func:`sanity_failures` of the methods the claim compares; None: the claim
+    is not gated): a comparison between methods that do not beat uniform-random and zero
+    actions says nothing about the methods, so the claim holds only where that list is empty."""
+    if broken is not None:
+        rule = f"{rule}; and only if every method it compares beats uniform-random and zero actions (sanity check)"
+        if broken:
+            verdict = "would hold" if holds else "fails"
+            holds = False
+            evidence = (f"{evidence}; not decided ({verdict} by the comparison alone): "
+                        f"{', '.join(broken)} do(es) not beat uniform-random and zero actions")
     if single_seed:
         holds, evidence = False, f"{evidence} (one seed: the CI has no width, no verdict)"
         rule = f"{rule}; with a single seed nothing holds"
