@@ -281,7 +281,7 @@ def test_a_claim_comparing_broken_methods_is_not_decided():
     assert not X.claim(Book(), "b", True, "A > B", "P 0.9", rule="CI above 1/2", broken=["FB"])
     (_, _, _, rule_a), (_, holds, evidence, rule_b) = book
     assert rule_a == rule_b and "sanity check" in rule_b and not holds
-    assert "not decided (would hold by the comparison alone): FB" in evidence
+    assert "not decided (would hold by the comparison alone): the sanity check fails for FB" in evidence
     assert X.claim(Book(), "c", True, "A > B", "P 0.9", rule="CI above 1/2")  # not gated
     assert book[-1][3] == "CI above 1/2"
 
@@ -368,3 +368,16 @@ def test_ch04_notebook_runs_at_smoke(tmp_path):
     assert all("one seed" in c["evidence"] for c in values["claims"].values())
     datasets = pd.read_csv(out / "datasets.csv")
     assert set(datasets["dynamics"]) == {"x1", "x0.5"} and set(datasets["source"]) == {"collected here"}
+
+
+def test_memory_models_figure_shows_every_bar_and_its_ci():
+    """The panels share their y axis: a limit set after the first panel cut the later ones' bars."""
+    from thesislib.experiments import ch04_figures as FIG
+
+    rows = [{"route": r, "method": m, "IQM": iqm, "low": iqm - 5, "high": iqm + 20}
+            for r, scale in (("b_only", 1), ("f_pi_only", 2), ("all", 3))
+            for m, iqm in (("fb", 10.0 * scale), ("fbm_gru", 12.0 * scale))]
+    fig = FIG.memory_models_figure(pd.DataFrame(rows))
+    for ax in fig.axes:
+        bottom, top = ax.get_ylim()
+        assert bottom == 0 and top >= 36 + 20

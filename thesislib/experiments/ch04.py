@@ -449,8 +449,8 @@ def claim(report, key: str, holds: bool, text: str, evidence: str, *, rule: str,
         if broken:
             verdict = "would hold" if holds else "fails"
             holds = False
-            evidence = (f"{evidence}; not decided ({verdict} by the comparison alone): "
-                        f"{', '.join(broken)} do(es) not beat uniform-random and zero actions")
+            evidence = (f"{evidence}; not decided ({verdict} by the comparison alone): the sanity check fails "
+                        f"for {', '.join(broken)} (not above both uniform-random and zero actions)")
     if single_seed:
         holds, evidence = False, f"{evidence} (one seed: the CI has no width, no verdict)"
         rule = f"{rule}; with a single seed nothing holds"

@@ -84,8 +84,9 @@ def memory_models_figure(table: pd.DataFrame) -> plt.Figure:
                              squeeze=False, sharey=True)
     for ax, r in zip(axes[0], routes):
         _bars(ax, table[table["route"] == r].reset_index(drop=True))
-        ax.set(title=f"observations to {ROUTE_LABELS[r]}", ylim=(0, None))
-    axes[0, 0].set_ylabel("all-task IQM score")
+        ax.set(title=f"observations to {ROUTE_LABELS[r]}")
+    # once every panel is drawn: a shared axis limited after the first panel cuts the others' bars
+    axes[0, 0].set(ylabel="all-task IQM score", ylim=(0, None))
     return fig
 
 
