@@ -202,6 +202,23 @@ def test_sanity_run_scores_random_and_zero_actions(tmp_path):
         store.run(sanity_run, SanityRun("point_mass_maze", "greedy"))
 
 
+def test_a_sanity_baseline_gets_as_many_chances_as_a_learnt_run(tmp_path):
+    """evaluations = k: the best of k rounds by the learnt runs' rule; the first round is the k = 1 score."""
+    from thesislib.evaluation import learning_curve
+    from thesislib.experiments.ch03_runs import SanityRun, sanity_run
+    from thesislib.results import RunStore
+
+    store = RunStore(tmp_path)
+    one = store.run(sanity_run, SanityRun("point_mass_maze", "random", seeds=(0, 1), episodes=2,
+                                          max_episode_steps=60))
+    best = store.run(sanity_run, SanityRun("point_mass_maze", "random", seeds=(0, 1), episodes=2,
+                                           max_episode_steps=60, evaluations=4))
+    iqm = lambda r: float(learning_curve(np.asarray(r["scores"])[None])[0])  # noqa: E731
+    assert np.asarray(best["scores"]).shape == (2, 4) and iqm(best) >= iqm(one)
+    with pytest.raises(ValueError, match="evaluations must be >= 1"):
+        store.run(sanity_run, SanityRun("point_mass_maze", "zero", evaluations=0))
+
+
 # ------------------------------------------------------------------------------ grid
 def _sources(preset):
     return {p: X.DataSource(*p, root="/nowhere", tag="test", transitions=3_000, collected=True)

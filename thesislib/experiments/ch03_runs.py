@@ -22,17 +22,25 @@ class SanityRun:
     seeds: tuple[int, ...] = (0,)
     episodes: int = 3
     max_episode_steps: int | None = None
+    evaluations: int = 1
+    """Rounds of ``episodes`` rollouts, of which the best is kept by the rule that picks a
+    learnt run's best evaluation step (:func:`thesislib.evaluation.select`): a run scored
+    at its best of k evaluations is compared with baselines given the same k chances."""
 
 
 def sanity_run(cfg: SanityRun, ctx: RunContext) -> dict:
     """Task scores of uniform-random or all-zero actions (per seed and task, IQM over
-    ``episodes`` rollouts): what a learnt agent must beat before its numbers mean anything."""
-    from ..evaluation import EnvBatch, task_scores
+    ``episodes`` rollouts): what a learnt agent must beat before its numbers mean anything.
+    With ``evaluations`` = k > 1 the rollouts are repeated k times (fresh initial states)
+    and the round whose seed-averaged all-task IQM is highest is kept."""
+    from ..evaluation import EnvBatch, select, task_scores
 
     if cfg.policy not in ("random", "zero"):
         raise ValueError(f"unknown sanity policy {cfg.policy!r}; use 'random' or 'zero'")
+    if cfg.evaluations < 1:
+        raise ValueError(f"evaluations must be >= 1, got {cfg.evaluations}")
     tasks = domain_tasks(cfg.domain)
-    out = np.zeros((len(cfg.seeds), len(tasks)))
+    out = np.zeros((cfg.evaluations, len(cfg.seeds), len(tasks)))
     for j, task in enumerate(tasks):
         batch = EnvBatch(task, len(cfg.seeds) * cfg.episodes, seed=1000 * j)
         spec = batch.envs[0].action_spec()
@@ -43,11 +51,12 @@ def sanity_run(cfg: SanityRun, ctx: RunContext) -> dict:
                 return np.zeros((len(obs), *spec.shape))
             return rng.uniform(spec.minimum, spec.maximum, size=(len(obs), *spec.shape))
 
-        returns = batch.rollout(policy, cfg.max_episode_steps).reshape(len(cfg.seeds), cfg.episodes)
+        for e in range(cfg.evaluations):
+            returns = batch.rollout(policy, cfg.max_episode_steps).reshape(len(cfg.seeds), cfg.episodes)
+            out[e, :, j] = task_scores(returns)
         batch.close()
-        out[:, j] = task_scores(returns)
-    return {"tasks": list(tasks), "seeds": list(cfg.seeds), "scores": out}
-
+    _, best = select(out)
+    return {"tasks": list(tasks), "seeds": list(cfg.seeds), "scores": best}
 
 
 @depends_on("thesislib.agents.fb", "thesislib.agents.sf", "thesislib.agents.offline")
