@@ -82,6 +82,7 @@ thesis = thesis_reported(chapter=4)
 poi_text = X.poi_text
 # a verdict; with one seed the CI over seeds has no width, so no claim holds (X.claim says so)
 claim = functools.partial(X.claim, report, single_seed=len(preset.seeds) < 2)
+unchecked = []  # the thesis's claims this preset has no runs for (listed beside the verdicts)
 print(f"preset {preset.name!r}: seeds {preset.seeds}; device {device}; {fb_cfg.learning_steps:,} learning steps, "
       f"batch {fb_cfg.batch_size}, d = {fb_cfg.d}, F/B widths {fb_cfg.forward_hidden}/{fb_cfg.backward_hidden}; "
       f"GRU {fb_cfg.gru_hidden}, context L = {fb_cfg.context_length} (F/π) / {fb_cfg.context_length_backward} (B); "
@@ -240,6 +241,7 @@ if "quadruped" in set(states["domain"]) and "fbm" in methods:
                  broken=broken(q, "fbm", "oracle"))
 else:
     print("quadruped is not part of this preset: the claim 'FB-M near the oracle on quadruped' is left unchecked")
+    unchecked.append("FB-M is close to the oracle on quadruped (no quadruped runs)")
 if "hilp" in methods and len(methods) > 1:
     pois = {m: X.compare(states, m, "hilp") for m in methods if m != "hilp"}
     claim("states.hilp_lowest", all(X.better(p) for p in pois.values()),
@@ -297,6 +299,7 @@ if "fbm" in dyn_methods and others:
                           "that at x1.0", broken=broken(x1, "fbm", "fb"))
     else:
         print("the extrapolation scale (x2.0) is not part of this preset: that claim is left unchecked")
+        unchecked.append("FB-M's advantage over FB is largest in extrapolation (no x2.0 test)")
 
 # %% [markdown]
 # ## 6. Memory models (Fig. chapter4/memory-models)
@@ -354,6 +357,8 @@ if not mem.empty:
                               "nothing, and the claim does not hold)")
 else:
     print("the memory-model comparison is not part of this preset")
+    unchecked += ["The GRU outperforms the transformer and S4d memory models (no comparison runs)",
+                  "Training collapses when both F and B use a non-GRU memory model (no comparison runs)"]
 
 # %% [markdown]
 # ## Appendix: context length (Fig. appendix/context sweep) and POMDP hyperparameters (Fig. appendix/pomdp hyperparameters)
@@ -394,6 +399,9 @@ display(verdicts)
 report.table(verdicts, "verdicts", caption="Chapter 4 claims checked at this preset")
 wall = (time.perf_counter() - t_start) / 60
 report.value("wall_time_minutes", wall, note="this execution (cached runs load instantly)")
+report.value("claims_not_checked", "; ".join(unchecked) or "none",
+             note="claims of the thesis this preset has no runs for")
 report.write()
-print(f"{(verdicts['holds'] == 'yes').sum()} of {len(verdicts)} verdicts hold at preset {PRESET!r}; {wall:.1f} min")
+print(f"{(verdicts['holds'] == 'yes').sum()} of {len(verdicts)} verdicts hold at preset {PRESET!r}; {wall:.1f} min; "
+      f"not checked at this preset: {'; '.join(unchecked) or 'none'}")
 pool.shutdown()

@@ -354,6 +354,9 @@ def test_ch04_notebook_runs_at_smoke(tmp_path):
     assert values["chapter"] == 4 and values["preset"] == "smoke"
     assert sorted(values["claims"]) == sorted(CH04_CLAIMS)
     assert "sanity.every_method_beats_random_and_zero" in values["checks"]
+    # smoke has neither quadruped nor the x2.0 test: those claims are listed as not checked
+    not_checked = values["values"]["claims_not_checked"]["value"]
+    assert "quadruped" in not_checked and "extrapolation" in not_checked
     for key, v in values["values"].items():
         x = v["value"]
         assert x is None or isinstance(x, str) or (isinstance(x, (int, float)) and math.isfinite(x)), key
