@@ -122,7 +122,9 @@ report.table(src_table.set_index(["domain", "dynamics"]), "datasets",
 # %%
 grid, results = X.run_all(preset, sources, device=device, desc="Chapter 4 runs", **sweep)
 all_domains = sorted({run.domain for run in results})
-sanity = X.sanity_scores(preset, all_domains, desc="sanity baselines", **sweep)
+# as many chances as a run, which is scored at the best of its evaluation steps
+evaluations = max(len(r["eval_steps"]) for r in results.values())
+sanity = X.sanity_scores(preset, all_domains, evaluations=evaluations, desc="sanity baselines", **sweep)
 
 
 def broken(frame, *compared):
@@ -290,7 +292,7 @@ if "fbm" in dyn_methods and others:
                      rule="holds if, for every other method but the oracle, the 95% CI of P(method > HILP) over all "
                           "test scales lies above 1/2", broken=broken(x1, "fbm", *others))
     if {"x1", "x2"} <= set(dyn["dataset"]) and "fb" in others:
-        p1 = X.compare(dyn[dyn["dataset"] == "x1"], "fbm", "fb")
+        p1 = X.compare(x1, "fbm", "fb")
         p2 = X.compare(dyn[dyn["dataset"] == "x2"], "fbm", "fb")
         claim("dynamics.fbm_gain_largest_in_extrapolation", X.better(p2) and p2[0] > p1[0],
                      "FB-M's advantage over FB is largest in extrapolation (x2.0)",

@@ -203,7 +203,7 @@ def test_sanity_run_scores_random_and_zero_actions(tmp_path):
 
 
 def test_a_sanity_baseline_gets_as_many_chances_as_a_learnt_run(tmp_path):
-    """evaluations = k: the best of k rounds by the learnt runs' rule; the first round is the k = 1 score."""
+    """evaluations = k: the best of k rounds by the learnt runs' rule, never below one round's score."""
     from thesislib.evaluation import learning_curve
     from thesislib.experiments.ch03_runs import SanityRun, sanity_run
     from thesislib.results import RunStore

@@ -349,18 +349,16 @@ def sweep_table(scores: pd.DataFrame) -> pd.DataFrame:
 # --------------------------------------------------------------------------------------
 # Sanity baselines (Chapter 3's run function, at Chapter 4's evaluation sizes)
 # --------------------------------------------------------------------------------------
-def sanity_scores(preset, domains: Iterable[str], **sweep_kw) -> pd.DataFrame:
+def sanity_scores(preset, domains: Iterable[str], *, evaluations: int = 1, **sweep_kw) -> pd.DataFrame:
     """Uniform-random and zero-action scores per domain (standard dynamics; the actions
     read no observation, so one score serves every view), ``dataset`` = "none". Like a
     learnt run, which is scored at the best of its evaluation steps, a baseline is scored at
-    the best of as many rounds of rollouts."""
+    the best of ``evaluations`` rounds of rollouts (pass the runs' number of evaluations)."""
     from .ch03_runs import SanityRun, sanity_run
 
     cfg, pc = fb_config(preset), preset.partial
-    k = len(set(range(cfg.eval_every, cfg.learning_steps + 1, cfg.eval_every)) | {cfg.learning_steps}) \
-        if cfg.eval_every else 1  # training.train's evaluation steps
     specs = [RunSpec(sanity_run, SanityRun(d, p, tuple(preset.seeds), cfg.eval_episodes, pc.max_episode_steps,
-                                           evaluations=k))
+                                           evaluations=evaluations))
              for d in sorted(set(domains)) for p in ("random", "zero")]
     rows = []
     for spec, res in zip(specs, run_grid(specs, **sweep_kw)):
