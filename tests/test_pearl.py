@@ -165,16 +165,14 @@ def test_random_shooting_finds_a_known_quadratic_optimum_roughly():
     """MPC-DNN's planner: the best of many uniform sequences lands near the optimum, and
     MPPI (the same candidates, refined over iterations) lands nearer."""
     target = torch.tensor([0.4, -0.6])
-    cfg = P.PlannerConfig(horizon=1, candidates=400, particles=1, iterations=3)
+    cfg = P.PlannerConfig(horizon=1, candidates=400, particles=1, iterations=5)  # N = 5 (Appendix C)
 
     def reward(s, a):
         return -((a - target) ** 2).sum(-1)
 
     rs = P.MPPIPlanner(2, cfg, seed=0).random_shooting(lambda s, a: a, reward, np.zeros(2))
     assert np.all(np.abs(rs) <= 1) and np.linalg.norm(rs - target.numpy()) < 0.15
-    mppi = P.MPPIPlanner(2, cfg, seed=0)
-    for _ in range(3):
-        m = mppi.plan(lambda s, a: a, reward, np.zeros(2))
+    m = P.MPPIPlanner(2, cfg, seed=0).plan(lambda s, a: a, reward, np.zeros(2))
     assert np.linalg.norm(m - target.numpy()) < np.linalg.norm(rs - target.numpy())
 
 

@@ -193,8 +193,9 @@ class PlannerConfig:
     """MPPI iterations per control step (N)."""
     elite_frac: float = 0.2
     """Share of the candidates kept as elites (at least 2)."""
-    temperature: float = 2.0
-    """Weights exp(temperature * z) of the elites, z their return standardised over the elites."""
+    temperature: float = 0.5
+    """Weights exp(temperature * z) of the elites, z their return standardised over the elites
+    (Hansen et al. 2022's 0.5; :attr:`thesislib.presets.PEARLConfig.temperature`)."""
     momentum: float = 0.1
     """Weight of the previous mean in each update."""
     init_std: float = 0.25
@@ -363,7 +364,7 @@ class PEARL:
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
             horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
             particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations,
-            discount=cfg.discount), seed=seed,
+            temperature=cfg.temperature, discount=cfg.discount), seed=seed,
             device=self.device)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
