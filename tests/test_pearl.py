@@ -608,3 +608,12 @@ def test_cold_office_change_model_learns_the_heating_response():
     assert true[0] - true[1] > 1.0, f"EnergyPlus barely responds to heating here ({true})"
     assert pred[0] - pred[1] > 0.25, f"the model's temperature hardly rises with the setpoint: {pred} (EnergyPlus {true})"
     assert np.all(np.abs(pred - true) < 1.0), f"predicted {pred}, EnergyPlus {true}"
+
+
+def test_pearl_plans_with_the_configured_temperature_and_rejects_a_negative_one():
+    cfg = PEARLConfig(horizon_minutes=20, epochs=1, candidates=4, particles=2, mppi_iterations=1,
+                      layers=2, width=8, ensemble=2, temperature=0.5)
+    agent = P.PEARL(2, 1, lambda s, a: -(s ** 2).sum(-1), cfg, seed=0)
+    assert agent.planner.settings.tau == 0.5
+    with pytest.raises(ValueError, match="temperature"):
+        PEARLConfig(temperature=-1.0)

@@ -455,13 +455,14 @@ class PEARLConfig:
     """M: trajectory-sampling particles per sequence (a multiple of ``ensemble``)."""
     mppi_iterations: int = 5
     """N: MPPI iterations per control step."""
-    temperature: float = 0.5
+    temperature: float = 2.0
     """tau of the elite weights exp(tau z), z an elite's return standardised over the elites
-    (Eq. "mppi update"; the thesis gives no value and follows Hansen et al. 2022, whose
-    temperature is 0.5). Measured in the cold office (session 13, seed 0, 10 days): with
-    U = 25 neither 2 (the package's earlier value) nor 0.5 beats uniform random actions
-    (-57.0k, -63.9k vs -54.3k); with U = 100, 0.5 gives -45.5k, where 2 dithers as much as
-    U = 25 on a recorded model (README, "Chapter 5")."""
+    (Eq. "mppi update"; the thesis gives no value and cites Hansen et al. 2022, whose
+    temperature is 0.5 on unscaled returns). Measured at `default` (session 13): U = 100
+    candidates with tau = 0.5, which steadies the executed action on a recorded cold-office
+    model, won one cold-office seed (-45.5k vs Random -54.3k) and lost the other (-59.6k),
+    and lost the Mediterranean office to Random (-10.4k vs -9.93k; tau 2, U 25: -9.07k);
+    so tau 2 and U 25 are kept (README, "Chapter 5")."""
     layers: int = 5
     """Fully connected layers of each network."""
     width: int = 200
@@ -883,11 +884,8 @@ def _default() -> Preset:
             fb=FBConfig(**small_fb, gru_hidden=(64, 64), context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
-        # U = 100 candidates (thesis: 25) for both model-based agents: at 25, MPPI's first
-        # action is one noisy elite and PEARL's setpoints jump almost as much as uniform random
-        # ones; in the cold office that loses to random actions (README, "Chapter 5")
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
-                                  system_id_runs=2, system_id_refit_every=6, pearl=PEARLConfig(candidates=100)),
+                                  system_id_runs=2, system_id_refit_every=6),
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments (URLB:
         # 1024 wide, lr 1e-4, one environment): on the maze it reaches all four rooms within
         # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300

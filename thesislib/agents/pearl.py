@@ -193,9 +193,9 @@ class PlannerConfig:
     """MPPI iterations per control step (N)."""
     elite_frac: float = 0.2
     """Share of the candidates kept as elites (at least 2)."""
-    temperature: float = 0.5
+    temperature: float = 2.0
     """Weights exp(temperature * z) of the elites, z their return standardised over the elites
-    (Hansen et al. 2022's 0.5; :attr:`thesislib.presets.PEARLConfig.temperature`)."""
+    (:attr:`thesislib.presets.PEARLConfig.temperature`)."""
     momentum: float = 0.1
     """Weight of the previous mean in each update."""
     init_std: float = 0.25
