@@ -60,8 +60,8 @@
 # $\tau = 0.5$ at `default` held fewer checks: README, "Chapter 5").
 # Deviations from the thesis's text: (i) $z$ is an elite's return *standardised over the
 # elites* (the thesis writes $e^{\tau G}$ of the raw return, which with returns of order
-# $10^2$–$10^4$ puts all the weight on one elite), $\tau = 2$ (`PEARLConfig.temperature`); (ii) particle $m$ is tied to ensemble member
-# $m \bmod K$ for the whole plan rather than assigned at random each iteration (the
+# $10^2$–$10^4$ puts all the weight on one elite), $\tau = 2$ (`PEARLConfig.temperature`);
+# (ii) particle $m$ is tied to ensemble member $m \bmod K$ for the whole plan rather than assigned at random each iteration (the
 # same number of particles per member either way); (iii) particles share their noise
 # across candidates (common random numbers) so candidates are compared on the same
 # sampled futures; (iv) the current mean is kept among the candidates.
