@@ -62,9 +62,11 @@ def test_ensemble_nll_falls_and_is_uncertain_off_data():
     np.testing.assert_allclose(pred.numpy(), np.sin([-1.5, -0.6]), atol=0.15)
 
 
-def test_mppi_finds_the_optimum_of_a_known_quadratic():
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_mppi_finds_the_optimum_of_a_known_quadratic(warm_start):
     target = torch.tensor([0.4, -0.6])
-    cfg = P.PlannerConfig(horizon=3, candidates=64, particles=1, iterations=8)
+    # a search restarted at mu^0 every step must get there within one call: a larger budget
+    cfg = P.PlannerConfig(horizon=3, candidates=256, particles=1, iterations=12, warm_start=warm_start)
     planner = P.MPPIPlanner(2, cfg, seed=0)
 
     def step(s, a):  # the state is the last action
@@ -73,9 +75,26 @@ def test_mppi_finds_the_optimum_of_a_known_quadratic():
     def reward(s, a):
         return -((a - target) ** 2).sum(-1)
 
-    for _ in range(5):  # replanning with warm starts, as in MPC
+    for _ in range(5):  # replanning, as in MPC (from mu^0 each time, or from the shifted plan)
         action = planner.plan(step, reward, np.zeros(2))
-    np.testing.assert_allclose(action, target.numpy(), atol=0.03)
+    np.testing.assert_allclose(action, target.numpy(), atol=0.02)
+
+
+def test_planner_starts_each_step_at_mu0_so_indifferent_actions_do_not_drift():
+    """Where no action changes the return (a model indifferent to most of the cold office's
+    15 setpoints), the thesis's planner, which starts every control step at mu^0 = 0, executes
+    actions near mu^0; warm-starting from the shifted last plan instead lets the mean wander:
+    each step adds its 5 iterations of elite noise to the plan the next step starts from, so
+    the executed setpoints random-walk towards the action bounds (README, "Chapter 5")."""
+    def run(warm_start):
+        cfg = P.PlannerConfig(horizon=30, candidates=25, particles=1, warm_start=warm_start)
+        planner = P.MPPIPlanner(15, cfg, seed=0)
+        flat = lambda s, a: torch.zeros(s.shape[:-1])  # noqa: E731
+        return np.array([planner.plan(lambda s, a: s, flat, np.zeros(1, np.float32)) for _ in range(60)])
+
+    restart, warm = run(False), run(True)
+    assert np.abs(restart).mean() < 0.2 and np.abs(warm).mean() > 0.3, (np.abs(restart).mean(), np.abs(warm).mean())
+    assert np.abs(np.diff(warm, axis=0)).mean() > 2 * np.abs(np.diff(restart, axis=0)).mean()
 
 
 def test_particles_are_tied_to_members_and_evaluated_in_one_batch():

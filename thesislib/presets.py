@@ -463,6 +463,19 @@ class PEARLConfig:
     model, won one cold-office seed (-45.5k vs Random -54.3k) and lost the other (-59.6k),
     and lost the Mediterranean office to Random (-10.4k vs -9.93k; tau 2, U 25: -9.07k);
     so tau 2 and U 25 are kept (README, "Chapter 5")."""
+    warm_start: bool = False
+    """Whether each control step's MPPI search starts from the last plan shifted by one step
+    (True, Hansen et al. 2022) or from the thesis's initial Gaussian, mean mu^0 = 0 (the
+    mid-range setpoints) and spread 0.25, every step (False; Chapter 5: "sampled from an
+    initially arbitrary multivariate Gaussian"; the thesis's code starts every call at its
+    zero ``cem_init_mean``). Warm-starting was this package's earlier choice and it made PEARL
+    execute noise: wherever the model is indifferent to a setpoint, each step adds its 5
+    iterations of elite noise to the plan the next step starts from, so the executed setpoints
+    random-walk towards their bounds (``tests/test_pearl.py``; a flat objective: mean |a| 0.44
+    warm-started, 0.14 restarted). Measured at `default` (session 14, 10 days, U = 25, tau 2,
+    seeds 0 / 1): cold office -42.0k / -41.8k restarted (warm-started: -60.8k over both
+    seeds; Random -54.3k), Mediterranean office -6.05k / -5.94k (warm: -9.07k; Random
+    -9.93k); mean step-to-step change of the executed setpoints 0.25-0.26 (warm: 0.57)."""
     layers: int = 5
     """Fully connected layers of each network."""
     width: int = 200

@@ -198,8 +198,12 @@ class PlannerConfig:
     (:attr:`thesislib.presets.PEARLConfig.temperature`)."""
     momentum: float = 0.1
     """Weight of the previous mean in each update."""
+    warm_start: bool = False
+    """Where each control step's search starts (:attr:`thesislib.presets.PEARLConfig.warm_start`):
+    False, at the thesis's initial mean mu^0 = 0 every step; True, at the last plan shifted by
+    one step (Hansen et al. 2022)."""
     init_std: float = 0.25
-    """Sampling spread at the start of every control step (the mean is warm-started)."""
+    """Sampling spread at the start of every control step."""
     min_std: float = 0.05
     """Floor of the refitted spread."""
     discount: float = 1.0
@@ -264,9 +268,10 @@ class MPPIPlanner:
             G = self.rollout(step_fn, reward_fn, s0, U)  # candidates x particles
             return G.mean(1) if objective == "return" else G.var(1)
 
-        mean, _ = mppi(score, self.mean.clone(), cfg.init_std, self.settings, gen=self.gen)
+        start = self.mean.clone() if cfg.warm_start else torch.zeros_like(self.mean)
+        mean, _ = mppi(score, start, cfg.init_std, self.settings, gen=self.gen)
         action = mean[0].cpu()
-        self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim, device=self.device)])  # warm start
+        self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim, device=self.device)])  # the shifted plan
         return action.numpy()
 
 
@@ -364,7 +369,7 @@ class PEARL:
         self.planner = MPPIPlanner(action_dim, PlannerConfig(
             horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
             particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations,
-            temperature=cfg.temperature, discount=cfg.discount), seed=seed,
+            temperature=cfg.temperature, warm_start=cfg.warm_start, discount=cfg.discount), seed=seed,
             device=self.device)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
