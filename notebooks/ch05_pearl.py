@@ -55,16 +55,22 @@
 # whole `default` run of this notebook with it held fewer checks (README, "Chapter 5"),
 # so the thesis's next-state target is kept. **Planner.** MPPI as the thesis's Eq. "mppi update" (after Hansen et al.
 # 2022): $U = 25$ candidates from $\mathcal{N}(\mu, \sigma)$, the top 20% re-weighted by
-# $\exp(\tau \, z)$ and momentum 0.1 on the mean, 5 iterations; the mean is warm-started
-# by shifting the last plan, $\sigma$ restarts at 0.25 every step (a trial of $U = 100$,
-# $\tau = 0.5$ at `default` held fewer checks: README, "Chapter 5").
+# $\exp(\tau \, z)$ and momentum 0.1 on the mean, 5 iterations; every control step starts
+# from the thesis's initial Gaussian, $\mu^0 = 0$ (mid-range setpoints) and $\sigma^0 = 0.25$,
+# as the thesis's code does. Warm-starting from the shifted last plan (Hansen et al. 2022;
+# `PEARLConfig.warm_start`, this package's earlier choice) made PEARL execute noise: in
+# every setpoint the model is indifferent to, each step's elite noise was carried into the
+# next step's start, so the executed setpoints random-walked towards their bounds
+# (README, "Chapter 5").
 # Deviations from the thesis's text: (i) $z$ is an elite's return *standardised over the
 # elites* (the thesis writes $e^{\tau G}$ of the raw return, which with returns of order
 # $10^2$–$10^4$ puts all the weight on one elite), $\tau = 2$ (`PEARLConfig.temperature`);
 # (ii) particle $m$ is tied to ensemble member $m \bmod K$ for the whole plan rather than assigned at random each iteration (the
 # same number of particles per member either way); (iii) particles share their noise
 # across candidates (common random numbers) so candidates are compared on the same
-# sampled futures; (iv) the current mean is kept among the candidates.
+# sampled futures; (iv) the current mean is kept among the candidates; (v) $\sigma$ is
+# refitted to the elites without momentum and samples are clipped to $[-1, 1]$ (the thesis's
+# code puts its momentum on $\sigma$ too and samples a truncated normal).
 
 # %% tags=["parameters"]
 PRESET = "default"
