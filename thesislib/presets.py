@@ -458,7 +458,7 @@ class PEARLConfig:
     temperature: float = 2.0
     """tau of the elite weights exp(tau z), z an elite's return standardised over the elites
     (Eq. "mppi update"; the thesis gives no value and cites Hansen et al. 2022, whose
-    temperature is 0.5 on unscaled returns). Measured at `default` (session 13): U = 100
+    temperature is 0.5 on unscaled returns). Measured at `default` (session 13, with the planner then warm-started): U = 100
     candidates with tau = 0.5, which steadies the executed action on a recorded cold-office
     model, won one cold-office seed (-45.5k vs Random -54.3k) and lost the other (-59.6k),
     and lost the Mediterranean office to Random (-10.4k vs -9.93k; tau 2, U 25: -9.07k);
