@@ -36,8 +36,13 @@
 # thermostats and Energym scores none of them), every zone of the Offices (14), the
 # Seminar Centre (18) and the OfficeMedium (18), which have one thermostat per zone.
 #
-# **Controllers.** Two sanity baselines that every learner must beat — every action held
-# at mid-range (`Constant`) and actions drawn uniformly from their range (`Random`); the
+# **Controllers.** Three sanity baselines that every learner must beat — every action held
+# at mid-range (`Constant`), actions drawn uniformly from their range (`Random`), and the
+# `Blind planner`: PEARL's own MPPI search (its horizon, 25 candidates, 5 iterations,
+# elites, temperature, start μ⁰ = 0 and spread σ⁰ = 0.25) with every candidate scored by
+# independent noise instead of the model, so it executes PEARL's search noise around
+# mid-range (mean step change 0.25 per setpoint) and PEARL beats it only where its
+# model's predictions steer the search; the
 # RBC (Appendix C: ±0.5 °C thermostat nudges; the Mixed-Use AHUs' flow rates and
 # temperatures held at Energym's defaults, flow 1 and 20 °C, inside Energym's bounds of
 # [0, 1] and [10, 30] °C, which are also the action bounds); PPO and SAC (stable-baselines3 with the

@@ -170,6 +170,28 @@ def test_sanity_baselines():
         Sanity("zero", 5, 0)
 
 
+def test_blind_planner_executes_pearls_search_noise_and_resumes():
+    """The "Blind planner" baseline: PEARL's MPPI search scored by noise, so its actions
+    are mid-range plus the search's noise (smaller than the start spread sigma^0 = 0.25,
+    since it averages elites), seeded, state-independent, and a checkpointed generator
+    continues the same draws."""
+    from thesislib.experiments.ch05_runs import Sanity
+
+    b = Sanity("blind_planner", 5, 0)
+    A = np.array([b.act({}) for _ in range(200)])
+    assert np.all(np.abs(A) <= 1) and abs(A.mean()) < 0.05, "centred on mid-range"
+    assert 0.05 < A.std() < 0.25, f"the search noise, not a constant nor sigma^0: std {A.std():.3f}"
+    again = Sanity("blind_planner", 5, 0)
+    assert np.array_equal(again.act({"zone_temperatures": np.ones(3)}), A[0]), "seeded, ignores what it sees"
+    c = Sanity("blind_planner", 5, 1)
+    c.act({})
+    saved = c.state()
+    nxt = c.act({})
+    d = Sanity("blind_planner", 5, 7)
+    d.load(saved)
+    assert np.array_equal(d.act({}), nxt), "resumes from the checkpointed generator"
+
+
 def test_office_hour_feature_is_fractional():
     """The hour-of-day feature is EnergyPlus's hour plus minutes / 60, as in the Energym
     buildings (checked on a raw Sinergym observation, no simulation needed)."""

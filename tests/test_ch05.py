@@ -94,7 +94,7 @@ def test_better_needs_disjoint_cis_in_the_claimed_direction():
 
 def _building_cis(pearl_reward, pearl_emissions, pearl_infraction=(0.0, 0.0, 0.0), oracle=True):
     out = {}
-    others = ["Random", "Constant", "RBC", "PPO", "SAC", "MPC-DNN"] + (["Oracle"] if oracle else [])
+    others = ["Random", "Constant", "Blind planner", "RBC", "PPO", "SAC", "MPC-DNN"] + (["Oracle"] if oracle else [])
     for c in others:
         out[("b", c, "reward")] = (-100.0, -110.0, -90.0)
         out[("b", c, "emissions_t")] = (10.0, 9.0, 11.0)
@@ -109,11 +109,11 @@ def _building_cis(pearl_reward, pearl_emissions, pearl_infraction=(0.0, 0.0, 0.0
 
 def test_building_claims_when_pearl_dominates():
     cis, n = _building_cis((-10.0, -12.0, -8.0), (5.0, 4.0, 6.0))
-    controllers = ["Random", "Constant", "RBC", "PPO", "SAC", "MPC-DNN", "Oracle", "PEARL"]
+    controllers = ["Random", "Constant", "Blind planner", "RBC", "PPO", "SAC", "MPC-DNN", "Oracle", "PEARL"]
     claims = X.building_claims(cis, n, "b", controllers)
     assert [c.key for c in claims] == [
         "b.pearl_emits_less", "b.pearl_comfort", "b.pearl_beats_random", "b.pearl_beats_constant",
-        "b.pearl_beats_rbc", "b.pearl_beats_ppo", "b.pearl_beats_sac", "b.pearl_beats_mpc_dnn",
+        "b.pearl_beats_blind_planner", "b.pearl_beats_rbc", "b.pearl_beats_ppo", "b.pearl_beats_sac", "b.pearl_beats_mpc_dnn",
         "b.pearl_highest_reward", "b.pearl_emits_least_of_learners", "b.oracle_beats_pearl"]
     assert all(c.holds for c in claims)
     assert all(c.rule for c in claims)
@@ -125,12 +125,13 @@ def test_building_claims_fail_where_the_rule_says():
                            oracle=False)
     cis[("b", "SAC", "reward")] = (-98.0, -100.0, -96.0)
     cis[("b", "PPO", "reward")] = (-130.0, -140.0, -120.0)
-    claims = {c.key: c for c in X.building_claims(cis, n, "b", ["RBC", "PPO", "SAC", "PEARL"])}
+    claims = {c.key: c for c in X.building_claims(cis, n, "b", ["Random", "Constant", "Blind planner", "RBC", "PPO",
+                                                                 "SAC", "PEARL"])}
     assert not claims["b.pearl_emits_less"].holds
     assert not claims["b.pearl_comfort"].holds, "PEARL's CI upper end (31) above the RBC's (30)"
     assert claims["b.pearl_beats_ppo"].holds and not claims["b.pearl_beats_sac"].holds
     assert not claims["b.pearl_highest_reward"].holds
-    assert "does not beat: Random, Constant, RBC, SAC" in claims["b.pearl_highest_reward"].evidence
+    assert "does not beat: Random, Constant, Blind planner, RBC, SAC" in claims["b.pearl_highest_reward"].evidence
     assert "b.pearl_beats_mpc_dnn" not in claims, "only the learners that ran are compared"
     assert "b.oracle_beats_pearl" not in claims, "no Oracle, no Oracle claim"
 

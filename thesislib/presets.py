@@ -409,8 +409,8 @@ ACTIVATION_CLASSES: dict[str, str] = {"tanh": "Tanh", "relu": "ReLU"}
 Planner = Literal["mppi", "random_shooting"]
 SystemID = Literal["max_variance", "random_walk"]
 #: the controllers of :mod:`thesislib.experiments.ch05_runs` (a test keeps the two equal)
-BUILDING_CONTROLLERS = ("rbc", "constant", "random", "pearl", "mpc_dnn", "det_mppi", "prob_rs", "sac", "ppo",
-                        "oracle")
+BUILDING_CONTROLLERS = ("rbc", "constant", "random", "blind_planner", "pearl", "mpc_dnn", "det_mppi", "prob_rs",
+                        "sac", "ppo", "oracle")
 #: climates of the default building, :data:`thesislib.envs.buildings.office.CLIMATES`
 OFFICE_CLIMATES = ("mediterranean", "cold")
 
@@ -625,10 +625,11 @@ class BuildingsConfig:
     ``BUILDINGS`` parameter overrides this list with its own)."""
     climates: tuple[str, ...] = ("mediterranean", "cold")
     """Climates of the default building (Sinergym's OfficeMedium), always run."""
-    controllers: tuple[str, ...] = ("constant", "random", "rbc", "ppo", "sac", "mpc_dnn", "pearl")
+    controllers: tuple[str, ...] = ("constant", "random", "blind_planner", "rbc", "ppo", "sac", "mpc_dnn", "pearl")
     """Run ``runs`` times in every building (the Oracle is run ``oracle_runs`` times);
-    ``constant`` (every action at mid-range) and ``random`` (uniform actions) are the
-    sanity baselines every learner must beat."""
+    ``constant`` (every action at mid-range), ``random`` (uniform actions) and
+    ``blind_planner`` (PEARL's MPPI search with scores that ignore the candidates: its
+    search noise around mid-range) are the sanity baselines every learner must beat."""
     oracle_runs: int = 1
     """The thesis's Oracle "has converged on a policy prior to deployment with multiple
     runs showing the same performance"."""

@@ -210,6 +210,14 @@ class PlannerConfig:
     """gamma of the return over the horizon, sum_t gamma^t r_t (Appendix C: 1)."""
 
 
+def planner_config(cfg: PEARLConfig, step_minutes: int) -> PlannerConfig:
+    """The :class:`PlannerConfig` of a :class:`~thesislib.presets.PEARLConfig` at control
+    steps of ``step_minutes`` (one particle for a deterministic network)."""
+    return PlannerConfig(horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
+                         particles=cfg.particles if cfg.probabilistic else 1, iterations=cfg.mppi_iterations,
+                         temperature=cfg.temperature, warm_start=cfg.warm_start, discount=cfg.discount)
+
+
 class MPPIPlanner:
     """MPPI over action sequences in [-1, 1]^(H x a) with trajectory sampling.
 
@@ -268,11 +276,28 @@ class MPPIPlanner:
             G = self.rollout(step_fn, reward_fn, s0, U)  # candidates x particles
             return G.mean(1) if objective == "return" else G.var(1)
 
+        return self.search(score)
+
+    @torch.no_grad()
+    def search(self, score) -> np.ndarray:
+        """Eq. "mppi update" over ``score`` (``(U, H, a)`` candidate sequences -> ``(U,)``):
+        from mu^0 = 0 (or, with ``warm_start``, the last plan shifted by one step) with
+        spread ``init_std``; returns the first action of the final mean."""
+        cfg = self.cfg
         start = self.mean.clone() if cfg.warm_start else torch.zeros_like(self.mean)
         mean, _ = mppi(score, start, cfg.init_std, self.settings, gen=self.gen)
-        action = mean[0].cpu()
-        self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim, device=self.device)])  # the shifted plan
-        return action.numpy()
+        if cfg.warm_start:  # the shifted plan, where the next step starts
+            self.mean = torch.cat([mean[1:], torch.zeros(1, self.action_dim, device=self.device)])
+        return mean[0].cpu().numpy()
+
+    @torch.no_grad()
+    def blind(self) -> np.ndarray:
+        """The sanity baseline "Blind planner" (Chapter 5 tables): :meth:`search` with every
+        candidate scored by an independent standard normal draw, i.e. this planner's own
+        start, spread, elites and weights driven by a model that knows nothing. What it
+        executes is the search noise alone; a model worth having beats it."""
+        return self.search(lambda U: torch.randn(U.shape[0], generator=self.gen, device=self.gen.device)
+                           .to(U.device))
 
 
 def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch.Generator, *,
@@ -366,11 +391,7 @@ class PEARL:
         self._learned = torch.as_tensor(self.learned, device=self.device, dtype=torch.long)
         self.walk = np.zeros(action_dim)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
-        self.planner = MPPIPlanner(action_dim, PlannerConfig(
-            horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
-            particles=1 if self.deterministic else cfg.particles, iterations=cfg.mppi_iterations,
-            temperature=cfg.temperature, warm_start=cfg.warm_start, discount=cfg.discount), seed=seed,
-            device=self.device)
+        self.planner = MPPIPlanner(action_dim, planner_config(cfg, step_minutes), seed=seed, device=self.device)
         self.commissioning_steps = cfg.system_id_minutes // step_minutes
         self.steps_per_day = 24 * 60 // step_minutes
         self.t = 0

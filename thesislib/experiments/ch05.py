@@ -34,7 +34,7 @@ from ..sweep import RunSpec, grid, run_grid
 from .ch05_runs import BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
 
 #: display names of the controllers (and the decomposition variants)
-NAMES = {"constant": "Constant", "random": "Random", "rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL",
+NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind planner", "rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL",
          "mpc_dnn": "MPC-DNN", "oracle": "Oracle", "det_mppi": "PEARL[Deterministic,MPPI]",
          "prob_rs": "PEARL[Probabilistic,RS]"}
 #: the main table's metrics (Chapter 5, "Results")
@@ -45,7 +45,7 @@ DECOMPOSITION_CELLS = {"MPC-DNN": ("Deterministic", "Random Shooting (RS)"),
                        "PEARL[Deterministic,MPPI]": ("Deterministic", "MPPI"), "PEARL": ("Probabilistic", "MPPI")}
 #: the learners PEARL is compared with (the Oracle is pre-trained: not a learner here)
 LEARNERS = ("PPO", "SAC", "MPC-DNN")
-SANITY = ("Random", "Constant")
+SANITY = ("Random", "Constant", "Blind planner")
 RULE = "95% bootstrap CIs of the means over runs do not overlap, in the claimed direction"
 #: the thesis's mean daily reward of its Oracle in Mixed-Use (Table agent decomposition)
 THESIS_ORACLE_DAILY = -477000.0
@@ -245,7 +245,8 @@ def run_counts(main: pd.DataFrame) -> pd.Series:
 
 def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Sequence[str]) -> list[Claim]:
     """The thesis's claims about PEARL in one building; ``controllers``: the display names
-    run there (the learners among them are compared; the Oracle's claim needs the Oracle)."""
+    run there (the sanity baselines and learners among them are compared; the Oracle's
+    claim needs the Oracle)."""
     learners = [c for c in LEARNERS if c in controllers]
     where = ("thesis: 31% less in Mixed-Use" if building == "mixed_use"
              else "thesis: only in Mixed-Use; the RBC emits least in Offices and the Seminar Centre")
@@ -257,12 +258,12 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
                         "the RBC)",
                         f"days outside [19, 24] C: PEARL {mp:.0f}% [{lp:.0f}, {hp:.0f}], RBC {mr:.0f}% [{lr:.0f}, "
                         f"{hr:.0f}]", "PEARL's CI upper end no higher than the RBC's"))
-    others = [*SANITY, "RBC", *learners]
+    others = [*(c for c in SANITY if c in controllers), "RBC", *learners]
     for other in others:
         holds, ev = better(cis, n_runs, building, "PEARL", other, "reward", lower=False)
         note = (" (a sanity baseline)" if other in SANITY else " (thesis: in every building)" if other != "RBC"
                 else "")
-        claims.append(Claim(f"{building}.pearl_beats_{other.lower().replace('-', '_')}", holds,
+        claims.append(Claim(f"{building}.pearl_beats_{other.lower().replace('-', '_').replace(' ', '_')}", holds,
                             f"PEARL earns more reward than {other}{note}", ev, RULE))
     wins = [better(cis, n_runs, building, "PEARL", o, "reward", lower=False)[0] for o in others]
     claims.append(Claim(f"{building}.pearl_highest_reward", all(wins),

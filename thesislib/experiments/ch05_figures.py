@@ -18,7 +18,8 @@ from ..envs.buildings.reward import T_HIGH, T_LOW
 from ..plotting import PALETTE
 
 #: the controllers' colours: the package's palette, greys for the sanity baselines
-COLOURS = {**PALETTE, "Constant": (0.6, 0.6, 0.6), "Random": (0.74, 0.74, 0.13)}
+COLOURS = {**PALETTE, "Constant": (0.6, 0.6, 0.6), "Random": (0.74, 0.74, 0.13),
+           "Blind planner": (0.4, 0.4, 0.4)}
 
 
 def _title(building: str) -> str:

@@ -9,8 +9,9 @@ Metrics (Chapter 5, "Results"): cumulative emissions (tCO2), the daily mean buil
 temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total and
 daily reward, and the controller's latency per action.
 
-Controllers: the sanity baselines ``constant`` (every action at mid-range, 0 in [-1, 1])
-and ``random`` (uniform in [-1, 1], seeded), ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
+Controllers: the sanity baselines ``constant`` (every action at mid-range, 0 in [-1, 1]),
+``random`` (uniform in [-1, 1], seeded) and ``blind_planner`` (PEARL's MPPI search driven
+by scores that ignore the candidates), ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
 :mod:`thesislib.agents.model_free`), ``pearl`` and the agent-decomposition variants of
 Table "agent decomposition" — {deterministic, probabilistic} network x {random shooting,
 MPPI} planner — where ``mpc_dnn`` is deterministic + random shooting (Ding et al.).
@@ -46,7 +47,7 @@ VARIANTS = {
 }
 MODEL_FREE = ("sac", "ppo", "oracle")
 #: sanity baselines: no learning, no model
-SANITY = ("constant", "random")
+SANITY = ("constant", "random", "blind_planner")
 CONTROLLERS = ("rbc", *SANITY, *VARIANTS, *MODEL_FREE)
 #: RBC and model-based runs checkpoint every this many simulated days (a year of PEARL is
 #: hours of CPU); a resumed run replays the stored actions in EnergyPlus, then continues
@@ -134,17 +135,40 @@ class RBC:
 
 class Sanity:
     """Sanity baselines: ``constant`` holds every action at mid-range (0 in [-1, 1]);
-    ``random`` draws each action uniformly from [-1, 1] with a generator seeded by ``seed``."""
+    ``random`` draws each action uniformly from [-1, 1] with a generator seeded by ``seed``;
+    ``blind_planner`` is PEARL's own MPPI search (``pearl``'s horizon, candidates,
+    iterations, elites, temperature, start mu^0 = 0 and spread) with every candidate
+    scored by independent noise (:meth:`thesislib.agents.pearl.MPPIPlanner.blind`): it
+    executes the planner's search noise around mid-range, so PEARL beats it only where its
+    model's predictions steer the search."""
 
-    def __init__(self, kind: str, action_dim: int, seed: int):
+    def __init__(self, kind: str, action_dim: int, seed: int, pearl: PEARLConfig | None = None):
         if kind not in SANITY:
             raise ValueError(f"unknown sanity baseline {kind!r}; choose from {SANITY}")
         self.kind, self.action_dim, self.rng = kind, action_dim, np.random.default_rng(seed)
+        self.planner = None
+        if kind == "blind_planner":
+            from ..agents.pearl import MPPIPlanner, planner_config
+
+            self.planner = MPPIPlanner(action_dim, planner_config(pearl or PEARLConfig(), CONTROL_STEP_MINUTES),
+                                       seed=seed)
 
     def act(self, info: dict) -> np.ndarray:
         if self.kind == "constant":
             return np.zeros(self.action_dim, np.float32)
+        if self.kind == "blind_planner":
+            return self.planner.blind().astype(np.float32)
         return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
+
+    def state(self):
+        """What a checkpoint needs to continue the same draws."""
+        return self.planner.gen.get_state() if self.planner is not None else self.rng.bit_generator.state
+
+    def load(self, state) -> None:
+        if self.planner is not None:
+            self.planner.gen.set_state(state.cpu())
+        else:
+            self.rng.bit_generator.state = state
 
 
 def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
@@ -166,7 +190,7 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
     if cfg.controller == "rbc":
         rbc = RBC(building)
     elif cfg.controller in SANITY:
-        rbc = Sanity(cfg.controller, building.action_dim, cfg.seed)
+        rbc = Sanity(cfg.controller, building.action_dim, cfg.seed, cfg.pearl)
     else:
         agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed, cfg.device)
     infos, latency, actions = [], [], []
@@ -178,7 +202,7 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
         elif isinstance(rbc, RBC):
             rbc.setpoints = resumed[0]["rbc"].copy()
         else:
-            rbc.rng.bit_generator.state = resumed[0]["rbc"]
+            rbc.load(resumed[0]["rbc"])
     done = False
     per_day = STEPS_PER_DAY
     while not done:
@@ -197,7 +221,7 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
                 ctx.checkpoint({"actions": np.array(actions), "infos": infos, "latency": latency,
                                 "agent": agent.state_dict() if agent is not None else None,
                                 "rbc": None if rbc is None else rbc.setpoints.copy() if isinstance(rbc, RBC)
-                                else rbc.rng.bit_generator.state}, len(infos))
+                                else rbc.state()}, len(infos))
     evaluation = slice(_commissioning_steps(cfg), None)
     return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
 
