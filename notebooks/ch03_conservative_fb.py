@@ -621,8 +621,10 @@ if not d4rl_sweep:
     unchecked.append("VC-FB's sensitivity to tau on D4RL")
 if not d4rl_grid:
     unchecked.append("on D4RL VC-FB and MC-FB improve on FB but stay below CQL (no D4RL runs at this preset)")
-if not sens:
-    unchecked.append("VC-FB / MC-FB sensitivity to the budget tau and the action samples N")
+if not cc.tau_sweep:
+    unchecked.append("VC-FB / MC-FB sensitivity to the budget tau")
+if not cc.samples_sweep:
+    unchecked.append("VC-FB / MC-FB sensitivity to the action samples N")
 trained = {(d, a) for d, a, _ in cc.settings}
 unchecked += [f"the 100k results on {X.DOMAIN_LABELS.get(d, d)} / {X.DATASET_LABELS[a]}"
               for d in ("walker", "quadruped", X.MAZE, "jaco") for a in ("rnd", "diayn", "random")

@@ -849,7 +849,11 @@ def _default() -> Preset:
             sizes=(10_000, 100_000, 300_000),
             size_domains=("point_mass_maze",),
             overestimate_sizes=(10_000, 100_000, 300_000),
-            tau_sweep=(),  # the appendix sweeps are left to `full`
+            # the appendix τ sweep on the maze's RND 100k set (VC-FB, MC-FB; τ = 50 is the
+            # main grid's run): 4 more runs. At this size the penalty never reaches the
+            # thesis's τ = 50 (README, probes of session 9), so the sweep shows what a budget
+            # that binds does; the action-samples sweep is left to `full`
+            tau_sweep=(1.0, 5.0, 50.0),
             samples_sweep=(),
             # D4RL needs Minari's datasets (or SAC trained here to make them): left to `full`
             d4rl=(),
