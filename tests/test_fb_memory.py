@@ -458,3 +458,30 @@ def test_fbm_solves_a_cue_recall_pomdp_that_memoryless_fb_cannot():
     assert bool((gaps["fbm"] > 0.5).all()), gaps["fbm"]
     assert torch.allclose(gaps["fb"][0], -gaps["fb"][1], atol=1e-5)  # the same Q whichever the cue
     assert bool((gaps["fb"].min(0).values <= 1e-5).all())
+
+
+def test_maze_tasks_reach_a_memory_b_as_reward_labelled_windows(tmp_path):
+    """On the point-mass maze a memory-free B reads the goal state g = (x, y, 0, 0); a B
+    with memory reads windows, so it is given the goal's reward relabelled on the data's
+    windows instead, and FB-M infers a task from them (it failed with "needs reward-labelled
+    trajectories" before)."""
+    from thesislib.data import exorl
+    from thesislib.data.relabel import relabel
+    from thesislib.data.uniform_maze import ALGO, collect_uniform_maze
+    from thesislib.training import task_labels
+
+    collect_uniform_maze(tmp_path, episodes=12, steps=20, seed=0)
+    data = exorl.load("point_mass_maze", ALGO, root=tmp_path)
+    task = "point_mass_maze_reach_top_left"
+    plain = task_labels(data, task, 50)
+    assert plain.goal is not None and plain.trajectories is None
+    labels = task_labels(data, task, 50, context=3)
+    assert labels.goal is None and labels.trajectories["seq_obs"].shape == (50, 3, data.obs_dim)
+    rows = np.sort(np.random.default_rng(0).choice(data.transitions, 50, replace=False))
+    np.testing.assert_allclose(labels.rewards, relabel(data, task)[rows])
+    cfg = dataclasses.replace(cfg_for("gru"), context_length=3, context_length_backward=3)
+    agent = make("fbm", data.obs_dim, data.action_dim, cfg)
+    z = labels.infer(agent)
+    assert z.shape[-1] == cfg.d and torch.isfinite(z).all()
+    with pytest.raises(ValueError, match="reward-labelled trajectories"):
+        plain.infer(agent)

@@ -176,13 +176,16 @@ def task_labels(dataset, task: str, k: int, seed: int = 0, *, context: int = 0,
 
     ``context > 0`` (an agent whose B has memory, ``agent.label_context``) adds the
     reward-labelled trajectories of Chapter 4: the ``context``-step windows ending at each
-    labelled state; ``observation`` is the view they (and the labelled states) read."""
+    labelled state; ``observation`` is the view they (and the labelled states) read. A B
+    with memory reads windows, not a lone goal state, so on the maze it too is given the
+    reward-labelled windows (the goal's reward relabelled on the dataset), Eq. (z inference
+    with trajectories)."""
     from .evaluation import TaskLabels
 
     from .envs import split_name
 
     domain, name = split_name(task)
-    if domain == "point_mass_maze":
+    if domain == "point_mass_maze" and not context:
         from .envs.tasks import MAZE_GOALS
 
         return TaskLabels(goal=np.array([*MAZE_GOALS[name], 0.0, 0.0], np.float32))
