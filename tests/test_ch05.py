@@ -113,7 +113,8 @@ def test_building_claims_when_pearl_dominates():
     claims = X.building_claims(cis, n, "b", controllers)
     assert [c.key for c in claims] == [
         "b.pearl_emits_less", "b.pearl_comfort", "b.pearl_beats_random", "b.pearl_beats_constant",
-        "b.pearl_beats_blind_planner", "b.pearl_beats_rbc", "b.pearl_beats_ppo", "b.pearl_beats_sac", "b.pearl_beats_mpc_dnn",
+        "b.pearl_beats_blind_planner", "b.pearl_beats_rbc", "b.pearl_beats_ppo", "b.pearl_beats_sac",
+        "b.pearl_beats_mpc_dnn",
         "b.pearl_highest_reward", "b.pearl_emits_least_of_learners", "b.oracle_beats_pearl"]
     assert all(c.holds for c in claims)
     assert all(c.rule for c in claims)

@@ -34,9 +34,9 @@ from ..sweep import RunSpec, grid, run_grid
 from .ch05_runs import BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
 
 #: display names of the controllers (and the decomposition variants)
-NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind planner", "rbc": "RBC", "ppo": "PPO", "sac": "SAC", "pearl": "PEARL",
-         "mpc_dnn": "MPC-DNN", "oracle": "Oracle", "det_mppi": "PEARL[Deterministic,MPPI]",
-         "prob_rs": "PEARL[Probabilistic,RS]"}
+NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind planner", "rbc": "RBC", "ppo": "PPO",
+         "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
+         "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
 #: the main table's metrics (Chapter 5, "Results")
 METRICS = ("emissions_t", "infraction_days_pct", "latency_s", "reward")
 #: (network, planner) of each cell of Table "agent decomposition"
