@@ -503,16 +503,22 @@ else:
 #
 # VC-FB and MC-FB on the maze's RND 100k set with τ (the Lagrangian budget of the
 # penalty, Appendix C "α tuning") or N (action samples per source of Eq. logsumexp) changed.
+# The thesis plots the IQM (top row). Where most goals score 0 in every run (the maze at
+# `default`, whose three goals beyond the start room are not reached), the IQM of the
+# seed × task scores is 0 whatever the start-room goal scores, so the bottom row adds the
+# mean over seeds and tasks (95% stratified-bootstrap CI).
 
 # %%
 sens = X.sensitivity_tables(grid, results)
+sens_mean = X.sensitivity_tables(grid, results, statistic="mean")
 if sens:
-    report.figure(FIG.sensitivity_figure(sens), "sensitivity")
-    for name, t in sens.items():
-        shown_t = t.assign(method=t["method"].map(L)).set_index(["value", "method"])
-        display(shown_t)
-        report.table(shown_t, "sensitivity_" + ("tau" if "τ" in name else "samples"),
-                     caption=f"IQM vs {name} (maze, RND 100k)")
+    report.figure(FIG.sensitivity_figure(sens, sens_mean), "sensitivity")
+    for stat, tabs in (("IQM", sens), ("mean", sens_mean)):
+        for name, t in tabs.items():
+            shown_t = t.assign(method=t["method"].map(L)).set_index(["value", "method"])
+            display(shown_t)
+            stem = "sensitivity_" + ("tau" if "τ" in name else "samples") + ("" if stat == "IQM" else "_mean")
+            report.table(shown_t, stem, caption=f"{stat} vs {name} (maze, RND 100k)")
 else:
     print("the sensitivity sweeps are not part of this preset (see `full`)")
 

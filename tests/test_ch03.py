@@ -494,3 +494,27 @@ def test_ch03_notebook_runs_at_smoke(tmp_path):
     # the collected data are reported as such, with their sizes
     datasets = pd.read_csv(out / "datasets.csv")
     assert set(datasets["source"]) == {"collected here"}
+
+
+def test_sensitivity_means_see_what_the_iqm_hides():
+    """Three of four maze goals at 0 make every IQM 0; the mean still shows the fourth."""
+    preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
+        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), samples_sweep=()))
+    grid = X.build_grid(preset, _sources(preset))
+    results = {}
+    for *_, run in grid.runs["tau"]:
+        row = [0.0] * len(run.tasks)
+        row[0] = 4.0 * run.config.conservative_budget  # only the first task scores
+        results[run] = {"seeds": [0], "tasks": list(run.tasks), "best_scores": [row]}
+    iqm = X.sensitivity_tables(grid, results)["budget τ"]
+    mean = X.sensitivity_tables(grid, results, statistic="mean")["budget τ"]
+    assert (iqm["IQM"] == 0).all()
+    n_tasks = len(next(iter(results)).tasks)
+    for _, r in mean.iterrows():
+        assert r["mean"] == pytest.approx(4.0 * r["value"] / n_tasks)
+    with pytest.raises(ValueError, match="statistic"):
+        X.iqm_table(X.sweep_frame(grid, results, "tau", "conservative_budget"), ["vcfb"], statistic="median")
+    from thesislib.experiments import ch03_figures as FIG
+
+    fig = FIG.sensitivity_figure({"budget τ": iqm}, {"budget τ": mean})
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "mean score"

@@ -232,15 +232,19 @@ def sweep_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str, fiel
     return scores_frame(grid, results, experiment).assign(value=values)
 
 
-def sensitivity_tables(grid: Grid, results: dict[TrainRun, dict]) -> dict[str, pd.DataFrame]:
+def sensitivity_tables(grid: Grid, results: dict[TrainRun, dict], statistic: str = "IQM"
+                       ) -> dict[str, pd.DataFrame]:
     """The appendix sweeps in the grid (the conservative budget τ, the action samples N):
-    IQM by swept value and method, keyed by the swept quantity's name."""
+    IQM (the thesis's figures) or mean, by swept value and method, keyed by the swept
+    quantity's name. The mean is shown beside the IQM where most task scores are 0 (the
+    maze at `default`: an IQM of 12 seed-task scores of which 9 are 0 is 0 whatever the
+    start-room goal scores)."""
     tables = {}
     for experiment, field, name in (("tau", "conservative_budget", "budget τ"),
                                     ("samples", "ood_action_samples", "samples N")):
         if grid.runs[experiment]:
             frame = sweep_frame(grid, results, experiment, field)
-            tables[name] = iqm_table(frame, sorted(set(frame["method"])), by=["value"])
+            tables[name] = iqm_table(frame, sorted(set(frame["method"])), by=["value"], statistic=statistic)
     return tables
 
 
@@ -371,9 +375,12 @@ def _common(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
 
 
 def iqm_table(scores: pd.DataFrame, methods: Sequence[str], *, by: Sequence[str] = (), reps: int = 2000,
-              seed: int = 0) -> pd.DataFrame:
+              seed: int = 0, statistic: str = "IQM") -> pd.DataFrame:
     """IQM (x 1,000) with 95% CIs per method (and per ``by`` group) over the settings every
-    method ran."""
+    method ran; ``statistic="mean"`` gives the mean instead (column ``mean``)."""
+    estimators = {"IQM": stats.iqm, "mean": stats.mean}
+    if statistic not in estimators:
+        raise ValueError(f"statistic must be one of {sorted(estimators)}, not {statistic!r}")
     rows = []
     groups = scores.groupby(list(by), dropna=False) if by else [((), scores)]
     for key, g in groups:
@@ -382,9 +389,10 @@ def iqm_table(scores: pd.DataFrame, methods: Sequence[str], *, by: Sequence[str]
             continue
         g = _common(g, present)
         for k, m in enumerate(present):
-            p, lo, hi = stats.interval_estimate(score_matrix(g, m), reps=reps, rng=np.random.default_rng([seed, k]))
+            p, lo, hi = stats.interval_estimate(score_matrix(g, m), estimators[statistic], reps=reps,
+                                                rng=np.random.default_rng([seed, k]))
             key = key if isinstance(key, tuple) else (key,)
-            rows.append({**dict(zip(by, key)), "method": m, "IQM": MAX_SCORE * p, "low": MAX_SCORE * lo,
+            rows.append({**dict(zip(by, key)), "method": m, statistic: MAX_SCORE * p, "low": MAX_SCORE * lo,
                          "high": MAX_SCORE * hi})
     return pd.DataFrame(rows)
 

@@ -163,20 +163,25 @@ def learning_curves_figure(curves: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def sensitivity_figure(tables: Mapping[str, pd.DataFrame]) -> plt.Figure:
+def sensitivity_figure(tables: Mapping[str, pd.DataFrame],
+                       means: Mapping[str, pd.DataFrame] | None = None) -> plt.Figure:
     """Appendix: IQM (95% CI) against a swept hyperparameter, one panel per sweep
-    (``tables[name]`` has columns value, method, IQM, low, high)."""
-    fig, axes = plt.subplots(1, len(tables), figsize=(4.2 * len(tables), 3.4), layout="constrained", squeeze=False)
-    for ax, (name, t) in zip(axes[0], tables.items()):
-        for m, g in t.groupby("method", sort=False):
-            g = g.sort_values("value")
-            c = COLOURS.get(_label(m))
-            # arrays, not Series: matplotlib calls float() on a one-row Series (deprecated in pandas)
-            yerr = [(g["IQM"] - g["low"]).to_numpy(), (g["high"] - g["IQM"]).to_numpy()]
-            ax.errorbar(g["value"].to_numpy(), g["IQM"].to_numpy(), yerr=yerr, marker="o", capsize=3, color=c,
-                        label=_label(m))
-        ax.set(xscale="log", xlabel=name, ylabel="IQM score")
-        ax.legend(fontsize=7)
+    (``tables[name]`` has columns value, method, IQM, low, high); with ``means`` (the same
+    with a ``mean`` column) a second row shows the mean score, 95% CI."""
+    rows = [("IQM", tables)] + ([("mean", means)] if means else [])
+    fig, axes = plt.subplots(len(rows), len(tables), figsize=(4.2 * len(tables), 3.4 * len(rows)),
+                             layout="constrained", squeeze=False)
+    for r, (col, tabs) in enumerate(rows):
+        for ax, (name, t) in zip(axes[r], tabs.items()):
+            for m, g in t.groupby("method", sort=False):
+                g = g.sort_values("value")
+                c = COLOURS.get(_label(m))
+                # arrays, not Series: matplotlib calls float() on a one-row Series (deprecated in pandas)
+                yerr = [(g[col] - g["low"]).to_numpy(), (g["high"] - g[col]).to_numpy()]
+                ax.errorbar(g["value"].to_numpy(), g[col].to_numpy(), yerr=yerr, marker="o", capsize=3, color=c,
+                            label=_label(m))
+            ax.set(xscale="log", xlabel=name, ylabel=f"{col} score")
+            ax.legend(fontsize=7)
     return fig
 
 
