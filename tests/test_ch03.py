@@ -516,5 +516,6 @@ def test_sensitivity_means_see_what_the_iqm_hides():
         X.iqm_table(X.sweep_frame(grid, results, "tau", "conservative_budget"), ["vcfb"], statistic="median")
     from thesislib.experiments import ch03_figures as FIG
 
-    fig = FIG.sensitivity_figure({"budget τ": iqm}, {"budget τ": mean})
+    fig = FIG.sensitivity_figure({"budget τ": iqm}, {"budget τ": mean}, {"fb": {"IQM": 0.0, "mean": 7.0}})
     assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "mean score"
+    assert [ln.get_ydata()[0] for ln in fig.axes[1].lines if ln.get_linestyle() == "--"] == [7.0]

@@ -164,10 +164,13 @@ def learning_curves_figure(curves: pd.DataFrame) -> plt.Figure:
 
 
 def sensitivity_figure(tables: Mapping[str, pd.DataFrame],
-                       means: Mapping[str, pd.DataFrame] | None = None) -> plt.Figure:
+                       means: Mapping[str, pd.DataFrame] | None = None,
+                       reference: Mapping[str, Mapping[str, float]] | None = None) -> plt.Figure:
     """Appendix: IQM (95% CI) against a swept hyperparameter, one panel per sweep
     (``tables[name]`` has columns value, method, IQM, low, high); with ``means`` (the same
-    with a ``mean`` column) a second row shows the mean score, 95% CI."""
+    with a ``mean`` column) a second row shows the mean score, 95% CI. ``reference``
+    (``{method: {"IQM": v, "mean": w}}``, e.g. FB on the same data, which has no budget)
+    is drawn as a dashed line in each row."""
     rows = [("IQM", tables)] + ([("mean", means)] if means else [])
     fig, axes = plt.subplots(len(rows), len(tables), figsize=(4.2 * len(tables), 3.4 * len(rows)),
                              layout="constrained", squeeze=False)
@@ -180,6 +183,9 @@ def sensitivity_figure(tables: Mapping[str, pd.DataFrame],
                 yerr = [(g[col] - g["low"]).to_numpy(), (g["high"] - g[col]).to_numpy()]
                 ax.errorbar(g["value"].to_numpy(), g[col].to_numpy(), yerr=yerr, marker="o", capsize=3, color=c,
                             label=_label(m))
+            for m, v in (reference or {}).items():
+                if col in v:
+                    ax.axhline(v[col], ls="--", lw=1, color=COLOURS.get(_label(m), "0.4"), label=f"{_label(m)} (no τ)")
             ax.set(xscale="log", xlabel=name, ylabel=f"{col} score")
             ax.legend(fontsize=7)
     return fig
