@@ -511,12 +511,9 @@ else:
 # %%
 sens = X.sensitivity_tables(grid, results)
 sens_mean = X.sensitivity_tables(grid, results, statistic="mean")
-# FB on the same data (the main grid's run; FB has no budget) as a dashed line
-fb_same = main[(main["domain"] == "point_mass_maze") & (main["dataset"] == "rnd") & (main["method"] == "fb")]
-fb_line = {"fb": {stat: float(X.iqm_table(fb_same, ["fb"], statistic=stat)[stat].iloc[0])
-                  for stat in ("IQM", "mean")}} if len(fb_same) else None
 if sens:
-    report.figure(FIG.sensitivity_figure(sens, sens_mean, fb_line), "sensitivity")
+    # FB on the same data (the main grid's run; FB has no budget) as a dashed line
+    report.figure(FIG.sensitivity_figure(sens, sens_mean, X.sensitivity_reference(grid, results)), "sensitivity")
     for stat, tabs in (("IQM", sens), ("mean", sens_mean)):
         for name, t in tabs.items():
             shown_t = t.assign(method=t["method"].map(L)).set_index(["value", "method"])

@@ -519,3 +519,20 @@ def test_sensitivity_means_see_what_the_iqm_hides():
     fig = FIG.sensitivity_figure({"budget τ": iqm}, {"budget τ": mean}, {"fb": {"IQM": 0.0, "mean": 7.0}})
     assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "mean score"
     assert [ln.get_ydata()[0] for ln in fig.axes[1].lines if ln.get_linestyle() == "--"] == [7.0]
+
+
+def test_sensitivity_reference_is_fb_on_the_swept_data():
+    preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
+        get_preset("smoke").conservative, tau_sweep=(5.0,), samples_sweep=()))
+    grid = X.build_grid(preset, _sources(preset))
+    (d, a, n), = {tuple(r[1:4]) for r in grid.runs["tau"]}
+    results = {}
+    for m, dom, alg, size, run in grid.runs["main"]:
+        score = 8.0 if (m, dom, alg, size) == ("fb", d, a, n) else 500.0  # other data must not leak in
+        row = [score] + [0.0] * (len(run.tasks) - 1)
+        results[run] = {"seeds": [0, 1], "tasks": list(run.tasks), "best_scores": [row, row]}
+    ref = X.sensitivity_reference(grid, results)
+    k = len(next(r for m, *_, r in grid.runs["main"] if m == "fb").tasks)
+    assert ref["fb"]["mean"] == pytest.approx(8.0 / k)
+    assert ref["fb"]["IQM"] == pytest.approx(X.MAX_SCORE * X.stats.iqm(np.asarray([[8.0] + [0.0] * (k - 1)] * 2)
+                                                                          / X.MAX_SCORE))

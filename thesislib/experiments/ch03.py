@@ -248,6 +248,19 @@ def sensitivity_tables(grid: Grid, results: dict[TrainRun, dict], statistic: str
     return tables
 
 
+def sensitivity_reference(grid: Grid, results: dict[TrainRun, dict], method: str = "fb"
+                          ) -> dict[str, dict[str, float]]:
+    """``{method: {"IQM": v, "mean": w}}``: ``method``'s main-grid scores on the data the
+    sensitivity sweeps train on (FB has no budget to sweep, so the figure draws it as a
+    line); empty when the grid has no sweep or no such run."""
+    swept = {(d, a, n) for exp in ("tau", "samples") for _, d, a, n, _ in grid.runs[exp]}
+    rows = [row for row in grid.runs["main"] if row[0] == method and tuple(row[1:4]) in swept]
+    if not rows:
+        return {}
+    x = score_matrix(scores_frame(Grid({"main": rows}), results, "main"), method)
+    return {method: {"IQM": MAX_SCORE * stats.iqm(x), "mean": MAX_SCORE * stats.mean(x)}}
+
+
 def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:
     """Train (or load) every run of the grid; returns the grid and ``{run: result}``."""
     grid = build_grid(preset, sources, device)
