@@ -122,6 +122,11 @@ class FBConfig:
     """Element-wise clamp of F's and B's gradients (Appendix G); None disables it."""
     amp: bool = False
     """bf16 autocast of the matmuls (CPU and CUDA); the losses stay in fp32."""
+    engine: str = "eager"
+    """How the FB family trains: "compiled" (one ``torch.compile``d pure-function update,
+    :mod:`thesislib.agents.engine`; the `default` and `full` presets) or "eager" (autograd
+    and ``torch.optim``: the reference, the fallback, and `smoke`, whose 40-update runs
+    would spend more time compiling than training). FB-M and FB-stack train eagerly."""
     gru_hidden: tuple[int, ...] = (512, 512)
     context_length: int = 32
     context_length_backward: int = 8
@@ -815,12 +820,13 @@ def _default() -> Preset:
     # the small FB networks and protocol Chapters 3 and 4 share at `default`
     small_fb = dict(d=32, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),
                     preprocessor_out=64, actor_hidden=(64,), batch_size=128, lr=3e-4, z_inference_labels=5_000,
-                    eval_every=2_000, eval_episodes=3)
+                    eval_every=2_000, eval_episodes=3, engine="compiled")
     return Preset(
         name="default",
         description="at most an hour per chapter on a 2-core CPU; the qualitative claims show",
         background=BackgroundConfig(),
         fb=FBConfig(
+            engine="compiled",
             forward_hidden=(256, 256),
             backward_hidden=(256, 256),
             preprocessor_hidden=(256,),
@@ -932,7 +938,7 @@ def _full() -> Preset:
             planner_episodes=10,
             memory_updates=1_000,
         ),
-        fb=FBConfig(),
+        fb=FBConfig(engine="compiled"),
         offline=OfflineBaselineConfig(),
         partial=PartialObservabilityConfig(),
         buildings=BuildingsConfig(),

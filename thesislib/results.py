@@ -374,15 +374,16 @@ def from_plain_state(obj: Any) -> Any:
     return obj
 
 
-def check_finite(value: float, what: str, step: int, ctx: "RunContext | None" = None) -> float:
+def check_finite(value: float, what: str, step: "int | str", ctx: "RunContext | None" = None) -> float:
     """``value`` as a float, or :class:`NonFiniteError` if it is NaN or infinite, naming
     ``what``, the step and (inside a run) the run and whether its checkpoint is kept."""
     value = float(value)
     if not math.isfinite(value):
         where = f" of run {ctx.name} [{ctx.key}]" if ctx is not None else ""
+        at = f"at step {step}" if isinstance(step, int) else f"in steps {step}"
         kept = " (its last checkpoint is kept)" if ctx is not None and ctx.checkpoint_path.exists() else ""
         raise NonFiniteError(
-            f"{what} became {value} at step {step}{where}{kept}; "
+            f"{what} became {value} {at}{where}{kept}; "
             "nothing was stored as a result. Lower the learning rate or check the data, "
             "then run again."
         )

@@ -96,13 +96,28 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
 
     bar = tqdm(total=steps, initial=start, desc=method, disable=not progress, leave=False, mininterval=1.0)
     t0 = time.perf_counter()
+    # an agent with update_tensors (the FB family) leaves its metrics on the device; they are
+    # read, and checked for NaN, at log and evaluation steps only (a non-finite loss stays
+    # non-finite, so the check names the range of steps it appeared in)
+    lazy = getattr(agent, "update_tensors", None)
+    checked = start
     for step in range(start + 1, steps + 1):
         batch = (sample_stacked_sequences(dataset, rngs, batch_size, seq_len, **views) if seq_len
                  else sample_stacked(dataset, rngs, batch_size, future_gamma))
-        metrics = agent.update(batch, step)
-        _check(metrics, method, step, ctx)
+        if lazy is None:
+            metrics = agent.update(batch, step)
+            _check(metrics, method, step, ctx)
+            checked = step
+        else:
+            metrics = lazy(batch, step)
         if on_step is not None:
-            on_step(step, metrics)
+            on_step(step, {k: float(v) for k, v in metrics.items()})
+        if step % log_every == 0 or step == steps or step in eval_at:
+            if lazy is not None:
+                metrics = {k: float(v) for k, v in metrics.items()}
+                where = step if checked == step - 1 else f"{checked + 1}-{step}"
+                _check(metrics, method, where, ctx)
+                checked = step
         if step % log_every == 0 or step == steps:
             state["log"]["step"].append(step)
             for k, v in metrics.items():

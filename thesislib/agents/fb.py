@@ -42,6 +42,8 @@ CONSERVATIVE = ("none", "value", "measure", "directed")
 MEMORY = ("none", *MEMORY_MODELS)
 #: which networks get a memory model (Chapter 4 failure-mode / memory-model figures)
 MEMORY_ROUTES = ("all", "b_only", "f_pi_only")
+#: training engines: one compiled pure-function step, or the eager reference (:mod:`.engine`)
+ENGINES = ("compiled", "eager")
 
 
 @dataclass
@@ -167,7 +169,7 @@ def _q(F: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return (F * z.unsqueeze(1)).sum(-1)
 
 
-def action_samples(agent, obs, next_obs, z) -> tuple[torch.Tensor, torch.Tensor]:
+def action_samples(agent, obs, next_obs, z, draws: dict | None = None, actor=None) -> tuple[torch.Tensor, torch.Tensor]:
     """The maximum-value approximator's action samples, Eq. (logsumexp Q).
 
     Returns ``(states, actions)`` of shape ``S x K x n x .``: ``thesis`` draws N
@@ -175,22 +177,48 @@ def action_samples(agent, obs, next_obs, z) -> tuple[torch.Tensor, torch.Tensor]
     evaluated at s, as the thesis's equation and CQL's code do); ``reference``
     draws 3N uniform, N at s, N at s' evaluated at s' (as the zero-shot-rl code).
     ``agent`` needs ``cfg``, ``actor``, ``rand``/``randn`` and ``action_dim`` (FB and USF have them).
+    ``draws`` (``unif``, ``policy_noise``) are the random numbers if already drawn
+    (:meth:`FB.draw`); ``actor`` the policy network to call (default ``agent.actor``).
     """
     cfg, N = agent.cfg, agent.cfg.ood_action_samples
     S, n, _ = obs.shape
     ref = cfg.penalty_samples == "reference"
     n_unif = 3 * N if ref else N
-    unif = agent.rand(n_unif, n, agent.action_dim) * 2 - 1  # S x N x n x a
+    draws = draws if draws is not None else penalty_draws(agent, n)
+    actor = agent.actor if actor is None else actor
+    unif = draws["unif"] * 2 - 1  # S x N x n x a
     rep = lambda x, k: x.unsqueeze(1).expand(S, k, *x.shape[1:])  # noqa: E731
     with torch.no_grad():
-        noise = agent.randn(2 * N, n, agent.action_dim)
-        a_s = noisy_action(agent.actor(rep(obs, N), rep(z, N)), noise[:, :N], cfg.policy_noise_std,
+        noise = draws["policy_noise"]
+        a_s = noisy_action(actor(rep(obs, N), rep(z, N)), noise[:, :N], cfg.policy_noise_std,
                            cfg.policy_noise_clip)
-        a_next = noisy_action(agent.actor(rep(next_obs, N), rep(z, N)), noise[:, N:], cfg.policy_noise_std,
+        a_next = noisy_action(actor(rep(next_obs, N), rep(z, N)), noise[:, N:], cfg.policy_noise_std,
                               cfg.policy_noise_clip)
     actions = torch.cat([unif, a_s, a_next], 1)
     states = torch.cat([rep(obs, n_unif + N), rep(next_obs if ref else obs, N)], 1)
     return states, actions
+
+
+def penalty_draws(agent, n: int) -> dict[str, torch.Tensor]:
+    """The random numbers of :func:`action_samples` for a batch of ``n``: uniform actions
+    on [0, 1) (``S x K_u x n x a``) and the policy samples' smoothing noise (``S x 2N x n x a``)."""
+    N = agent.cfg.ood_action_samples
+    n_unif = 3 * N if agent.cfg.penalty_samples == "reference" else N
+    return {"unif": agent.rand(n_unif, n, agent.action_dim), "policy_noise": agent.randn(2 * N, n, agent.action_dim)}
+
+
+class Nets(nn.Module):
+    """An agent's networks under one module, so that :func:`torch.func.functional_call`
+    can run any of the agent's methods with every parameter swapped at once (the compiled
+    engine, :mod:`.engine`): ``nets(fn, *args)`` is ``fn(nets, *args)``."""
+
+    def __init__(self, **modules: nn.Module):
+        super().__init__()
+        for name, module in modules.items():
+            self.add_module(name, module)
+
+    def forward(self, fn, *args):
+        return fn(self, *args)
 
 
 class FB(StackedAgent):
@@ -230,6 +258,7 @@ class FB(StackedAgent):
         self.actor = Actor(obs_dim, action_dim, self.d, cfg, g, dev, **fm)
         self.F_target = ForwardNet(obs_dim, action_dim, self.d, cfg, g, dev, **fm)
         self.B_target = BackwardNet(obs_dim, self.d, cfg, g, dev, **bm)
+        self.nets = Nets(F=self.F, B=self.B, actor=self.actor, F_target=self.F_target, B_target=self.B_target)
         self.F_target.load_state_dict(self.F.state_dict())
         self.B_target.load_state_dict(self.B.state_dict())
         for p in [*self.F_target.parameters(), *self.B_target.parameters()]:
@@ -240,10 +269,16 @@ class FB(StackedAgent):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, **fused)
         if conservative != "none":
             self.log_alpha = torch.zeros(self.S, device=dev, requires_grad=True)
-            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, **fused)
             self._optimisers = (*self._optimisers, "alpha_opt")
             self._tensors = ("log_alpha",)
         self._amp = bool(cfg.amp)
+        engine = getattr(cfg, "engine", "eager")
+        if engine not in ENGINES:
+            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
+        #: "compiled" (:mod:`.engine`, memory-free FB family) or "eager" (autograd + torch.optim)
+        self.engine = engine
+        self._compiled = None
 
     def _setup_memory(self, memory: str) -> None:
         """Which networks get which memory model, their context lengths and the window
@@ -279,18 +314,38 @@ class FB(StackedAgent):
         #: window length of the reward-labelled trajectories task inference needs
         self.label_context = self.context_backward if self.needs_trajectories else 0
 
-    # ------------------------------------------------------------------ z sampling
+    # ------------------------------------------------------------------ random draws
+    def draw(self, n: int) -> dict[str, torch.Tensor]:
+        """Every random number of one update on a batch of ``n``, from each seed's generator
+        in the order the update uses them: the task mixture's sphere draw, mixing coin and
+        shuffle (``z``, ``mix``, ``perm``), the target-policy / actor smoothing noise
+        (``noise``), DVC-FB's goal shuffle (``perm_goal``) and the penalty's action samples
+        (:func:`penalty_draws`). Both engines take them as inputs, so the compiled step is a
+        pure function of (state, batch, draws) and sees the eager step's numbers."""
+        r = {"z": self.randn(n, self.d), "mix": self.rand(n), "perm": self.randperm(n),
+             "noise": self.randn(2, n, self.action_dim)}
+        if self.conservative == "directed":
+            r["perm_goal"] = self.randperm(n)
+        if self.conservative != "none":
+            r |= penalty_draws(self, n)
+        return r
+
     def sample_z(self, obs: torch.Tensor, b_batch: torch.Tensor | None = None) -> torch.Tensor:
         """Appendix C, task sampling distribution: uniform on the sqrt(d) sphere, each
         replaced with probability ``z_mix_ratio`` by B(s) of a shuffled batch state
         (``b_batch``: B of the batch already computed, ``S x n x d``, as FB-M passes)."""
+        n = obs.shape[1]
+        r = {"z": self.randn(n, self.d), "mix": self.rand(n), "perm": self.randperm(n)}
+        return self._task_mixture(self.nets, obs, r, b_batch)
+
+    def _task_mixture(self, nets, obs, r, b_batch=None) -> torch.Tensor:
         S, n = obs.shape[:2]
-        z = normalise_rows(self.randn(n, self.d), math.sqrt(self.d))
-        mix = self.rand(n) < self.cfg.z_mix_ratio
-        perm = self.randperm(n)
+        z = normalise_rows(r["z"], math.sqrt(self.d))
+        mix = r["mix"] < self.cfg.z_mix_ratio
+        perm = r["perm"]
         with torch.no_grad():
             if b_batch is None:
-                zb = self.B(torch.gather(obs, 1, perm.unsqueeze(-1).expand_as(obs)))
+                zb = nets.B(torch.gather(obs, 1, perm.unsqueeze(-1).expand_as(obs))).detach()
             else:
                 zb = torch.gather(b_batch.detach().float(), 1, perm.unsqueeze(-1).expand(S, n, self.d))
         return torch.where(mix.unsqueeze(-1), zb, z)
@@ -301,14 +356,40 @@ class FB(StackedAgent):
 
         A batch with windows (``seq_obs``, ``seq_action``, ``seq_prev_action`` and
         optionally B's own view ``seq_obs_backward``, :mod:`thesislib.data.sequences`)
-        trains the memory networks; a memory agent needs one."""
+        trains the memory networks; a memory agent needs one. Returns the metrics as
+        floats (means over seeds); :meth:`update_tensors` leaves them on the device."""
+        return {k: float(v) for k, v in self.update_tensors(batch, step).items()}
+
+    def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
+        """:meth:`update` without reading its metrics back: 0-d tensors (means over seeds),
+        so a training loop synchronises with the device only when it logs them."""
         b = self.batch_tensors(batch)
         seq = self._sequence_tensors(batch)
         if seq is None and self.memory != "none":
             raise AgentConfigError(f"FB with memory {self.memory!r} trains on windows of {self.sequence_length} "
                                    "steps: sample them with thesislib.data.sequences.sample_stacked_sequences")
-        metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"], seq)
-        return mean_metrics(metrics)
+        r = self.draw(b["obs"].shape[1])
+        if seq is None and self._engine() is not None:
+            return self._compiled(b["obs"], b["action"], b["next_obs"], b["discount"], r)
+        metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"], seq, r)
+        return {k: v.detach().float().mean() for k, v in metrics.items()}
+
+    def _engine(self):
+        """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
+        if self.engine != "compiled" or self.memory != "none":
+            return None
+        if self._compiled is None:
+            from .engine import compiled_fb_step
+
+            self._compiled = compiled_fb_step(self)
+            if self._compiled is None:  # compilation unavailable: warned once, run eagerly
+                self.engine = "eager"
+        return self._compiled
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if self._compiled is not None:  # the optimisers now hold new state tensors
+            self._compiled.rebind()
 
     def _sequence_tensors(self, batch) -> dict[str, torch.Tensor] | None:
         get = batch.get if isinstance(batch, dict) else lambda k, d=None: getattr(batch, k, d)
@@ -333,7 +414,7 @@ class FB(StackedAgent):
                                    f"{self.sequence_length} this agent needs")
         return out
 
-    def _inputs(self, seq: dict[str, torch.Tensor]):
+    def _inputs(self, nets, seq: dict[str, torch.Tensor]):
         """What each network reads from a window batch: F's memory prefix (online and
         target), π's embeddings at t and t+1, B's tokens (or latest observations for the
         memory-free networks). Window position ``W-2`` is t, ``W-1`` is t+1."""
@@ -349,71 +430,98 @@ class FB(StackedAgent):
         if self._f_mem is None:
             return obs, next_obs, obs, next_obs, None, None, b_in
         tok_f = torch.cat([o_f, seq["seq_action"]], -1)  # (o_tau, a_tau) tokens
-        f_now = self.F.prefix(tok_f[:, :, t - Lf + 1:t], obs)  # first L-1 tokens, from zeros
+        f_now = nets.F.prefix(tok_f[:, :, t - Lf + 1:t], obs)  # first L-1 tokens, from zeros
         with torch.no_grad():  # target window: t-L+2 .. t, then (o_{t+1}, a') at the end
-            f_next = self.F_target.prefix(tok_f[:, :, t - Lf + 2:t + 1], next_obs)
+            f_next = nets.F_target.prefix(tok_f[:, :, t - Lf + 2:t + 1], next_obs)
         # π reads (o_tau, a_{tau-1}) from t-L+1: one pass gives its embeddings at t and t+1
-        h_pi, _ = self.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - Lf + 1:], need_state=False,
+        h_pi, _ = nets.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - Lf + 1:], need_state=False,
                                last=2)
         return obs, next_obs, f_now, f_next, h_pi[:, :, -2], h_pi[:, :, -1].detach(), b_in
 
-    def _pi(self, h_s, obs, z):
-        return self.actor(obs, z) if h_s is None else self.actor.from_embedding(h_s, obs, z)
+    def _pi(self, nets, h_s, obs, z):
+        return nets.actor(obs, z) if h_s is None else nets.actor.from_embedding(h_s, obs, z)
 
     def _autocast(self):
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._amp)
 
-    def _update(self, obs, action, next_obs, discount, seq=None) -> dict[str, torch.Tensor]:
+    def fb_objective(self, nets, obs, action, next_obs, discount, seq, r, alpha_of):
+        """F's and B's loss on a batch, Eq. (FB loss) + the orthonormality regulariser, plus
+        α times the conservative penalty, Eq. (VC-FB / MC-FB / DVC-FB loss), summed over seeds.
+
+        ``nets`` are the networks to read (:class:`Nets`: the agent's own, or the compiled
+        engine's swapped parameters), ``r`` the update's :meth:`draw`, ``alpha_of(penalty)``
+        the α to weigh the penalty with after its dual step (Eq. α Lagrangian). Returns
+        ``(loss, (context, metrics))``; the context is what the actor's step reads."""
         cfg = self.cfg
-        S, n, _ = obs.shape
         Bn = None
         if seq is None:  # transitions: every network reads the observations
             f_now, f_next, pi_now, pi_next, b_in = obs, next_obs, None, None, next_obs
-            z = self.sample_z(obs)
+            z = self._task_mixture(nets, obs, r)
         else:  # windows (Eq. FB with memory); z's B(s) mixture reuses this batch's B
             with self._autocast():
-                obs, next_obs, f_now, f_next, pi_now, pi_next, b_in = self._inputs(seq)
-                Bn = self.B(b_in)
-            z = self.sample_z(obs, Bn)
-        noise = self.randn(2, n, self.action_dim)  # target-policy and actor smoothing noise
+                obs, next_obs, f_now, f_next, pi_now, pi_next, b_in = self._inputs(nets, seq)
+                Bn = nets.B(b_in)
+            z = self._task_mixture(nets, obs, r, Bn)
+        noise = r["noise"]  # target-policy and actor smoothing noise
         with self._autocast():
             # ---- FB update, Eq. (FB loss)
             with torch.no_grad():
-                next_a = noisy_action(self._pi(pi_next, next_obs, z), noise[:, 0], cfg.policy_noise_std,
+                next_a = noisy_action(self._pi(nets, pi_next, next_obs, z), noise[:, 0], cfg.policy_noise_std,
                                       cfg.policy_noise_clip)
-                tF = self.F_target.from_sz(f_next, next_a, self.F_target.embed_sz(next_obs, z))  # S x 2 x n x d
-                tB = self.B_target(b_in)  # S x n x d
-                tM = torch.minimum(*(tF @ tB.unsqueeze(1).transpose(-2, -1)).float().unbind(1))  # S x n x n
-            h_sz = self.F.embed_sz(obs, z)
-            Fo = self.F.from_sz(f_now, action, h_sz)  # S x 2 x n x d
+                tF = nets.F_target.from_sz(f_next, next_a, nets.F_target.embed_sz(next_obs, z))  # S x 2 x n x d
+                tB = nets.B_target(b_in)  # S x n x d
+                tM = torch.minimum(*(tF @ tB.unsqueeze(1).transpose(-2, -1)).float().unbind(1)).detach()  # S x n x n
+            h_sz = nets.F.embed_sz(obs, z)
+            Fo = nets.F.from_sz(f_now, action, h_sz)  # S x 2 x n x d
             if Bn is None:
-                Bn = self.B(b_in)  # S x n x d
+                Bn = nets.B(b_in)  # S x n x d
             M = (Fo @ Bn.unsqueeze(1).transpose(-2, -1)).float()  # S x 2 x n x n
             gamma = (cfg.discount * discount).unsqueeze(1)  # S x 1 x n
             fb = losses.fb_measure_loss(M, tM.unsqueeze(1), gamma).sum(1)  # S
             orth = losses.orthonormality_loss(Bn.float())  # S
             loss = fb + cfg.orthonormality_coef * orth
-            out = {"fb_loss": fb, "orth_loss": orth}
+            out = {"fb_loss": fb.detach(), "orth_loss": orth.detach()}
             # ---- conservative update, Eq. (logsumexp), (α Lagrangian)
             if self.conservative != "none":
-                penalty = self._penalty(obs, action, next_obs, z, Fo, h_sz, Bn, M)
-                alpha = self.tune_alpha(penalty, cfg.conservative_budget)
+                penalty = self._penalty(nets, obs, action, next_obs, z, Fo, h_sz, Bn, M, r)
+                alpha = alpha_of(penalty)
                 loss = loss + alpha * penalty
                 out |= {"penalty": penalty.detach(), "alpha": alpha}
+        out["q"] = torch.minimum(*_q(Fo.detach().float(), z).unbind(1)).mean(-1)
+        f_pi = f_now.detach() if isinstance(f_now, Prefix) else f_now
+        context = {"obs": obs, "z": z, "h_sz": h_sz.detach(), "f_pi": f_pi}
+        if pi_now is not None:
+            context["pi_now"] = pi_now
+        return loss.sum(), (context, out)
+
+    def actor_objective(self, nets, context, noise):
+        """The actor's loss, maximise ``min(F_1^T z, F_2^T z)`` at ``π(s, z)`` plus smoothing
+        noise (Appendix C "Actor"), per seed; F's weights are read, not trained, here."""
+        cfg = self.cfg
+        obs, z = context["obs"], context["z"]
+        with self._autocast():
+            a = noisy_action(self._pi(nets, context.get("pi_now"), obs, z), noise[:, 1], cfg.policy_noise_std,
+                             cfg.policy_noise_clip)
+            Q = _q(nets.F.from_sz(context["f_pi"], a, context["h_sz"]).float(), z)  # S x 2 x n
+            return losses.actor_loss(Q[:, 0], Q[:, 1])  # S
+
+    def _update(self, obs, action, next_obs, discount, seq=None, r=None) -> dict[str, torch.Tensor]:
+        """The eager engine: :meth:`fb_objective` through autograd and ``torch.optim``."""
+        cfg = self.cfg
+        r = self.draw(obs.shape[1]) if r is None else r
+        loss, (context, out) = self.fb_objective(
+            self.nets, obs, action, next_obs, discount, seq, r,
+            lambda penalty: self.tune_alpha(penalty, cfg.conservative_budget))
         self.fb_opt.zero_grad(set_to_none=True)
-        loss.sum().backward()
+        loss.backward()
         if cfg.grad_clip is not None:  # element-wise clamp (Appendix G, VC-FB update step)
             grads = [p.grad for p in self.fb_opt.param_groups[0]["params"] if p.grad is not None]
             torch._foreach_clamp_min_(grads, -cfg.grad_clip)
             torch._foreach_clamp_max_(grads, cfg.grad_clip)
         self.fb_opt.step()
 
-        # ---- actor update: maximise min(F_1^T z, F_2^T z)
-        with self._autocast():
-            a = noisy_action(self._pi(pi_now, obs, z), noise[:, 1], cfg.policy_noise_std, cfg.policy_noise_clip)
-            f_pi = f_now.detach() if isinstance(f_now, Prefix) else f_now
-            Q = _q(self.F.from_sz(f_pi, a, h_sz.detach()).float(), z)  # S x 2 x n
-            pi_loss = losses.actor_loss(Q[:, 0], Q[:, 1])  # S
+        # ---- actor update, after F's step (as the reference code orders them)
+        pi_loss = self.actor_objective(self.nets, context, r["noise"])
         params = list(self.actor.parameters())
         grads = torch.autograd.grad(pi_loss.sum(), params)  # no gradient into F's weights
         for p, g in zip(params, grads):
@@ -426,25 +534,24 @@ class FB(StackedAgent):
         with torch.no_grad():
             for tgt, src in ((self.F_target, self.F), (self.B_target, self.B)):
                 torch._foreach_lerp_(list(tgt.parameters()), list(src.parameters()), cfg.polyak)
-        out |= {"actor_loss": pi_loss.detach(), "q": torch.minimum(*_q(Fo.detach().float(), z).unbind(1)).mean(-1)}
-        return out
+        return out | {"actor_loss": pi_loss.detach()}
 
-    def _penalty(self, obs, action, next_obs, z, Fo, h_sz, Bn, M) -> torch.Tensor:
+    def _penalty(self, nets, obs, action, next_obs, z, Fo, h_sz, Bn, M, r) -> torch.Tensor:
         """The conservative penalty of the chosen variant, summed over the two heads (``S``)."""
         S, n, _ = obs.shape
         if self.conservative == "directed":  # z = B(s_g), s_g ~ D (Eq. DVC-FB loss)
             with torch.no_grad():
-                perm = self.randperm(n)
-                z = self.B(torch.gather(next_obs, 1, perm.unsqueeze(-1).expand_as(next_obs)))
-            h_sz = self.F.embed_sz(obs, z)
-            Fo = self.F.from_sz(obs, action, h_sz)
-        states, actions = action_samples(self, obs, next_obs, z)
+                perm = r["perm_goal"]
+                z = nets.B(torch.gather(next_obs, 1, perm.unsqueeze(-1).expand_as(next_obs))).detach()
+            h_sz = nets.F.embed_sz(obs, z)
+            Fo = nets.F.from_sz(obs, action, h_sz)
+        states, actions = action_samples(self, obs, next_obs, z, r, actor=nets.actor)
         K = actions.shape[1]
         if self.cfg.penalty_samples == "reference":
-            h = self.F.embed_sz(states.reshape(S, K * n, -1), z.repeat(1, K, 1))
+            h = nets.F.embed_sz(states.reshape(S, K * n, -1), z.repeat(1, K, 1))
         else:
             h = h_sz.repeat(1, K, 1)
-        Fk = self.F.from_sz(states.reshape(S, K * n, -1), actions.reshape(S, K * n, -1), h)
+        Fk = nets.F.from_sz(states.reshape(S, K * n, -1), actions.reshape(S, K * n, -1), h)
         Fk = Fk.reshape(S, 2, K, n, self.d)
         if self.cfg.penalty_samples == "reference":  # the reference also puts the data actions in the logsumexp
             Fk = torch.cat([Fk, Fo.unsqueeze(2).expand(S, 2, self.cfg.ood_action_samples, n, self.d)], 2)

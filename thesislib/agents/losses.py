@@ -97,6 +97,16 @@ def alpha_loss(log_alpha: torch.Tensor, penalty: torch.Tensor, budget: float) ->
     return -0.5 * alpha(log_alpha) * (penalty.detach() - budget)
 
 
+def alpha_loss_grad(log_alpha: torch.Tensor, penalty: torch.Tensor, budget: float) -> torch.Tensor:
+    """``d alpha_loss / d log α`` in closed form, element-wise: ``-1/2 α (penalty - τ)``
+    where ``exp(log α)`` lies inside the clamp of :func:`alpha` (autograd's convention for
+    the clamp: the gradient passes on its closed interval), else 0. The compiled engine
+    takes α's dual step with it instead of a nested autograd pass."""
+    a = log_alpha.exp()
+    inside = (a >= 0.0) & (a <= ALPHA_MAX)
+    return torch.where(inside, -0.5 * a * (penalty.detach() - budget), torch.zeros_like(a))
+
+
 # --------------------------------------------------------------------------------------
 # Successor features and their features (Appendix C, USF)
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,193 @@
+"""The compiled training engine of the FB family (thesislib.agents.engine): the compiled
+pure-function update against the eager autograd + torch.optim one, its Adam and α step
+against torch's, resuming, determinism and the warned fallback. Shapes are tiny so that
+each agent kind compiles in seconds; the compiled steps are shared across the tests."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from thesislib.agents import engine, losses, make
+from thesislib.presets import FBConfig, get_preset
+from thesislib.results import RunStore
+from thesislib.ring import N_STATES, ring_dataset
+from thesislib.training import train
+
+TINY = FBConfig(d=4, forward_hidden=(16, 16), backward_hidden=(16, 16), preprocessor_hidden=(16,),
+                preprocessor_out=16, actor_hidden=(16,), batch_size=32, lr=3e-4, polyak=0.05,
+                ood_action_samples=2, alpha_lr=1e-3, conservative_budget=0.5)
+# the ring's shapes, so that the resume test reuses the compiled VC-FB step (one
+# compilation per agent kind costs about 80 s on 2 cores from an empty inductor cache)
+S, N, OBS, ACT = 2, 32, N_STATES, 1
+#: fp32 tolerance after 50 updates: Adam written out and torch's fused kernel round
+#: differently in the last bit, and 50 steps of training amplify that
+ATOL_PARAMS, RTOL_LOSS = 5e-4, 2e-3
+
+
+def batches(k=50, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return [dict(obs=torch.randn(S, N, OBS, generator=g), action=torch.rand(S, N, ACT, generator=g) * 2 - 1,
+                 next_obs=torch.randn(S, N, OBS, generator=g),
+                 discount=(torch.rand(S, N, generator=g) > 0.05).float()) for _ in range(k)]
+
+
+def pair(method, **changes):
+    cfg = dataclasses.replace(TINY, **changes, engine="compiled")
+    eager = make(method, OBS, ACT, dataclasses.replace(cfg, engine="eager"), seeds=(0, 1))
+    compiled = make(method, OBS, ACT, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1))
+    return eager, compiled
+
+
+@pytest.mark.parametrize("method", ["fb", "vcfb", "mcfb", "dvcfb"])
+def test_compiled_updates_match_eager_updates(method):
+    torch.set_num_threads(1)
+    eager, compiled = pair(method)
+    for b in batches():
+        me, mc = eager.update(b), compiled.update(b)
+    assert compiled.engine == "compiled" and compiled._compiled is not None
+    assert mc.keys() == me.keys()
+    for k in me:
+        assert mc[k] == pytest.approx(me[k], rel=RTOL_LOSS, abs=1e-4), k
+    for (name, pe), pc in zip(eager.nets.named_parameters(), compiled.nets.parameters()):
+        torch.testing.assert_close(pc, pe, atol=ATOL_PARAMS, rtol=0, msg=lambda m: f"{method} {name}: {m}")
+    if method != "fb":  # the dual variable moved, and moved alike
+        assert not torch.equal(eager.log_alpha, torch.zeros(S))
+        torch.testing.assert_close(compiled.log_alpha, eager.log_alpha, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("method,changes", [("mcfb", {}), ("dvcfb", {}), ("vcfb", {"penalty_samples": "reference"}),
+                                            ("vcfb", {"grad_clip": None})])
+def test_the_pure_step_uncompiled_matches_eager_updates(method, changes):
+    """The engine's pure function itself (no compiler) against autograd + torch.optim."""
+    torch.set_num_threads(1)
+    eager, pure = pair(method, **changes)
+    step = engine.uncompiled_fb_step(pure)
+    for b in batches(20):
+        me = eager.update(b)
+        t = pure.batch_tensors(b)
+        mp = step(t["obs"], t["action"], t["next_obs"], t["discount"], pure.draw(N))
+    for k in me:
+        assert float(mp[k]) == pytest.approx(me[k], rel=RTOL_LOSS, abs=1e-4), k
+    for pe, pp in zip(eager.nets.parameters(), pure.nets.parameters()):
+        torch.testing.assert_close(pp, pe, atol=ATOL_PARAMS, rtol=0)
+
+
+def test_the_first_compiled_update_equals_the_eager_one_closely():
+    """From identical state one update differs by rounding only."""
+    eager, compiled = pair("vcfb")
+    b = batches(1)[0]
+    me, mc = eager.update(b), compiled.update(b)
+    for k in me:
+        assert mc[k] == pytest.approx(me[k], rel=1e-5, abs=1e-6), k
+    for pe, pc in zip(eager.nets.parameters(), compiled.nets.parameters()):
+        torch.testing.assert_close(pc, pe, atol=1e-6, rtol=1e-5)
+
+
+def test_adam_written_out_is_torch_adam():
+    g = torch.Generator().manual_seed(0)
+    p = torch.randn(3, 4, generator=g)
+    ref = p.clone().requires_grad_(True)
+    opt = torch.optim.Adam([ref], lr=1e-2, fused=True)
+    m, v, t = torch.zeros_like(p), torch.zeros_like(p), torch.zeros(())
+    for _ in range(5):
+        grad = torch.randn(3, 4, generator=g)
+        ref.grad = grad.clone()
+        opt.step()
+        engine.adam_([p], [grad], [m], [v], [t], lr=1e-2, betas=(0.9, 0.999), eps=1e-8)
+    torch.testing.assert_close(p, ref.detach(), atol=1e-7, rtol=1e-6)
+    assert t.item() == 5
+
+
+@pytest.mark.parametrize("log_alpha", [-2.0, 0.0, 3.0, 14.0])  # 14: exp > 1e6, outside the clamp
+def test_alpha_gradient_in_closed_form_is_autograds(log_alpha):
+    la = torch.tensor([log_alpha, log_alpha], requires_grad=True)
+    penalty = torch.tensor([7.0, -2.0])
+    losses.alpha_loss(la, penalty, 5.0).sum().backward()
+    torch.testing.assert_close(losses.alpha_loss_grad(la.detach(), penalty, 5.0), la.grad)
+
+
+def test_same_seed_same_numbers_and_one_compilation_per_kind():
+    torch.set_num_threads(1)
+    cfg = dataclasses.replace(TINY, engine="compiled")
+    a, b = (make("fb", OBS, ACT, cfg, seeds=(0, 1)) for _ in range(2))
+    for batch in batches(5):
+        ma, mb = a.update(batch), b.update(batch)
+    assert ma == mb
+    for pa, pb in zip(a.nets.parameters(), b.nets.parameters()):
+        assert torch.equal(pa, pb)
+    assert a._compiled.fn is b._compiled.fn  # the second agent reused the first one's step
+
+
+def _compiled_run(cfg, ctx):
+    torch.set_num_threads(1)
+    agent = make("vcfb", N_STATES, 1, dataclasses.replace(TINY, engine="compiled"), seeds=(0, 1))
+    probe = lambda ag: {"probe": ag.infer_task_from_goal(np.eye(N_STATES, dtype=np.float32)[0]).numpy()}  # noqa: E731
+    crash = cfg.get("crash")
+    hist = train(agent, ring_dataset(episodes=3, T=50), steps=cfg["steps"], batch_size=N, eval_every=10,
+                 evaluate=probe, ctx=ctx, log_every=5,
+                 on_step=crash and (lambda step, m: _maybe_crash(step, crash)))
+    assert agent.engine == "compiled"
+    return {"log": hist["log"], "evaluations": hist["evaluations"],
+            "log_alpha": agent.log_alpha.tolist()}
+
+
+_CRASHED: set[int] = set()
+
+
+def _maybe_crash(step, at):
+    if step == at and at not in _CRASHED:
+        _CRASHED.add(at)
+        raise KeyboardInterrupt("killed")
+
+
+def test_killed_compiled_run_resumes_to_the_uninterrupted_numbers(tmp_path):
+    store = RunStore(tmp_path)
+    full = store.run(_compiled_run, {"steps": 30}, name="a")
+    with pytest.raises(KeyboardInterrupt):
+        store.run(_compiled_run, {"steps": 30, "crash": 25}, name="b")
+    resumed = store.run(_compiled_run, {"steps": 30, "crash": 25}, name="b")  # from step 20's checkpoint
+    assert resumed == full
+
+
+def test_fallback_when_compilation_fails_warns_and_trains_eagerly(monkeypatch):
+    def broken(fn, device):
+        def fails(*args):
+            raise RuntimeError("no C++ compiler")
+        return fails
+
+    monkeypatch.setattr(engine, "_compile", broken)
+    monkeypatch.setattr(engine, "_STEPS", {})
+    eager, compiled = pair("vcfb", lr=2e-3)  # a config no other test compiled
+    b = batches(2)
+    with pytest.warns(RuntimeWarning, match="compiled training engine is unavailable .*no C\\+\\+ compiler"):
+        mc = compiled.update(b[0])
+    assert compiled.engine == "eager"
+    assert mc == eager.update(b[0])  # the same draws, trained eagerly
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once, not at every step
+        assert compiled.update(b[1]) == eager.update(b[1])
+
+
+def test_cuda_compiles_with_cuda_graphs(monkeypatch):
+    seen = {}
+    monkeypatch.setattr(torch, "compile", lambda fn, **kw: seen.update(kw) or fn)
+    engine._compile(lambda: None, torch.device("cuda"))
+    assert seen["mode"] == "reduce-overhead" and seen["fullgraph"]
+    engine._compile(lambda: None, torch.device("cpu"))
+    assert "mode" not in seen or seen.get("options") == {"cpp_wrapper": True}
+
+
+def test_presets_train_the_fb_family_compiled_except_smoke():
+    for name in ("default", "full"):
+        p = get_preset(name)
+        assert p.fb.engine == "compiled"
+        assert (p.conservative.fb or p.fb).engine == "compiled"
+        assert (p.partial.fb or p.fb).engine == "compiled"
+    assert get_preset("smoke").conservative.fb.engine == "eager"
+    with pytest.raises(ValueError, match="engine must be one of"):
+        make("fb", OBS, ACT, dataclasses.replace(TINY, engine="jit"))

@@ -1,0 +1,250 @@
+"""The compiled training engine of the FB family (FB, VC-FB, MC-FB, DVC-FB; Chapter 3).
+
+At the sizes this package runs on a CPU, one eager FB update costs far more than its
+arithmetic: every small matmul, layer norm and optimiser kernel pays Python and
+dispatcher overhead. The engine removes that overhead by writing the whole update as
+**one pure function** of tensors and compiling it once:
+
+    step(parameters, targets, optimiser state, batch, draws) -> metrics
+
+with the equations read from the agent's own :meth:`~.fb.FB.fb_objective` and
+:meth:`~.fb.FB.actor_objective` (which call :mod:`.losses`), the parameters swapped in
+with :func:`torch.func.functional_call` and the gradients taken with
+:func:`torch.func.grad_and_value`. Inside the step, in this order, as the eager update:
+
+1. F's and B's gradient of Eq. (FB loss) + orthonormality (+ α x penalty), with α's dual
+   step (Eq. α Lagrangian, :func:`.losses.alpha_loss_grad`) taken first;
+2. the element-wise gradient clamp (Appendix G) and Adam on F and B;
+3. the actor's gradient at the updated F, and Adam on the actor;
+4. the Polyak averages of F's and B's targets.
+
+Adam is ``torch.optim.Adam``'s update written out (:func:`adam_`), on the very state
+tensors of the agent's optimisers, so checkpoints are the eager engine's and a run may
+switch engine at any step. The random numbers of an update are drawn eagerly from the
+seeds' generators (:meth:`~.fb.FB.draw`) and passed in as the step's random key: both
+engines see the same numbers, and a stacked seed ``k`` still trains as a separate run.
+
+On CPU the step is compiled with inductor; on CUDA with ``mode="reduce-overhead"`` (CUDA
+graphs). A compiled step is shared by every agent of the same kind, shapes and config
+in a process (:data:`_STEPS`), so a sweep compiles once per agent kind. Where
+compilation fails or is unavailable the agent warns once and trains eagerly.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable
+
+import torch
+
+from . import losses
+
+#: compiled steps shared across agents: (kind, shapes, config, device) -> (template agent, step)
+_STEPS: dict[tuple, tuple[object, Callable]] = {}
+
+
+class EngineUnavailable(RuntimeError):
+    """The compiled engine cannot run here (no compiler, or compilation failed)."""
+
+
+def adam_(params: list[torch.Tensor], grads: list[torch.Tensor], exp_avg: list[torch.Tensor],
+          exp_avg_sq: list[torch.Tensor], steps: list[torch.Tensor], *, lr: float, betas: tuple[float, float],
+          eps: float) -> None:
+    """Adam (Kingma & Ba 2015, Algorithm 1) as ``torch.optim.Adam`` computes it, in place
+    on ``params``, the moment estimates and the step counters (0-d tensors)."""
+    b1, b2 = betas
+    for p, g, m, v, t in zip(params, grads, exp_avg, exp_avg_sq, steps):
+        t.add_(1)
+        m.lerp_(g, 1 - b1)
+        v.mul_(b2).addcmul_(g, g, value=1 - b2)
+        step_size = lr / (1 - b1 ** t)
+        denom = v.sqrt() / torch.sqrt(1 - b2 ** t) + eps
+        p.sub_(step_size * m / denom)
+
+
+def _adam_state(opt: torch.optim.Optimizer) -> tuple[list, list, list, list]:
+    """The parameters of ``opt``'s single group and their Adam state tensors, created as
+    ``torch.optim.Adam`` creates them if the optimiser has not stepped yet."""
+    (group,) = opt.param_groups
+    params, m, v, t = [], [], [], []
+    for p in group["params"]:
+        state = opt.state[p]
+        if not state:
+            dev = p.device if group.get("fused") or group.get("capturable") else torch.device("cpu")
+            state["step"] = torch.zeros((), dtype=torch.float32, device=dev)
+            state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        if state["step"].device != p.device:
+            raise EngineUnavailable("the compiled engine needs the optimiser's step counters on the "
+                                    "parameters' device (build the optimisers with fused=True)")
+        params.append(p.detach())
+        m.append(state["exp_avg"])
+        v.append(state["exp_avg_sq"])
+        t.append(state["step"])
+    return params, m, v, t
+
+
+def _hyper(opt: torch.optim.Optimizer) -> dict:
+    (group,) = opt.param_groups
+    if group["weight_decay"] or group["amsgrad"] or group.get("maximize"):
+        raise EngineUnavailable("the compiled engine implements plain Adam only")
+    return {"lr": float(group["lr"]), "betas": tuple(float(b) for b in group["betas"]), "eps": float(group["eps"])}
+
+
+def _key(agent) -> tuple:
+    return (type(agent).__name__, agent.conservative, agent.memory, agent.obs_dim, agent.action_dim, agent.S,
+            repr(agent.cfg), str(agent.device),
+            tuple((name, _hyper(getattr(agent, name))["lr"]) for name in agent._optimisers))
+
+
+def _build(agent) -> Callable:
+    """The pure update of ``agent``'s kind; ``agent`` is the template whose networks give
+    the structure (every parameter is swapped in) and whose config gives the constants."""
+    nets, cfg = agent.nets, agent.cfg
+    names = [n for n, _ in nets.named_parameters()]
+    fb_names = [n for n in names if n.startswith(("F.", "B."))]
+    actor_names = [n for n in names if n.startswith("actor.")]
+    target_names = [n for n in names if n.startswith(("F_target.", "B_target."))]
+    source_of = {n: n.replace("_target.", ".", 1) for n in target_names}
+    h_fb, h_actor = _hyper(agent.fb_opt), _hyper(agent.actor_opt)
+    conservative = agent.conservative != "none"
+    h_alpha = _hyper(agent.alpha_opt) if conservative else None
+    clip, polyak, budget = cfg.grad_clip, float(cfg.polyak), float(getattr(cfg, "conservative_budget", 0.0))
+
+    def fb_fn(n, *args):
+        return agent.fb_objective(n, *args)
+
+    def actor_fn(n, context, noise):
+        return agent.actor_objective(n, context, noise)
+
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, r: dict) -> dict:
+        actor_p = {k: P[k] for k in actor_names}
+
+        def objective(fb_p):
+            dual = {}
+
+            def alpha_of(penalty):  # α's dual step first, as the eager engine's tune_alpha
+                la = opt["log_alpha"]
+                g = losses.alpha_loss_grad(la, penalty, budget)
+                m = torch.lerp(opt["alpha_m"], g, 1 - h_alpha["betas"][0])
+                v = opt["alpha_v"] * h_alpha["betas"][1] + (1 - h_alpha["betas"][1]) * g * g
+                t = opt["alpha_t"] + 1
+                step_size = h_alpha["lr"] / (1 - h_alpha["betas"][0] ** t)
+                la_new = la - step_size * m / (v.sqrt() / torch.sqrt(1 - h_alpha["betas"][1] ** t) + h_alpha["eps"])
+                dual.update(log_alpha=la_new, alpha_m=m, alpha_v=v, alpha_t=t)
+                return losses.alpha(la_new).detach()
+
+            loss, (context, out) = torch.func.functional_call(
+                nets, {**fb_p, **actor_p, **T}, (fb_fn, obs, action, next_obs, discount, None, r, alpha_of),
+                strict=True)
+            return loss, (context, out, dual)
+
+        fb_p = {k: P[k] for k in fb_names}
+        grads, (_, (context, out, dual)) = torch.func.grad_and_value(objective, has_aux=True)(fb_p)
+        g = [grads[k] for k in fb_names]
+        if clip is not None:  # element-wise clamp (Appendix G, VC-FB update step)
+            g = [x.clamp(-clip, clip) for x in g]
+        adam_([P[k] for k in fb_names], g, opt["fb_m"], opt["fb_v"], opt["fb_t"], **h_fb)
+        for k, v in dual.items():
+            opt[k].copy_(v)
+
+        def actor_objective(a_p):
+            pi = torch.func.functional_call(nets, {**{k: P[k] for k in fb_names}, **a_p, **T},
+                                            (actor_fn, context, r["noise"]), strict=True)
+            return pi.sum(), pi.detach()
+
+        a_grads, (_, pi_loss) = torch.func.grad_and_value(actor_objective, has_aux=True)(actor_p)
+        adam_([P[k] for k in actor_names], [a_grads[k] for k in actor_names], opt["actor_m"], opt["actor_v"],
+              opt["actor_t"], **h_actor)
+        for k in target_names:  # Polyak targets
+            T[k].lerp_(P[source_of[k]], polyak)
+        out = {**out, "actor_loss": pi_loss}
+        return {k: v.float().mean() for k, v in out.items()}
+
+    return step
+
+
+def _compile(fn: Callable, device: torch.device) -> Callable:
+    import torch._dynamo
+
+    cfg = torch._dynamo.config
+    for name in ("recompile_limit", "cache_size_limit"):  # a sweep meets many batch shapes
+        if hasattr(cfg, name):
+            setattr(cfg, name, max(getattr(cfg, name), 64))
+    if device.type == "cuda":  # CUDA graphs: one launch per update
+        return torch.compile(fn, mode="reduce-overhead", fullgraph=True, dynamic=False)
+    # the C++ wrapper calls the kernels without Python in between (measured: 9.6 against
+    # 11-13 ms per update at the `default` Chapter 3 size, one thread; benchmarks/)
+    return torch.compile(fn, fullgraph=True, dynamic=False, options={"cpp_wrapper": True})
+
+
+class FBStep:
+    """The compiled update bound to one agent's tensors (:meth:`rebind` after loading a checkpoint)."""
+
+    def __init__(self, agent, step: Callable):
+        self.agent, self.fn = agent, step
+        self.checked = False
+        self.rebind()
+
+    def rebind(self) -> None:
+        a = self.agent
+        named = dict(a.nets.named_parameters())
+        self.P = {k: p.detach() for k, p in named.items() if not k.startswith(("F_target.", "B_target."))}
+        self.T = {k: p.detach() for k, p in named.items() if k.startswith(("F_target.", "B_target."))}
+        opt = {}
+        for prefix, o in (("fb", a.fb_opt), ("actor", a.actor_opt)):
+            params, m, v, t = _adam_state(o)
+            # the engine indexes parameters by name: the optimiser must hold them in the nets' order
+            order = [k for k in named if k.startswith(("F.", "B.") if prefix == "fb" else ("actor.",))]
+            if [self.P[k].data_ptr() for k in order] != [p.data_ptr() for p in params]:
+                raise EngineUnavailable(f"the {prefix} optimiser's parameters are not the networks' in order")
+            opt |= {f"{prefix}_m": m, f"{prefix}_v": v, f"{prefix}_t": t}
+        if a.conservative != "none":
+            _, (m,), (v,), (t,) = _adam_state(a.alpha_opt)
+            opt |= {"log_alpha": a.log_alpha.detach(), "alpha_m": m, "alpha_v": v, "alpha_t": t}
+        self.opt = opt
+
+    def __call__(self, obs, action, next_obs, discount, r) -> dict[str, torch.Tensor]:
+        if self.checked:
+            return self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r)
+        try:  # compilation happens at the first call; the draws are reused if it fails
+            out = self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r)
+        except Exception as e:  # noqa: BLE001 - any compiler failure falls back, loudly
+            _warn(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            self.agent.engine = "eager"
+            self.agent._compiled = None
+            metrics = self.agent._update(obs, action, next_obs, discount, None, r)
+            return {k: v.detach().float().mean() for k, v in metrics.items()}
+        self.checked = True
+        return out
+
+
+def _warn(why: str) -> None:
+    warnings.warn(f"thesislib: the compiled training engine is unavailable ({why}); training eagerly",
+                  RuntimeWarning, stacklevel=3)
+
+
+def compiled_fb_step(agent) -> FBStep | None:
+    """The compiled update for ``agent`` (an :class:`~.fb.FB` without memory), shared with
+    every agent of the same kind, shapes and config in this process; None (with a
+    one-line warning) where it cannot be built. ``THESISLIB_ENGINE=eager`` forces the
+    eager engine without a warning (a user's explicit choice)."""
+    if os.environ.get("THESISLIB_ENGINE", "").lower() == "eager":
+        return None
+    try:
+        key = _key(agent)
+        if key not in _STEPS:
+            _STEPS[key] = (agent, _compile(_build(agent), agent.device))
+        return FBStep(agent, _STEPS[key][1])
+    except Exception as e:  # noqa: BLE001
+        _warn(f"{type(e).__name__}: {e}")
+        return None
+
+
+def uncompiled_fb_step(agent) -> FBStep:
+    """The engine's pure step run without compilation (tests: it isolates the compiler)."""
+    return FBStep(agent, _build(agent))
+
+
+__all__ = ["EngineUnavailable", "FBStep", "adam_", "compiled_fb_step", "uncompiled_fb_step"]
