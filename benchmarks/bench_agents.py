@@ -37,9 +37,13 @@ OBS, ACT = 24, 6  # walker
 
 
 def sizes(name: str) -> tuple[FBConfig, OfflineBaselineConfig]:
+    """``thesis`` (Appendix C), ``ch3`` (the `default` preset's Chapter 3 networks: 64 wide,
+    batch 128, d = 32) or a preset's own FB networks."""
     if name == "thesis":
         return FBConfig(), OfflineBaselineConfig()
-    p = get_preset(name)
+    p = get_preset("default" if name == "ch3" else name)
+    if name == "ch3":
+        return p.conservative.fb, p.conservative.offline
     return p.fb, p.offline
 
 
@@ -228,6 +232,56 @@ def amp_quality(device, steps: int = 1000) -> dict:
     return out
 
 
+def bench_size(args, size, fb_cfg, off_cfg, rates, device) -> list[dict]:
+    rows = []
+    if not args.no_plain:
+        for cons, name in ((False, "fb"), (True, "vcfb")):
+            torch.manual_seed(0)
+            plain = PlainFB(fb_cfg, cons, device)
+            b = batch(1, fb_cfg.batch_size, device)
+            sec = time_it(lambda: plain.update(b), device, 2, args.reps)
+            fl = flops_of(lambda: plain.update(b))
+            rows.append(dict(size=size, method=name, impl="straightforward", engine="eager", precision="fp32",
+                             seeds=1, batch=fb_cfg.batch_size, ms=sec * 1e3, gflop=fl / 1e9,
+                             floor_ms=fl / rates["fp32"] / 1e6))
+            print(rows[-1], flush=True)
+    for method in args.methods:
+        family = "offline" if method in ("cql", "td3", "gciql") else "fb"
+        engines = args.engines if method in ("fb", "vcfb", "mcfb", "dvcfb") else ["eager"]
+        for precision in args.precisions:
+            for S in args.seeds:
+                for engine in engines:
+                    cfg = fb_cfg if family == "fb" else off_cfg
+                    if precision == "bf16" and not hasattr(cfg, "amp"):
+                        continue
+                    if hasattr(cfg, "amp"):
+                        cfg = dataclasses.replace(cfg, amp=precision == "bf16")
+                    if hasattr(cfg, "engine"):
+                        cfg = dataclasses.replace(cfg, engine=engine)
+                    agent = make(method, OBS, ACT, cfg, seeds=tuple(range(S)), device=device)
+                    b = batch(S, cfg.batch_size, device)
+                    step = [0]
+
+                    def upd():
+                        step[0] += 1
+                        agent.update(b, step[0])
+
+                    t = time.perf_counter()
+                    upd()  # the compiled engine compiles here
+                    first = time.perf_counter() - t
+                    sec = time_it(upd, device, 2, args.reps)
+                    if engine == "compiled" and getattr(agent, "engine", "eager") != "compiled":
+                        raise SystemExit(f"{method}: the compiled engine fell back to eager (see the warning)")
+                    eager_agent = make(method, OBS, ACT, dataclasses.replace(cfg, engine="eager")
+                                       if hasattr(cfg, "engine") else cfg, seeds=tuple(range(S)), device=device)
+                    fl = flops_of(lambda: eager_agent.update(b, 1))  # counted on the eager update
+                    rows.append(dict(size=size, method=method, impl="thesislib", engine=engine, precision=precision,
+                                     seeds=S, batch=cfg.batch_size, ms=sec * 1e3, first_update_s=first,
+                                     gflop=fl / 1e9, floor_ms=fl / rates[precision] / 1e6))
+                    print(rows[-1], flush=True)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", nargs="+", default=["default", "thesis"])
@@ -236,6 +290,10 @@ def main() -> None:
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--engines", nargs="+", default=["eager"], choices=["eager", "compiled"],
+                    help="the FB family's training engines to time side by side (thesislib.agents.engine)")
+    ap.add_argument("--batches", nargs="+", type=int, default=None, help="batch sizes (default: the size's own)")
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
     ap.add_argument("--no-plain", action="store_true", help="skip the straightforward reference FB")
     ap.add_argument("--no-eval", action="store_true")
     ap.add_argument("--no-amp-check", action="store_true", help="skip the fp32-vs-bf16 quality check")
@@ -247,38 +305,11 @@ def main() -> None:
     print(f"matmul rate on {device}: fp32 {rates['fp32']:.0f} GFLOP/s, bf16 {rates['bf16']:.0f} GFLOP/s", flush=True)
     rows = []
     for size in args.sizes:
-        fb_cfg, off_cfg = sizes(size)
-        if not args.no_plain:
-            for cons, name in ((False, "fb"), (True, "vcfb")):
-                torch.manual_seed(0)
-                plain = PlainFB(fb_cfg, cons, device)
-                b = batch(1, fb_cfg.batch_size, device)
-                sec = time_it(lambda: plain.update(b), device, 2, args.reps)
-                fl = flops_of(lambda: plain.update(b))
-                rows.append(dict(size=size, method=name, impl="straightforward", precision="fp32", seeds=1,
-                                 ms=sec * 1e3, gflop=fl / 1e9, floor_ms=fl / rates["fp32"] / 1e6))
-                print(rows[-1], flush=True)
-        for method in args.methods:
-            family = "offline" if method in ("cql", "td3", "gciql") else "fb"
-            for precision in ("fp32", "bf16"):
-                for S in args.seeds:
-                    cfg = fb_cfg if family == "fb" else off_cfg
-                    cfg = dataclasses.replace(cfg, amp=precision == "bf16") if hasattr(cfg, "amp") else cfg
-                    if precision == "bf16" and not hasattr(cfg, "amp"):
-                        continue
-                    agent = make(method, OBS, ACT, cfg, seeds=tuple(range(S)), device=device)
-                    b = batch(S, cfg.batch_size, device)
-                    step = [0]
-
-                    def upd():
-                        step[0] += 1
-                        agent.update(b, step[0])
-
-                    sec = time_it(upd, device, 2, args.reps)
-                    fl = flops_of(upd)
-                    rows.append(dict(size=size, method=method, impl="thesislib", precision=precision, seeds=S,
-                                     ms=sec * 1e3, gflop=fl / 1e9, floor_ms=fl / rates[precision] / 1e6))
-                    print(rows[-1], flush=True)
+        fb_base, off_base = sizes(size)
+        for n in args.batches or [fb_base.batch_size]:
+            fb_cfg = dataclasses.replace(fb_base, batch_size=n)
+            off_cfg = dataclasses.replace(off_base, batch_size=n)
+            rows += bench_size(args, size, fb_cfg, off_cfg, rates, device)
     result = {"device": str(device), "device_name": torch.cuda.get_device_name() if device.type == "cuda"
               else platform.processor() or platform.machine(), "threads": args.threads,
               "torch": torch.__version__, "matmul_gflops": rates, "updates": rows}

@@ -264,8 +264,11 @@ def test_nan_loss_stops_training_naming_method_step_and_term():
     agent = make("fb", N_STATES, 1, TINY, seeds=(0,))
     data = ring_dataset(episodes=2, T=20)
     data.observation[5:] = np.nan
-    with pytest.raises(NonFiniteError, match=r"fb: loss term '\w+' became nan at step 1"):
+    # the FB family's metrics stay on the device between log steps: the check names the range
+    with pytest.raises(NonFiniteError, match=r"fb: loss term '\w+' became nan in steps 1-5"):
         train(agent, data, steps=5, batch_size=16, method="fb")
+    with pytest.raises(NonFiniteError, match=r"fb: loss term '\w+' became nan at step 1;"):
+        train(make("fb", N_STATES, 1, TINY, seeds=(0,)), data, steps=5, batch_size=16, method="fb", log_every=1)
 
 
 # --------------------------------------------------------------------------------------

@@ -110,12 +110,14 @@ class FBConfig:
     z_mix_ratio: float = 0.5
     conservative_budget: float = 50.0
     conservative_budget_d4rl: float = 45.0
-    ood_action_samples: int = 3
-    """N per source of Eq. (logsumexp): N uniform, N policy actions at s, N at s' (the
-    thesis's N = 3, 9 samples per state; the reference code uses 12 in total, SPEC)."""
-    penalty_samples: str = "thesis"
-    """"thesis": the samples of Eq. (logsumexp), all evaluated at s; "reference": the
-    zero-shot-rl code's (3N uniform, N at s, N at s' evaluated at s', N copies of the data action)."""
+    ood_action_samples: int = 2
+    """N of the penalty's action samples (Eq. logsumexp); see ``penalty_samples``."""
+    penalty_samples: str = "reference"
+    """"reference" (every preset): the thesis's own code listing (Appendix G) and the
+    zero-shot-rl code, on which τ = 50 was calibrated: 3N uniform actions at s, N policy
+    actions at s, N at s' scored at s', and N copies of the dataset action; with N = 2,
+    12 samples per state (SPEC). "thesis": the equation's N uniform, N at s and N at s',
+    all scored at s (9 with N = 3), an option."""
     alpha_lr: float = 1e-4
     """Adam learning rate of log α (Lagrangian dual descent, Appendix C; SPEC)."""
     grad_clip: float | None = 1.0
@@ -193,6 +195,15 @@ class OfflineBaselineConfig:
     cql_action_samples: int = 3
     cql_alpha: float = 0.01
     cql_lagrange: bool = False
+    """The thesis's table: "CQL Lagrange: False" (the reference's command line defaults to
+    a Lagrangian CQL with τ = 50; ``True`` gives that form)."""
+    cql_polyak: float = 0.005
+    """CQL's target-critic Polyak coefficient (the reference's ``agents/cql``: 0.005)."""
+    cql_init_temperature: float = 0.1
+    """SAC's entropy temperature at the start (the reference's ``agents/cql``: 0.1)."""
+    cql_entropy_backup: bool = True
+    """SAC's soft backup ``r + γ (min Q'(s', a') - T log π(a'|s'))``, as the reference's
+    ``agents/cql``; False: the plain clipped double-Q backup."""
     td3_policy_noise_std: float = 0.2
     td3_policy_noise_clip: float = 0.3
     iql_temperature: float = 1.0
@@ -872,7 +883,7 @@ def _default() -> Preset:
             # maze goal from full-coverage data within 8k updates, where 1,500 updates of
             # 128-wide nets learnt nothing (README, "Chapter 3: probes of session 8")
             fb=FBConfig(**small_fb, d_maze=32, learning_steps=ch3_steps, actor_lr_conservative=1e-4,
-                        ood_action_samples=1,
+                        ood_action_samples=1,  # Appendix G's scheme at N = 1: 6 samples per state
                         # α's step size scaled to the run's length, so that log α can move as
                         # far as the thesis's 1e-4 x 1M updates allow (100): at 1e-4 α stays
                         # near its initial 1 for all 8,000 updates (README, probes of session 9)

@@ -178,10 +178,18 @@ class TrainRun:
     """Where the agent trains (part of the key: CPU and CUDA numbers differ in the last digits)."""
 
 
+#: the tasks the thesis evaluates where the registry has more (Appendix "ExORL environments":
+#: "17 tasks across four domains"; quadruped's walk and run are tasks of the registry only)
+EVALUATED_TASKS: dict[str, tuple[str, ...]] = {"quadruped": ("stand", "roll", "roll_fast", "jump", "escape")}
+
+
 def domain_tasks(domain: str) -> tuple[str, ...]:
+    """The tasks a domain's runs are scored on: the thesis's (:data:`EVALUATED_TASKS`),
+    else every task of the registry."""
     from .envs import registry
 
-    return tuple(f"{domain}_{t}" for t in registry()[domain])
+    tasks = EVALUATED_TASKS.get(domain, registry()[domain])
+    return tuple(f"{domain}_{t}" for t in tasks)
 
 
 def task_labels(dataset, task: str, k: int, seed: int = 0, *, context: int = 0,

@@ -29,9 +29,12 @@ hyperparameters as is used on the ExORL benchmark" for CQL and TD3):
   policy actions (noise 0.2 clipped at 0.3, as ExORL).
 * CQL: N = ``cql_action_samples`` uniform actions, N policy actions at s and N at s',
   all evaluated at s, and the dataset action join the logsumexp (ExORL's code; no
-  importance weights), fixed α = ``cql_alpha`` (``cql_lagrange=False``); the critic's
-  backup has no entropy bonus (ExORL). The actor is SAC's tanh-squashed Gaussian with a
-  learned entropy temperature (target entropy -|A|).
+  importance weights), fixed α = ``cql_alpha`` (``cql_lagrange=False``, the thesis's
+  table). As the reference's ``agents/cql``: the critic's backup is SAC's soft value
+  ``min Q'(s', a') - T log π(a'|s')`` (``cql_entropy_backup``), the target critic moves
+  with Polyak 0.005 (``cql_polyak``) and the temperature T starts at 0.1
+  (``cql_init_temperature``). The actor is SAC's tanh-squashed Gaussian with a learned
+  entropy temperature (target entropy -|A|).
 * GC-IQL: value-only, as HIQL's GC-IQL: twin V(s, g) trained by expectile regression
   (``iql_expectile``) on ``r + γ m min V̄(s', g)`` with r = 0, m = 0 when s = g and
   r = -1, m = 1 otherwise; the actor maximises ``min(exp(β A), 100) log π(a|s, g)`` with
@@ -44,6 +47,8 @@ hyperparameters as is used on the ExORL benchmark" for CQL and TD3):
 """
 
 from __future__ import annotations
+
+import math
 
 from collections.abc import Sequence
 
@@ -205,7 +210,10 @@ class CQL(_SingleTask):
             raise AgentConfigError(f"cql_action_samples must be >= 1, got {cfg.cql_action_samples}")
         self.actor = StackedMLP(obs_dim, cfg.actor_hidden, 2 * action_dim, self.generators, input_norm=True,
                                 device=self.device)
-        self.log_temperature = torch.zeros(self.S, device=self.device, requires_grad=True)
+        if float(cfg.cql_init_temperature) <= 0:
+            raise AgentConfigError(f"cql_init_temperature must be positive, got {cfg.cql_init_temperature}")
+        self.log_temperature = torch.full((self.S,), math.log(float(cfg.cql_init_temperature)),
+                                          device=self.device, requires_grad=True)
         self.target_entropy = -float(action_dim)
         opt = dict(foreach=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **opt)
@@ -236,8 +244,10 @@ class CQL(_SingleTask):
         eps = self.randn(2 + 2 * N, n, A)  # target action, actor action, N at s, N at s'
         uniform = self.rand(N, n, A) * 2 - 1
         with torch.no_grad():
-            next_a, _ = self.policy(next_obs, eps[:, 0])
+            next_a, next_logp = self.policy(next_obs, eps[:, 0])
             tq = self.q(next_obs, next_a, target=True)
+            if cfg.cql_entropy_backup:  # SAC's soft value of s' (the reference's agents/cql)
+                tq = tq - self.log_temperature.exp()[:, None, None] * next_logp.unsqueeze(1)
             target = losses.clipped_double_q_target(b["reward"], b["gamma"], tq[:, 0], tq[:, 1])
             a_s, _ = self.policy(_rep(obs, N), eps[:, 2:2 + N])
             a_next, _ = self.policy(_rep(next_obs, N), eps[:, 2 + N:])
@@ -271,7 +281,7 @@ class CQL(_SingleTask):
         Qa = self.q(obs, a).min(1).values
         pi_loss = losses.sac_actor_loss(Qa, log_pi, temperature)
         _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
-        _polyak(self.critic_target, self.critic, cfg.polyak)
+        _polyak(self.critic_target, self.critic, cfg.cql_polyak)
         return mean_metrics({"critic_loss": critic_loss.detach(), "td_loss": td.detach(),
                              "penalty": penalty.detach(), "alpha": alpha, "actor_loss": pi_loss.detach(),
                              "temperature": temperature, "entropy": -log_pi.detach().mean(-1),
