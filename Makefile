@@ -5,7 +5,7 @@
 # Both create .venv from environment.lock when it is missing or out of date.
 
 SHELL := /bin/bash
-PYTHON312 ?= $(shell command -v python3.12 2>/dev/null || ls -1d /root/.pyenv/versions/3.12.*/bin/python3.12 2>/dev/null | tail -n 1)
+PYTHON312 ?= $(shell command -v python3.12 2>/dev/null || ls -1d $(HOME)/.pyenv/versions/3.12.*/bin/python3.12 2>/dev/null | tail -n 1)
 UV_VERSION := 0.13.14
 TOOLS := .tools
 UV := $(TOOLS)/bin/uv

@@ -15,8 +15,8 @@ Trains each method (3 stacked seeds, the `default` Chapter 3 FB config with netw
 
 and reports the predicted Q and FB loss at the end of training and the per-task mean
 return at every evaluation. FB sound: bounded values and learning on ``uniform``; the
-overestimation of Chapter 3: values that grow on the narrower data. Session 8 measured
-(README, "Chapter 3: probes of session 8"): FB on ``uniform`` Q 54, top-left return 639
+overestimation of Chapter 3: values that grow on the narrower data. A probe measured
+(docs/ch03.md, "Chapter 3 probe"): FB on ``uniform`` Q 54, top-left return 639
 after 10k updates; on the old RND base Q 2.2e5 and returns ~5.
 """
 

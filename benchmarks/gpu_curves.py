@@ -31,10 +31,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from thesislib import agents
-from thesislib.evaluation import Evaluator, scores_array
-from thesislib.presets import FBConfig, get_preset
-from thesislib.training import _batch_rngs, domain_tasks, sample_stacked, task_labels
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from curves import train_curve  # noqa: E402
+
+from thesislib import agents  # noqa: E402
+from thesislib.presets import FBConfig, get_preset  # noqa: E402
 
 DOMAIN = "point_mass_maze"
 TINY = dict(d=8, d_maze=8, forward_hidden=(32, 32), backward_hidden=(32, 32), preprocessor_hidden=(32,),
@@ -43,61 +44,6 @@ TINY = dict(d=8, d_maze=8, forward_hidden=(32, 32), backward_hidden=(32, 32), pr
 
 def config(size: str, engine: str) -> FBConfig:
     return FBConfig(engine=engine, **(TINY if size == "tiny" else {}))
-
-
-def sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-
-
-def train_for(method: str, data, cfg: FBConfig, *, seeds: int, budget_s: float, eval_every: int,
-              eval_episodes: int, segment: int, device: torch.device, max_updates: int | None = None,
-              max_episode_steps: int | None = None) -> dict:
-    """Train ``method`` until ``budget_s`` of wall time is spent (or ``max_updates``);
-    evaluate every ``eval_every`` updates and at the end."""
-    cfg = agents.for_domain(cfg, DOMAIN)
-    agent = agents.make(method, data.obs_dim, data.action_dim, cfg, seeds=tuple(range(seeds)), device=device)
-    tasks = domain_tasks(DOMAIN)
-    evaluator = Evaluator({t: task_labels(data, t, 10_000) for t in tasks}, agent.S, eval_episodes,
-                          max_steps=max_episode_steps)
-    rngs = _batch_rngs(agent.seeds)
-    history, eval_steps, eval_s, segment_ms, log = [], [], [], None, []
-    t0 = time.perf_counter()
-    first = None
-    step = 0
-    try:
-        while True:
-            step += 1
-            t = time.perf_counter()
-            metrics = agent.update_tensors(sample_stacked(data, rngs, cfg.batch_size), step)
-            if first is None:
-                sync(device)
-                first = time.perf_counter() - t  # includes compilation
-                seg_start, seg_from = time.perf_counter(), step
-            if segment_ms is None and step - seg_from == segment:
-                sync(device)
-                segment_ms = (time.perf_counter() - seg_start) / segment * 1e3
-            spent = time.perf_counter() - t0
-            last = spent >= budget_s or (max_updates is not None and step >= max_updates)
-            if step % eval_every == 0 or last:
-                log.append({"step": step, **{k: float(v) for k, v in metrics.items()}})
-                te = time.perf_counter()
-                history.append(evaluator(agent))
-                eval_s.append(time.perf_counter() - te)
-                eval_steps.append(step)
-                print(f"  {method} {step:>8} updates  {spent:7.0f} s  "
-                      + "  ".join(f"{t.split('_', 3)[-1]} {np.mean(history[-1][t]):.0f}" for t in tasks), flush=True)
-            if last:
-                break
-    finally:
-        evaluator.close()
-    wall = time.perf_counter() - t0
-    if segment_ms is None:  # a budget shorter than one segment: the mean over what ran
-        segment_ms = (wall - first - sum(eval_s)) / max(step - 1, 1) * 1e3
-    scores = scores_array(history, tasks)  # evals x seeds x tasks
-    return {"method": method, "engine": agent.engine, "updates": step, "wall_s": wall, "first_update_s": first,
-            "ms_per_update": segment_ms, "eval_s_mean": float(np.mean(eval_s)), "tasks": list(tasks),
-            "eval_steps": eval_steps, "scores": scores.tolist(), "log": log}
 
 
 def full_estimate(rates: dict[str, dict], eval_every: int) -> dict:
@@ -185,10 +131,10 @@ def main(argv=None) -> int:
     results = []
     for m in args.methods:
         print(f"{m}: {args.seeds} stacked seeds, {args.size} sizes, {len(data)} transitions, on {device}", flush=True)
-        results.append(train_for(m, data, cfg, seeds=args.seeds, budget_s=args.budget_s / len(args.methods),
-                                 eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                                 segment=args.segment, device=device, max_updates=args.max_updates,
-                                 max_episode_steps=args.max_episode_steps))
+        results.append(train_curve(m, DOMAIN, data, cfg, seeds=args.seeds, budget_s=args.budget_s / len(args.methods),
+                                   eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                                   segment=args.segment, device=device, max_updates=args.max_updates,
+                                   max_episode_steps=args.max_episode_steps))
     rates = {r["method"]: r for r in results}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -18,6 +18,8 @@ from thesislib.results import RunStore
 from thesislib.ring import N_STATES, ring_dataset
 from thesislib.training import train
 
+from test_fb import _maybe_crash  # a simulated kill, once per step number
+
 TINY = FBConfig(d=4, forward_hidden=(16, 16), backward_hidden=(16, 16), preprocessor_hidden=(16,),
                 preprocessor_out=16, actor_hidden=(16,), batch_size=32, lr=3e-4, polyak=0.05,
                 ood_action_samples=2, alpha_lr=1e-3, conservative_budget=0.5)
@@ -136,21 +138,12 @@ def _compiled_run(cfg, ctx):
             "log_alpha": agent.log_alpha.tolist()}
 
 
-_CRASHED: set[int] = set()
-
-
-def _maybe_crash(step, at):
-    if step == at and at not in _CRASHED:
-        _CRASHED.add(at)
-        raise KeyboardInterrupt("killed")
-
-
 def test_killed_compiled_run_resumes_to_the_uninterrupted_numbers(tmp_path):
     store = RunStore(tmp_path)
     full = store.run(_compiled_run, {"steps": 30}, name="a")
     with pytest.raises(KeyboardInterrupt):
-        store.run(_compiled_run, {"steps": 30, "crash": 25}, name="b")
-    resumed = store.run(_compiled_run, {"steps": 30, "crash": 25}, name="b")  # from step 20's checkpoint
+        store.run(_compiled_run, {"steps": 30, "crash": 15}, name="b")
+    resumed = store.run(_compiled_run, {"steps": 30, "crash": 15}, name="b")  # from step 10's checkpoint
     assert resumed == full
 
 

@@ -265,3 +265,16 @@ def test_the_browser_check_reports_missing_images_broken_links_and_errors(tmp_pa
     assert "other.html#here" not in text
     good = chromium.check(tmp_path / "other.html", tmp_path)
     assert good["problems"] == []
+
+
+def test_a_claim_not_decided_is_shown_apart_from_holds_and_fails(tmp_path):
+    path = tmp_path / "verdicts.csv"
+    path.write_text(',kind,claim,holds,evidence,rule\n'
+                    'a,claim,x,yes,P = 0.7 [0.6 0.8],\n'
+                    'b,claim,y,NO,P = 0.4 [0.3 0.45],\n'
+                    'c,claim,z,NO,"P = 0.4 [0.3, 0.5]; not decided (fails by the comparison alone): the sanity check fails",\n')
+    rows = S.read_verdicts(path)
+    assert [v["state"] for v in rows] == ["holds", "does not hold", "not decided"]
+    page = S.verdict_table(rows, "claim")
+    assert page.count("✔ holds</td>") == 1 and page.count("✘ does not hold</td>") == 1
+    assert page.count("– not decided</td>") == 1

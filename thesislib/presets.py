@@ -474,11 +474,11 @@ class PEARLConfig:
     temperature: float = 2.0
     """tau of the elite weights exp(tau z), z an elite's return standardised over the elites
     (Eq. "mppi update"; the thesis gives no value and cites Hansen et al. 2022, whose
-    temperature is 0.5 on unscaled returns). Measured at `default` (session 13, with the planner then warm-started): U = 100
+    temperature is 0.5 on unscaled returns). Measured at `default` (with the planner then warm-started): U = 100
     candidates with tau = 0.5, which steadies the executed action on a recorded cold-office
     model, won one cold-office seed (-45.5k vs Random -54.3k) and lost the other (-59.6k),
     and lost the Mediterranean office to Random (-10.4k vs -9.93k; tau 2, U 25: -9.07k);
-    so tau 2 and U 25 are kept (README, "Chapter 5")."""
+    so tau 2 and U 25 are kept (docs/ch05.md)."""
     warm_start: bool = False
     """Whether each control step's MPPI search starts from the last plan shifted by one step
     (True, Hansen et al. 2022) or from the thesis's initial Gaussian, mean mu^0 = 0 (the
@@ -488,7 +488,7 @@ class PEARLConfig:
     execute noise: wherever the model is indifferent to a setpoint, each step adds its 5
     iterations of elite noise to the plan the next step starts from, so the executed setpoints
     random-walk towards their bounds (``tests/test_pearl.py``; a flat objective: mean |a| 0.44
-    warm-started, 0.14 restarted). Measured at `default` (session 14, 10 days, U = 25, tau 2,
+    warm-started, 0.14 restarted). Measured at `default` (10 days, U = 25, tau 2,
     seeds 0 / 1): cold office -42.0k / -41.8k restarted (warm-started: -60.8k over both
     seeds; Random -54.3k), Mediterranean office -6.05k / -5.94k (warm: -9.07k; Random
     -9.93k); mean step-to-step change of the executed setpoints 0.25-0.26 (warm: 0.57)."""
@@ -505,7 +505,7 @@ class PEARLConfig:
     predict_delta: bool = False
     """False (the thesis's code, SPEC): networks predict the next normalised observation
     o_{t+1}, with a bounded mean. True: its change o_{t+1} - o_t (Chua et al. 2018), bounded
-    to half the observation's range per step. Measured (session 7): in the cold office the
+    to half the observation's range per step. Measured : in the cold office the
     change model follows EnergyPlus's 1-hour response to the highest vs the lowest
     setpoints far better (``tests/test_pearl.py``; the next-state model put the zones
     0.7-2.0 C too warm under the lowest setpoints and gave them more gas than the highest),
@@ -868,7 +868,7 @@ def _default() -> Preset:
             overestimate_sizes=(10_000, 100_000, 300_000),
             # the appendix τ sweep on the maze's RND 100k set (VC-FB, MC-FB; τ = 50 is the
             # main grid's run): 4 more runs. At this size the penalty never reaches the
-            # thesis's τ = 50 (README, probes of session 9), so the sweep shows what a budget
+            # thesis's τ = 50 (docs/ch03.md), so the sweep shows what a budget
             # that binds does; the action-samples sweep is left to `full`
             tau_sweep=(1.0, 5.0, 50.0),
             samples_sweep=(),
@@ -879,14 +879,14 @@ def _default() -> Preset:
             online_steps=0,
             # narrower networks (64 wide), a smaller batch, 8,000 steps and N = 1 penalty
             # samples per source instead of the thesis's (Appendix C): what fits the grid in
-            # the issue's 75 minutes on 2 cores. Session 8's probes: at this width FB learns a
+            # the issue's 75 minutes on 2 cores. Probes (docs/ch03.md): at this width FB learns a
             # maze goal from full-coverage data within 8k updates, where 1,500 updates of
-            # 128-wide nets learnt nothing (README, "Chapter 3: probes of session 8")
+            # 128-wide nets learnt nothing (docs/ch03.md, "Chapter 3 probe")
             fb=FBConfig(**small_fb, d_maze=32, learning_steps=ch3_steps, actor_lr_conservative=1e-4,
                         ood_action_samples=1,  # Appendix G's scheme at N = 1: 6 samples per state
                         # α's step size scaled to the run's length, so that log α can move as
                         # far as the thesis's 1e-4 x 1M updates allow (100): at 1e-4 α stays
-                        # near its initial 1 for all 8,000 updates (README, probes of session 9)
+                        # near its initial 1 for all 8,000 updates (docs/ch03.md)
                         alpha_lr=1e-4 * 1_000_000 / ch3_steps),
             offline=OfflineBaselineConfig(critic_hidden=(64, 64), actor_hidden=(64, 64), learning_steps=ch3_steps,
                                           batch_size=128, lr=3e-4),
@@ -894,7 +894,7 @@ def _default() -> Preset:
         partial=PartialObservabilityConfig(
             # the issue's minimum (noisy and flickering walker; the failure modes; one
             # changed-dynamics setting), the three memory models and the POMDP sweep; measured
-            # here (session 11) a run takes ~2 min (FB, 8,000 updates) to ~6 min (FB-M), so
+            # here a run takes ~2 min (FB, 8,000 updates) to ~6 min (FB-M), so
             # this grid fits the issue's 75 minutes. Left to `full`: cheetah and quadruped (a
             # cheetah probe's oracle scored walk 16 after 8,000 updates: nothing to lose to
             # partial views) and the context sweep (4 more FB-M runs)
@@ -914,7 +914,7 @@ def _default() -> Preset:
             # scored stand 174 there, where 1,500 updates of 128-wide nets learnt nothing), a
             # 64-wide GRU and L = 4 / 2 for F/π and B (thesis: GRU 512, L = 32 / 8): measured on
             # one thread, an FB-M update takes 116 ms at L = 8 / 4 and 71 ms at L = 4 / 2, FB
-            # 22 ms (README, "Chapter 4"); a flicker gap longer than 3 steps has probability
+            # 22 ms (docs/ch04.md); a flicker gap longer than 3 steps has probability
             # 0.2^4 = 0.0016, so L = 4 bridges almost every one
             fb=FBConfig(**small_fb, gru_hidden=(64, 64), context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
@@ -924,10 +924,10 @@ def _default() -> Preset:
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments (URLB:
         # 1024 wide, lr 1e-4, one environment): on the maze it reaches all four rooms within
         # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300
-        # (README, "Datasets" and "Chapter 3: probes of session 8"); one update every 4
+        # (docs/agents.md "Datasets", docs/ch03.md); one update every 4
         # environment steps (URLB: 2): with one every 8 its deterministic actor held the point
         # mass against a wall for long stretches (20% of the maze base's states pinned, 18% of
-        # them in 10 cells), and FB diverged on that data (README, "probes of session 9")
+        # them in 10 cells), and FB diverged on that data (docs/ch03.md)
         datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16, explore_update_every=4),
         seeds=(0, 1, 2),
     )

@@ -330,8 +330,10 @@ class Chapter:
         names = [n for n in self.values.get("tables", []) if n != "verdicts"]
         return [n for n in names if (self.folder / f"{n}.csv").is_file()]
 
-    def count(self, kind: str, holds: bool) -> int:
-        return sum(1 for v in self.verdicts if v["kind"] == kind and v["holds"] == holds)
+    def count(self, kind: str, holds: bool | str) -> int:
+        """Verdicts of ``kind`` in a state (:data:`STATES`; True / False: holds / does not hold)."""
+        state = holds if isinstance(holds, str) else ("holds" if holds else "does not hold")
+        return sum(1 for v in self.verdicts if v["kind"] == kind and v.get("state") == state)
 
     @property
     def status(self) -> str:
@@ -351,9 +353,25 @@ def read_verdicts(path: Path) -> list[dict]:
         return []
     with path.open(encoding="utf-8", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    return [{"key": r.get("") or "", "kind": r.get("kind") or "claim", "claim": r.get("claim", ""),
-             "holds": str(r.get("holds", "")).strip().lower() in ("yes", "true", "1"),
-             "evidence": r.get("evidence") or "", "rule": r.get("rule") or ""} for r in rows]
+    out = [{"key": r.get("") or "", "kind": r.get("kind") or "claim", "claim": r.get("claim", ""),
+            "holds": str(r.get("holds", "")).strip().lower() in ("yes", "true", "1"),
+            "evidence": r.get("evidence") or "", "rule": r.get("rule") or ""} for r in rows]
+    for v in out:
+        v["state"] = verdict_state(v["holds"], v["evidence"])
+    return out
+
+
+#: the three states a verdict is shown in
+STATES = ("holds", "does not hold", "not decided")
+
+
+def verdict_state(holds: bool, evidence: str) -> str:
+    """"holds", "does not hold" or "not decided": the notebooks mark a claim whose compared
+    methods fail the sanity check (or whose runs the preset lacks) "not decided" in its
+    evidence, and store it with holds = NO; it is neither a success nor a failure."""
+    if "not decided" in evidence.lower() or "not checked" in evidence.lower():
+        return "not decided"
+    return "holds" if holds else "does not hold"
 
 
 def chapters(figures_dir: Path, notebooks_dir: Path, artefacts: list[dict]) -> list[Chapter]:
@@ -432,6 +450,7 @@ body.site { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-seri
 .verdict { font-weight: 700; white-space: nowrap; }
 .verdict.ok { color: var(--ok); }
 .verdict.fail { color: var(--fail); }
+.verdict.undecided { color: var(--muted, #777); }
 .muted { color: var(--muted); }
 figure.thesis-figure { margin: 1.5rem 0; padding: 0.75rem; border: 1px solid var(--line); border-radius: 6px; }
 figure.thesis-figure img { max-width: min(100%, 960px); height: auto; display: block; margin: 0 auto; }
@@ -444,8 +463,10 @@ figure.thesis-figure figcaption { font-size: 0.9rem; margin-top: 0.5rem; }
 """
 
 
-def _verdict_cell(holds: bool) -> str:
-    return ('<td class="verdict ok">✔ holds</td>' if holds else '<td class="verdict fail">✘ does not hold</td>')
+def _verdict_cell(state: str) -> str:
+    return {"holds": '<td class="verdict ok">✔ holds</td>',
+            "does not hold": '<td class="verdict fail">✘ does not hold</td>'}.get(
+        state, '<td class="verdict undecided">– not decided</td>')
 
 
 def verdict_table(verdicts: list[dict], kind: str) -> str:
@@ -457,7 +478,8 @@ def verdict_table(verdicts: list[dict], kind: str) -> str:
            "<th>evidence</th><th>key</th></tr></thead><tbody>"]
     for v in rows:
         rule = f'<br><span class="muted">rule: {html.escape(v["rule"])}</span>' if v["rule"] else ""
-        out.append(f"<tr>{_verdict_cell(v['holds'])}<td>{html.escape(v['claim'])}{rule}</td>"
+        state = v.get("state") or verdict_state(v["holds"], v["evidence"])
+        out.append(f"<tr>{_verdict_cell(state)}<td>{html.escape(v['claim'])}{rule}</td>"
                    f"<td>{html.escape(v['evidence'])}</td><td><code>{html.escape(v['key'])}</code></td></tr>")
     out.append("</tbody></table>")
     return "".join(out)
@@ -523,7 +545,8 @@ class Site:
             items.append(f"<li>Figures: {len(ch.figures)}, tables: {len(ch.tables)} "
                          f"(<code>figures/{ch.slug}/</code>)</li>")
             items.append(f'<li>Claims of the thesis: <span class="verdict ok">✔ {ch.count("claim", True)} hold</span>, '
-                         f'<span class="verdict fail">✘ {ch.count("claim", False)} do not</span>'
+                         f'<span class="verdict fail">✘ {ch.count("claim", False)} do not</span>, '
+                         f'<span class="verdict undecided">– {ch.count("claim", "not decided")} not decided</span>'
                          + (f'; checks of the implementation: ✔ {ch.count("check", True)}, '
                             f'✘ {ch.count("check", False)}' if any(v["kind"] == "check" for v in ch.verdicts) else "")
                          + "</li>")
@@ -546,7 +569,9 @@ class Site:
             name = (f'<a href="{ch.slug}/index.html">Chapter {ch.number}: {html.escape(ch.title)}</a>' if ch.has_page
                     else f"Chapter {ch.number}: {html.escape(ch.title)}")
             claims = (f'<span class="verdict ok">✔ {ch.count("claim", True)}</span> / '
-                      f'<span class="verdict fail">✘ {ch.count("claim", False)}</span>' if ch.verdicts else "—")
+                      f'<span class="verdict fail">✘ {ch.count("claim", False)}</span> / '
+                      f'<span class="verdict undecided">– {ch.count("claim", "not decided")}</span>'
+                      if ch.verdicts else "—")
             wall = ch.run.get("wall_time_s")
             rows.append(f'<tr id="status-{ch.slug}"><td>{name}</td><td>{html.escape(ch.status)}</td>'
                         f"<td>{len(ch.figures) if ch.has_figures else '—'}</td><td>{claims}</td>"

@@ -36,7 +36,7 @@ def concentration(positions: np.ndarray, top: int = 10, bins: int = 100) -> floa
     up in a few places, e.g. a point mass held against a wall by an explorer whose
     saturated actions push into it. On the maze, FB's backward embedding B cannot be
     orthonormal over a dataset that is a few repeated states, and FB's values diverge
-    (README, "Chapter 3: probes of session 9"). Uniform data gives a little
+    (docs/ch03.md, "why FB diverged"). Uniform data gives a little
     more than ``top / bins**2``; a dataset of one repeated state gives 1.
     """
     hist = histogram(np.asarray(positions, float), bins).ravel()
