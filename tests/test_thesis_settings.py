@@ -112,3 +112,36 @@ def test_cql_backup_carries_the_entropy_term():
         q = agent.q(b["obs"], b["action"])
         td = ((q - target.unsqueeze(1)) ** 2).mean(-1).sum(1)
     assert agent.update(batch())["td_loss"] == pytest.approx(float(td.mean()), rel=1e-5)
+
+
+def test_actor_gradients_are_clamped_like_f_and_b():
+    cfg = dataclasses.replace(FB_TINY, grad_clip=1e-4, engine="eager")
+    agent = make("fb", OBS, ACT, cfg)
+    agent.update(batch())
+    grads = torch.cat([p.grad.flatten() for p in agent.actor.parameters()])
+    assert grads.abs().max() <= 1e-4 + 1e-12
+    assert (grads.abs() >= 1e-4 - 1e-12).any()  # some were clamped (at 1e-4 most are)
+
+
+def test_actor_step_reads_f_whole_after_its_update():
+    """The actor's Q comes from F's current (s, z) embedding, not one kept from before F's step."""
+    agent = make("fb", OBS, ACT, dataclasses.replace(FB_TINY, engine="eager"))
+    b = batch()
+    r = agent.draw(N)
+    _, (context, _) = agent.fb_objective(agent.nets, b["obs"], b["action"], b["next_obs"], b["discount"], None, r,
+                                         None)
+    before = agent.actor_objective(agent.nets, context, r["noise"]).detach().clone()
+    with torch.no_grad():
+        for p in agent.F.sz.parameters():
+            p.mul_(1.5)
+    after = agent.actor_objective(agent.nets, context, r["noise"]).detach()
+    assert not torch.allclose(before, after)
+
+
+def test_laplacian_smoothness_averages_over_features_as_the_reference():
+    phi, nxt = torch.zeros(1, 2, 4), torch.ones(1, 2, 4) * 2  # every squared difference 4
+    assert losses.laplacian_loss(phi, nxt).item() == pytest.approx(4.0)  # mean over d (reference)
+    assert losses.laplacian_loss(phi, nxt, "sum").item() == pytest.approx(16.0)  # the norm, d = 4
+    assert FB_TINY.laplacian_reduction == "mean"
+    with pytest.raises(ValueError, match="reduction must be"):
+        losses.laplacian_loss(phi, nxt, "max")

@@ -121,7 +121,8 @@ class FBConfig:
     alpha_lr: float = 1e-4
     """Adam learning rate of log α (Lagrangian dual descent, Appendix C; SPEC)."""
     grad_clip: float | None = 1.0
-    """Element-wise clamp of F's and B's gradients (Appendix G); None disables it."""
+    """Element-wise clamp of F's, B's and the actor's gradients (Appendix G; the reference
+    clamps the actor's too); None disables it."""
     amp: bool = False
     """bf16 autocast of the matmuls (CPU and CUDA); the losses stay in fp32."""
     engine: str = "eager"
@@ -159,6 +160,9 @@ class FBConfig:
     dataset_transitions: int | None = None
     """None: the whole dataset; an int sub-samples uniformly (the thesis's 100k sets)."""
     # ---- USF baselines (SF-LAP, HILP, VC-SF; Appendix C "Universal Successor Features")
+    laplacian_reduction: str = "mean"
+    """SF-LAP's smoothness term averaged over the d features ("mean", the reference code's)
+    or summed ("sum", the norm as the thesis writes it); see :func:`~thesislib.agents.losses.laplacian_loss`."""
     sf_feature_lr: float = 5e-4
     """Adam learning rate of the feature map φ (SF-LAP and HILP): 5 x lr in the reference code (SPEC)."""
     sf_z_whiten: bool = False

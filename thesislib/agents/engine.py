@@ -15,7 +15,7 @@ with :func:`torch.func.functional_call` and the gradients taken with
 1. F's and B's gradient of Eq. (FB loss) + orthonormality (+ α x penalty), with α's dual
    step (Eq. α Lagrangian, :func:`.losses.alpha_loss_grad`) taken first;
 2. the element-wise gradient clamp (Appendix G) and Adam on F and B;
-3. the actor's gradient at the updated F, and Adam on the actor;
+3. the actor's gradient at the updated F, clamped likewise, and Adam on the actor;
 4. the Polyak averages of F's and B's targets.
 
 Adam is ``torch.optim.Adam``'s update written out (:func:`adam_`), on the very state
@@ -155,8 +155,10 @@ def _build(agent) -> Callable:
             return pi.sum(), pi.detach()
 
         a_grads, (_, pi_loss) = torch.func.grad_and_value(actor_objective, has_aux=True)(actor_p)
-        adam_([P[k] for k in actor_names], [a_grads[k] for k in actor_names], opt["actor_m"], opt["actor_v"],
-              opt["actor_t"], **h_actor)
+        ga = [a_grads[k] for k in actor_names]
+        if clip is not None:  # the actor's gradients are clamped too (the reference's update_actor)
+            ga = [x.clamp(-clip, clip) for x in ga]
+        adam_([P[k] for k in actor_names], ga, opt["actor_m"], opt["actor_v"], opt["actor_t"], **h_actor)
         for k in target_names:  # Polyak targets
             T[k].lerp_(P[source_of[k]], polyak)
         out = {**out, "actor_loss": pi_loss}

@@ -489,20 +489,22 @@ class FB(StackedAgent):
                 out |= {"penalty": penalty.detach(), "alpha": alpha}
         out["q"] = torch.minimum(*_q(Fo.detach().float(), z).unbind(1)).mean(-1)
         f_pi = f_now.detach() if isinstance(f_now, Prefix) else f_now
-        context = {"obs": obs, "z": z, "h_sz": h_sz.detach(), "f_pi": f_pi}
+        context = {"obs": obs, "z": z, "f_pi": f_pi}
         if pi_now is not None:
             context["pi_now"] = pi_now
         return loss.sum(), (context, out)
 
     def actor_objective(self, nets, context, noise):
         """The actor's loss, maximise ``min(F_1^T z, F_2^T z)`` at ``π(s, z)`` plus smoothing
-        noise (Appendix C "Actor"), per seed; F's weights are read, not trained, here."""
+        noise (Appendix C "Actor"), per seed. F's weights are read, not trained, here: the
+        F of after its own step, whole (its (s, z) embedding recomputed, as the reference
+        code calls F afresh)."""
         cfg = self.cfg
         obs, z = context["obs"], context["z"]
         with self._autocast():
             a = noisy_action(self._pi(nets, context.get("pi_now"), obs, z), noise[:, 1], cfg.policy_noise_std,
                              cfg.policy_noise_clip)
-            Q = _q(nets.F.from_sz(context["f_pi"], a, context["h_sz"]).float(), z)  # S x 2 x n
+            Q = _q(nets.F.from_sz(context["f_pi"], a, nets.F.embed_sz(obs, z)).float(), z)  # S x 2 x n
             return losses.actor_loss(Q[:, 0], Q[:, 1])  # S
 
     def _update(self, obs, action, next_obs, discount, seq=None, r=None) -> dict[str, torch.Tensor]:
@@ -528,6 +530,10 @@ class FB(StackedAgent):
             # autograd.grad keeps no layout contract (S4d's complex parameters get strided
             # views), and the fused Adam kernel reads a gradient as if laid out like its parameter
             p.grad = g.contiguous()
+        if cfg.grad_clip is not None:  # the actor's gradients are clamped too (the reference's update_actor)
+            actor_grads = [p.grad for p in params]
+            torch._foreach_clamp_min_(actor_grads, -cfg.grad_clip)
+            torch._foreach_clamp_max_(actor_grads, cfg.grad_clip)
         self.actor_opt.step()
 
         # ---- Polyak targets

@@ -110,11 +110,19 @@ def alpha_loss_grad(log_alpha: torch.Tensor, penalty: torch.Tensor, budget: floa
 # --------------------------------------------------------------------------------------
 # Successor features and their features (Appendix C, USF)
 # --------------------------------------------------------------------------------------
-def laplacian_loss(phi: torch.Tensor, phi_next: torch.Tensor) -> torch.Tensor:
+def laplacian_loss(phi: torch.Tensor, phi_next: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
     """The smoothness term of the Laplacian-eigenfunction loss (Appendix C, Laplacian
-    eigenfunctions): ``mean ||φ(s_t) - φ(s_{t+1})||^2``; the orthogonality term is
-    :func:`orthonormality_loss`."""
-    return ((phi - phi_next) ** 2).sum(-1).mean(-1)
+    eigenfunctions), ``||φ(s_t) - φ(s_{t+1})||^2`` over the batch; the orthogonality term is
+    :func:`orthonormality_loss`. ``reduction="mean"`` averages over the d features too, as
+    the reference code (``agents/sf/models.py``: ``(z - next_z).pow(2).mean()``) whose
+    numbers the thesis reports; ``"sum"`` sums them, the norm as written (d times stronger
+    relative to the orthonormality term)."""
+    sq = (phi - phi_next) ** 2
+    if reduction == "mean":
+        return sq.mean(-1).mean(-1)
+    if reduction == "sum":
+        return sq.sum(-1).mean(-1)
+    raise ValueError(f"reduction must be 'mean' or 'sum', not {reduction!r}")
 
 
 def td_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

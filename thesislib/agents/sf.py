@@ -151,7 +151,7 @@ class SF(StackedAgent):
         if self.features_kind == "laplacian":
             both = self.phi(torch.cat([obs, next_obs], 1))
             phi, phi_next = both[:, :n], both[:, n:]
-            lap = losses.laplacian_loss(phi, phi_next)
+            lap = losses.laplacian_loss(phi, phi_next, self.cfg.laplacian_reduction)
             orth = losses.orthonormality_loss(phi)
             return lap + self.cfg.orthonormality_coef * orth, phi_next.detach(), {"lap_loss": lap.detach(),
                                                                                  "orth_loss": orth.detach()}
