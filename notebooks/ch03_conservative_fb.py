@@ -105,7 +105,7 @@ report.table(src_table.set_index(["domain", "dataset"]), "datasets",
 # the arena: ~0.002, the package's full-coverage uniform-action maze data: 0.015): an
 # explorer that holds the point mass against a wall fills the data with copies of one
 # state, over which FB's B cannot be orthonormal, and FB's values then diverge whatever
-# the actions (README, "Chapter 3: probes of session 9").
+# the actions (docs/ch03.md, "why FB diverged").
 
 # %%
 cover = X.coverage_sets(sources, cc.transitions)
