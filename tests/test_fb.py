@@ -75,7 +75,9 @@ def test_expectile_laplacian_and_task_inference_by_hand():
     diff = torch.tensor([1.0, -2.0])
     assert losses.expectile_loss(diff, 0.7).item() == pytest.approx((0.7 * 1 + 0.3 * 4) / 2)
     phi, phi2 = torch.tensor([[0.0, 0.0], [1.0, 1.0]]), torch.tensor([[1.0, 0.0], [1.0, 3.0]])
-    assert losses.laplacian_loss(phi, phi2).item() == pytest.approx((1 + 4) / 2)
+    # squared differences (1, 0) and (0, 4): the reference's mean over d, or the norm's sum
+    assert losses.laplacian_loss(phi, phi2).item() == pytest.approx((0.5 + 2) / 2)
+    assert losses.laplacian_loss(phi, phi2, "sum").item() == pytest.approx((1 + 4) / 2)
     B = torch.tensor([[2.0, 0.0], [0.0, 2.0]])
     z = fb_task(B, torch.tensor([1.0, 0.0]))  # E[rB] = (1, 0) -> sqrt(2) (1, 0)
     assert torch.allclose(z, torch.tensor([math.sqrt(2), 0.0]))

@@ -240,7 +240,16 @@ def test_stacked_seeds_equal_separate_runs(memory, route):
                 p2 = separate[name]
                 per = p1.reshape(p1.shape[0], -1)
                 rows = per[2 * k:2 * k + 2] if p1.shape[0] == 4 else per[k:k + 1]  # twin heads: (seed, head) pairs
-                assert torch.allclose(rows.reshape(-1), p2.reshape(-1), atol=1e-5), f"{net}.{name}"
+                diff = (rows - p2.reshape(rows.shape)).abs()
+                if name.endswith("qkv.bias"):
+                    # attention's key bias has an exactly zero gradient (a softmax is blind to
+                    # a shift shared by its inputs): its "gradient" is rounding noise, which
+                    # differs between stacked and separate matmuls and which Adam turns into
+                    # steps of up to lr (seen on this CPU: up to 7.6e-5 after 3 updates)
+                    width = diff.shape[-1] // 3
+                    assert diff[..., width:2 * width].max() <= 3 * cfg.lr + 1e-6, f"{net}.{name} (key bias)"
+                    diff = torch.cat([diff[..., :width], diff[..., 2 * width:]], -1)
+                assert diff.max() <= 1e-5, f"{net}.{name}"
 
 
 def _episode(agent, T=7, n=3, seed=0):
