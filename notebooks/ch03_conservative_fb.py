@@ -199,9 +199,10 @@ did_runs = X.didactic_runs(preset, sources, device)
 did = dict(zip(cc.didactic_methods, run_grid([RunSpec(X.didactic_run, r) for r in did_runs],
                                             desc="didactic", **sweep)))
 src = sources[(X.MAZE, "rnd")]
-no_left = keep_transitions(exorl.load(X.MAZE, "rnd", root=src.root), "no_left")
-if cc.transitions < len(no_left):
-    no_left = no_left.subsample(cc.transitions, seed=42)
+maze_rnd = exorl.load(X.MAZE, "rnd", root=src.root)
+if cc.transitions < len(maze_rnd):  # sub-sampled, then filtered: the runs' data (training.load_run_dataset)
+    maze_rnd = maze_rnd.subsample(cc.transitions, seed=did_runs[0].subsample_seed)
+no_left = keep_transitions(maze_rnd, "no_left")
 field = X.mean_action_field(no_left)
 report.figure(FIG.didactic_figure(field, did, cc.didactic_tasks), "didactic")
 did_table = X.didactic_table(did, cc.didactic_tasks)
@@ -501,8 +502,10 @@ else:
 # %% [markdown]
 # ## Appendix: sensitivity to the conservative budget τ and the action samples N
 #
-# VC-FB and MC-FB on the maze's RND 100k set with τ (the Lagrangian budget of the
-# penalty, Appendix C "α tuning") or N (action samples per source of Eq. logsumexp) changed.
+# VC-FB and MC-FB with τ (the Lagrangian budget of the penalty, Appendix C "α tuning") or
+# N (action samples per source of Eq. logsumexp) changed, one panel per (domain, dataset)
+# of `sweep_settings` (the thesis: walker and the maze x RND and RANDOM; `default`: the
+# maze's RND 100k set).
 # The thesis plots the IQM (top row). Where most goals score 0 in every run (the maze at
 # `default`, whose three goals beyond the start room are not reached), the IQM of the
 # seed × task scores is 0 whatever the start-room goal scores, so the bottom row adds the
@@ -518,8 +521,12 @@ if sens:
         for name, t in tabs.items():
             shown_t = t.assign(method=t["method"].map(L)).set_index(["value", "method"])
             display(shown_t)
-            stem = "sensitivity_" + ("tau" if "τ" in name else "samples") + ("" if stat == "IQM" else "_mean")
-            report.table(shown_t, stem, caption=f"{stat} vs {name} (maze, RND 100k)")
+            setting = name.split(" · ")[1] if " · " in name else "maze RND"
+            stem = ("sensitivity_" + ("tau" if "τ" in name else "samples")
+                    + ("_" + setting.lower().replace(" ", "_") if " · " in name else "")
+                    + ("" if stat == "IQM" else "_mean"))
+            report.table(shown_t, stem, caption=f"{stat} vs {name.split(' · ')[0]} ({setting}, "
+                                                f"{cc.transitions:,} transitions)")
 else:
     print("the sensitivity sweeps are not part of this preset (see `full`)")
 

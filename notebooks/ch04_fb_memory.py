@@ -140,7 +140,8 @@ for exp in X.EXPERIMENTS:
 # %% [markdown]
 # ## 3. The failure modes of memory-free FB (Fig. chapter4/bfm-failure-mode)
 #
-# FB on the flickering walker data with the partial view routed to B only (the task is
+# FB on the walker data seen through `failure_observation` (the thesis's caption: Gaussian
+# noise) with the partial view routed to B only (the task is
 # misidentified: $z$ is inferred from states B cannot tell apart), to F and π only (the state
 # is misidentified: $Q$ and the policy condition on the wrong state), or to all networks;
 # the other networks read the true states. The thesis: performance falls in both cases, most
@@ -155,12 +156,15 @@ oracle_failure = X.iqm_table(oracle_rows[oracle_rows["domain"] == pc.failure_dom
 oracle_iqm = float(oracle_failure["IQM"].iloc[0]) if len(oracle_failure) else None
 report.figure(FIG.failure_mode_figure(fail_table, oracle_iqm), "bfm_failure_mode")
 shown = fail_table.assign(route=fail_table["route"].map(X.ROUTE_LABELS)).set_index("route").drop(columns="method")
+# the thesis's failure-mode figure gives no numbers; its memory-model figure has FB on the
+# flickering views (500k steps, read from its chart), comparable only when this view is that one
 shown["thesis"] = [X.thesis_value(thesis, "fig:chapter4/memory-models",
                                   f"exorl-rnd/walker_flickering/{X.ROUTE_REFERENCE[r]}", "FB")
-                   for r in fail_table["route"]]
+                   if pc.failure_observation == "flickering" else None for r in fail_table["route"]]
 display(shown)
 report.table(shown, "bfm_failure_mode", caption=f"FB on {pc.failure_observation} {pc.failure_domain}: IQM by "
-             "which networks see the partial view (thesis beside: 500k steps, read from its chart)")
+             "which networks see the partial view (thesis beside where its charts give this view: flickering, "
+             "500k steps)")
 for r, row in shown.iterrows():
     report.value(f"failure.iqm.{r}", row["IQM"], thesis=row["thesis"])
 report.value("failure.oracle_iqm", oracle_iqm,
@@ -365,8 +369,9 @@ else:
 # %% [markdown]
 # ## Appendix: context length (Fig. appendix/context sweep) and POMDP hyperparameters (Fig. appendix/pomdp hyperparameters)
 #
-# FB-M on flickering walker with the context length $L$ of F and π swept (B memory-free on
-# the true states), and of B swept (F and π memory-free on the true states); FB on walker
+# FB-M on walker (the views of `context_observations`: the thesis's noisy and flickering)
+# with the context length $L$ of F and π swept (B memory-free on the true states), and of B
+# swept (F and π memory-free on the true states); FB on walker
 # with noisy σ and flickering p swept.
 
 # %%

@@ -38,6 +38,20 @@ def test_no_left_filter_removes_exactly_the_left_actions():
     assert kept.observation is data.observation
 
 
+def test_the_didactic_set_is_sub_sampled_then_filtered(tmp_path, monkeypatch):
+    """The reference's order: a 100k sample of RND, then no left actions (about half kept)."""
+    from thesislib import training
+    from thesislib.data import exorl
+
+    rng = np.random.default_rng(0)
+    data = _dataset(rng.uniform(-1, 1, size=(400, 2)).astype(np.float32))
+    monkeypatch.setattr(exorl, "load", lambda *a, **k: data)
+    run = training.TrainRun("fb", "point_mass_maze", "rnd", None, transitions=200, keep="no_left")
+    got = training.load_run_dataset(run)
+    want = keep_transitions(data.subsample(200, seed=42), "no_left")
+    assert np.array_equal(got.transitions, want.transitions) and 60 < len(got) < 140
+
+
 def test_unknown_or_empty_filter_is_a_clear_error():
     data = _dataset(-np.ones((10, 2), np.float32))
     with pytest.raises(DatasetError, match="unknown transition filter 'no_up'.*no_left"):
@@ -276,17 +290,54 @@ def test_grid_shares_identical_runs_and_splits_single_task_baselines():
 def test_sensitivity_sweeps_change_one_hyperparameter():
     preset = get_preset("smoke")
     grid = X.build_grid(preset, _sources(preset))
-    [(m, d, a, n, run)] = grid.runs["tau"]
-    [(_, _, _, _, base)] = [r for r in grid.runs["main"] if r[0] == m and r[2] == "rnd" and r[1] == d]
-    assert run.config.conservative_budget == 5.0 != base.config.conservative_budget
-    assert dataclasses.replace(run, config=base.config) == base
-    [(_, _, _, _, samples)] = grid.runs["samples"]
-    assert samples.config.ood_action_samples == 2
+    assert [(d, a) for _, d, a, _, _ in grid.runs["tau"]] == list(preset.conservative.sweep_settings)
+    for m, d, a, n, run in grid.runs["tau"]:
+        [(_, _, _, _, base)] = [r for r in grid.runs["main"] if r[0] == m and r[2] == a and r[1] == d]
+        assert run.config.conservative_budget == 5.0 != base.config.conservative_budget
+        assert dataclasses.replace(run, config=base.config) == base
+    assert [samples.config.ood_action_samples for *_, samples in grid.runs["samples"]] == [2, 2]
+
+
+def test_sweeps_cover_the_thesis_grid_at_full_and_one_panel_per_setting():
+    """The thesis's sweep figures: walker and the maze x RND and RANDOM, a panel each, FB's
+    main-grid score on the same data drawn in each."""
+    full = get_preset("full").conservative
+    assert set(full.sweep_settings) == {(d, a) for d in ("walker", "point_mass_maze") for a in ("rnd", "random")}
+    assert set(full.sweep_settings) <= set(X.needed_pairs(get_preset("full")))
+    preset = get_preset("smoke")
+    grid = X.build_grid(preset, _sources(preset))
+    results = {}
+    for _, d, _, _, run in grid.runs["tau"] + grid.runs["samples"] + grid.runs["main"]:
+        score = 100.0 if d == "walker" else 300.0
+        results[run] = {"seeds": [0], "tasks": list(run.tasks), "best_scores": [[score] * len(run.tasks)]}
+    tables = X.sensitivity_tables(grid, results)
+    assert set(tables) == {f"{q} · {d}" for q in ("budget τ", "samples N")
+                           for d in ("point_mass_maze RND", "walker RND")}
+    assert (tables["budget τ · walker RND"]["IQM"] == 100.0).all()
+    assert (tables["budget τ · point_mass_maze RND"]["IQM"] == 300.0).all()
+    ref = X.sensitivity_reference(grid, results)
+    assert ref["budget τ · walker RND"]["fb"]["mean"] == 100.0
+    assert ref["samples N · point_mass_maze RND"]["fb"]["mean"] == 300.0
+    from thesislib.experiments import ch03_figures as FIG
+
+    fig = FIG.sensitivity_figure(tables, None, ref)
+    lines = {ax.get_xlabel(): [ln.get_ydata()[0] for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+             for ax in fig.axes}
+    assert lines["budget τ · walker RND"] == [100.0] and lines["budget τ · point_mass_maze RND"] == [300.0]
+
+
+def test_the_didactic_goals_are_the_thesis_figures():
+    """Top-left (-0.15, 0.15), near the start, and top-right (0.15, 0.15) (SPEC)."""
+    from thesislib.envs.tasks import MAZE_GOALS
+
+    tasks = get_preset("default").conservative.didactic_tasks
+    goals = [tuple(MAZE_GOALS[t.removeprefix("point_mass_maze_")]) for t in tasks]
+    assert np.allclose(goals, [(-0.15, 0.15), (0.15, 0.15)])
 
 
 def test_sweep_frame_labels_each_score_with_its_swept_value():
     preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
-        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0)))
+        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), sweep_settings=(("point_mass_maze", "rnd"),)))
     grid = X.build_grid(preset, _sources(preset))
     results = {run: {"seeds": [0], "tasks": list(run.tasks), "best_scores": [[10.0 * run.config.conservative_budget] * len(run.tasks)]}
                for *_, run in grid.runs["tau"]}
@@ -297,7 +348,8 @@ def test_sweep_frame_labels_each_score_with_its_swept_value():
 
 def test_sensitivity_tables_hold_the_sweeps_in_the_grid():
     preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
-        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), samples_sweep=()))
+        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), samples_sweep=(),
+        sweep_settings=(("point_mass_maze", "rnd"),)))
     grid = X.build_grid(preset, _sources(preset))
     results = {run: {"seeds": [0], "tasks": list(run.tasks), "best_scores": [[10.0 * run.config.conservative_budget] * len(run.tasks)]}
                for *_, run in grid.runs["tau"]}
@@ -445,7 +497,8 @@ CH03_FIGURES = ["maze_coverage", "overestimate", "didactic", "all_task_performan
                 "d4rl_sensitivity_tau", "offline_finetuning", "online_finetuning"]
 CH03_TABLES = ["datasets", "maze_coverage", "overestimate", "didactic", "all_task_performance",
                "dataset_domain_performance", "aggregate_metrics", "per_task_100k", "sanity", "dvcfb_exposition",
-               "full_dataset_summary", "dataset_size_performance", "sensitivity_tau", "sensitivity_samples",
+               "full_dataset_summary", "dataset_size_performance",
+               *[f"sensitivity_{q}_{d}" for q in ("tau", "samples") for d in ("point_mass_maze_rnd", "walker_rnd")],
                "d4rl_performance", "d4rl_per_dataset", "d4rl_sanity", "d4rl_sensitivity_tau", "offline_finetuning",
                "online_finetuning", "verdicts"]
 CH03_CLAIMS = ["overestimate.q_grows_as_data_shrink", "overestimate.q_grows_as_quality_drops",
@@ -499,7 +552,8 @@ def test_ch03_notebook_runs_at_smoke(tmp_path):
 def test_sensitivity_means_see_what_the_iqm_hides():
     """Three of four maze goals at 0 make every IQM 0; the mean still shows the fourth."""
     preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
-        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), samples_sweep=()))
+        get_preset("smoke").conservative, tau_sweep=(5.0, 20.0), samples_sweep=(),
+        sweep_settings=(("point_mass_maze", "rnd"),)))
     grid = X.build_grid(preset, _sources(preset))
     results = {}
     for *_, run in grid.runs["tau"]:
@@ -523,7 +577,8 @@ def test_sensitivity_means_see_what_the_iqm_hides():
 
 def test_sensitivity_reference_is_fb_on_the_swept_data():
     preset = dataclasses.replace(get_preset("smoke"), conservative=dataclasses.replace(
-        get_preset("smoke").conservative, tau_sweep=(5.0,), samples_sweep=()))
+        get_preset("smoke").conservative, tau_sweep=(5.0,), samples_sweep=(),
+        sweep_settings=(("point_mass_maze", "rnd"),)))
     grid = X.build_grid(preset, _sources(preset))
     (d, a, n), = {tuple(r[1:4]) for r in grid.runs["tau"]}
     results = {}

@@ -52,7 +52,7 @@ def test_shared_runs_are_one_config(smoke, grid):
     states = {(row.method, row.observation): run for row, run in grid.runs["states"]}
     failure = {row.route: run for row, run in grid.runs["failure"]}
     # FB with the view routed to all networks is the states grid's FB run
-    assert failure["all"] == states[("fb", "flickering")]
+    assert failure["all"] == states[("fb", smoke.partial.failure_observation)]
     # the x1.0 oracle of the dynamics study is the MDP's oracle
     dyn_oracle = [run for row, run in grid.runs["dynamics"] if row.method == "oracle" and row.value == 1.0]
     assert dyn_oracle == [states[("oracle", "full")]]
@@ -71,7 +71,10 @@ def test_memory_study_sets_model_state_size_and_route(smoke, grid):
 
     for name, run in models.items():
         assert run.method == "fbm" and agents.make("fbm", 24, 6, R.agent_config(run)).memory == name.removeprefix("fbm_")
-        assert run.config.memory_state_size == pc.memory_state_size
+        if name == "fbm_gru" and not pc.memory_gru_state_size:  # the main FB-M's GRU, shared
+            assert run.config.memory_state_size is None
+        else:
+            assert run.config.memory_state_size == pc.memory_state_size
         assert R.agent_config(run).memory_route == run.route
     # the agent built from it has memory where the route says
 
@@ -88,8 +91,39 @@ def test_a_gru_at_the_configs_width_is_the_states_grids_fbm():
     states = {(row.method, row.observation): run for row, run in grid.runs["states"]}
     mem = {(row.method, row.route): run for row, run in grid.runs["memory"]}
     assert mem[("fbm_gru", "all")] == states[("fbm", "flickering")]
-    assert mem[("fb", "b_only")] == [run for row, run in grid.runs["failure"] if row.route == "b_only"][0]
     assert X.memory_changes(preset.partial.fb, "s4d", 1024) == {"memory": "s4d", "memory_state_size": 1024}
+
+
+def test_the_thesis_sized_comparison_keeps_the_main_gru_unless_asked():
+    """At `full` the comparison's GRU is the main FB-M's (512, the thesis's table and the
+    reference), so it is the states grid's run; transformer and S4d get 32² = 1024 numbers."""
+    preset = get_preset("full")
+    pc, cfg = preset.partial, preset.fb
+    assert pc.memory_state_size == 1024 and cfg.gru_hidden == (512, 512) and not pc.memory_gru_state_size
+    assert X.memory_changes(cfg, "gru", 1024, gru_at_state_size=False) == {}
+    assert X.memory_changes(cfg, "gru", 1024, gru_at_state_size=True) == {"memory_state_size": 1024}
+    grid = X.build_grid(preset, _sources(preset))
+    states = {(row.method, row.observation): run for row, run in grid.runs["states"] if row.domain == "walker"}
+    mem = {(row.method, row.route): run for row, run in grid.runs["memory"]}
+    assert mem[("fbm_gru", "all")] == states[("fbm", "flickering")]
+    assert mem[("fbm_s4d", "all")].config.memory_state_size == 1024
+    wide = dataclasses.replace(preset, partial=dataclasses.replace(pc, memory_gru_state_size=True))
+    mem = {(row.method, row.route): run for row, run in X.build_grid(wide, _sources(wide)).runs["memory"]}
+    assert mem[("fbm_gru", "all")].config.memory_state_size == 1024
+
+
+def test_full_runs_the_thesis_failure_view_context_and_sweeps():
+    """The failure-mode figure on Gaussian-noise views (its caption), B's L = 32, the context
+    sweep on noisy and flickering, and the dynamics data at 2,500 episodes per scale."""
+    preset = get_preset("full")
+    pc = preset.partial
+    assert pc.failure_observation == "noisy" and pc.dynamics_episodes == 2_500
+    assert preset.fb.context_length == preset.fb.context_length_backward == 32
+    grid = X.build_grid(preset, _sources(preset))
+    assert {run.observation for _, run in grid.runs["failure"]} == {"noisy"}
+    for exp in ("context_f", "context_b"):
+        cells = {(row.observation, row.value) for row, _ in grid.runs[exp]}
+        assert cells == {(o, float(L)) for o in ("noisy", "flickering") for L in (2, 4, 8, 16, 32)}
 
 
 def test_context_and_pomdp_sweeps_change_one_field(smoke, grid):
@@ -129,7 +163,7 @@ def test_a_routing_needs_a_partial_view():
 def test_default_preset_runs_the_issues_minimum():
     pc = get_preset("default").partial
     assert {"fb", "hilp", "fb_stack", "fbm"} <= set(pc.methods) and set(pc.observations) == {"noisy", "flickering"}
-    assert "walker" in pc.domains and pc.dynamics_domains and pc.failure_observation == "flickering"
+    assert "walker" in pc.domains and pc.dynamics_domains and pc.failure_observation == "noisy"
     grid = X.build_grid(get_preset("default"), _sources(get_preset("default")))
     assert len(grid.runs["failure"]) == 3 and grid.runs["dynamics"]
 

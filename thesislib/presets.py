@@ -132,7 +132,10 @@ class FBConfig:
     would spend more time compiling than training). FB-M and FB-stack train eagerly."""
     gru_hidden: tuple[int, ...] = (512, 512)
     context_length: int = 32
-    context_length_backward: int = 8
+    """L of F and π (the thesis: 32, Chapter 4 "Implementation" and Table "Hyperparameters")."""
+    context_length_backward: int = 32
+    """L of B: the thesis's L = 32 for every memory model (its text and table; the
+    reference's README suggests 8 for B). Smaller presets shrink both, with the reason stated."""
     transformer_heads: int = 4
     transformer_dim: int = 32
     # ---- FB with memory (Chapter 4; Appendix C "FB With Memory", "Context Lengths")
@@ -299,9 +302,15 @@ class ConservativeConfig:
     samples_sweep: tuple[int, ...] = (1, 3, 10)
     """Action samples N per source of the penalty (appendix sensitivity figure); empty: not run."""
     sweep_methods: tuple[str, ...] = ("vcfb", "mcfb")
+    sweep_settings: tuple[tuple[str, str], ...] = (("walker", "rnd"), ("walker", "random"),
+                                                   ("point_mass_maze", "rnd"), ("point_mass_maze", "random"))
+    """(domain, dataset) pairs of the τ and N sweeps, one panel each (the thesis's appendix
+    figures: walker and the maze x RND and RANDOM, 3 seeds), on ``transitions``-sized sets."""
     didactic_methods: tuple[str, ...] = ("fb", "vcfb")
-    didactic_tasks: tuple[str, ...] = ("point_mass_maze_reach_top_right", "point_mass_maze_reach_bottom_left")
-    """The didactic example's two goals (start: the top-left room; no action moves left)."""
+    didactic_tasks: tuple[str, ...] = ("point_mass_maze_reach_top_left", "point_mass_maze_reach_top_right")
+    """The didactic example's two goals, the thesis's figure's (SPEC): the top-left room's
+    goal (-0.15, 0.15), near the start and reachable without a left action, and the
+    top-right room's (0.15, 0.15). The start is in the top-left room; no action moves left."""
     d4rl: tuple[tuple[str, str], ...] = tuple((e, k) for e in ("walker2d", "halfcheetah")
                                               for k in ("medium", "medium-replay", "medium-expert"))
     """(environment, dataset kind) pairs of the D4RL experiment (Q4, Fig. chapter3/d4rl-performance);
@@ -386,22 +395,29 @@ class PartialObservabilityConfig:
     """Mass and damping scales the RND datasets are collected at (by the package)."""
     dynamics_test: tuple[float, ...] = (1.0, 2.0)
     """Test scales: 1.0 interpolates, 2.0 extrapolates."""
-    dynamics_episodes: int = 5_000
-    """RND episodes collected per training scale (counted in the chapter's time budget)."""
+    dynamics_episodes: int = 2_500
+    """RND episodes collected per training scale (counted in the chapter's time budget): the
+    reference code's 5,000 in all, 2,500 per scale, the data the thesis's numbers came from."""
     failure_domain: str = "walker"
-    failure_observation: str = "flickering"
-    """Fig. chapter4/bfm-failure-mode: flickering walker (the issue's setting, and the
-    view of Fig. chapter4/memory-models, so the FB runs are shared); the thesis's caption
-    adds Gaussian noise ("noisy" selects that view)."""
+    failure_observation: str = "noisy"
+    """Fig. chapter4/bfm-failure-mode: the thesis's caption, "observations are created by
+    adding Gaussian noise"; its memory-model section calls the same three views
+    "flickering", which ``memory_observation`` keeps."""
     memory_models: tuple[str, ...] = ("gru", "transformer", "s4d")
     memory_routes: tuple[str, ...] = ("b_only", "f_pi_only", "all")
     memory_observation: str = "flickering"
     """Fig. chapter4/memory-models: walker flickering, memory in B only / F and π only / all."""
     memory_state_size: int | None = 32 ** 2
     """Equal hidden-state size of the memory-model comparison (the thesis: 32² = 1024)."""
+    memory_gru_state_size: bool = False
+    """False: the comparison's GRU is the main FB-M's (``gru_hidden``, (512, 512) in the
+    thesis's table and the reference code, which made the figure), so those runs are shared;
+    True: the GRU too is ``memory_state_size`` wide (the thesis's text, 32² = 1024)."""
     context_sweep: tuple[int, ...] = (2, 4, 8, 16, 32)
     """Appendix Fig. context sweep: L for F/π (B memory-free on states) and for B (F/π on
     states); empty: not run."""
+    context_observations: tuple[str, ...] = ("noisy", "flickering")
+    """Walker views of the context sweep (the thesis's figure: noisy (a, c), flickering (b, d))."""
     pomdp_sweep: tuple[float, ...] = (0.05, 0.1, 0.2)
     """Appendix Fig. POMDP hyperparameters: σ and p swept for FB on walker; empty: not run."""
     fb: FBConfig | None = None
@@ -773,6 +789,7 @@ def _smoke() -> Preset:
             tau_sweep=(5.0,),
             samples_sweep=(2,),
             sweep_methods=("vcfb",),
+            sweep_settings=(("point_mass_maze", "rnd"), ("walker", "rnd")),
             # a D4RL-style replay set made here by a few hundred steps of SAC: the code path only
             d4rl=(("walker2d", "medium-replay"),),
             d4rl_methods=("fb", "vcfb", "mcfb", "cql"),
@@ -876,6 +893,7 @@ def _default() -> Preset:
             # that binds does; the action-samples sweep is left to `full`
             tau_sweep=(1.0, 5.0, 50.0),
             samples_sweep=(),
+            sweep_settings=(("point_mass_maze", "rnd"),),  # walker and RANDOM: left to `full`
             # D4RL needs Minari's datasets (or SAC trained here to make them): left to `full`
             d4rl=(),
             d4rl_tau_sweep=(),

@@ -171,8 +171,9 @@ class TrainRun:
     root: str | None = None
     """ExORL-layout root holding ``<domain>/<algo>/buffer``; None: ``$THESISLIB_EXORL_ROOT``."""
     keep: str = ""
-    """A named transition filter applied before sub-sampling (:data:`thesislib.data.dataset.FILTERS`,
-    e.g. ``"no_left"``: the didactic example's dataset without actions that move left)."""
+    """A named transition filter applied after sub-sampling, as the reference code does
+    (:data:`thesislib.data.dataset.FILTERS`, e.g. ``"no_left"``: the didactic example's
+    dataset without actions that move left; of a 100k sample about half remain)."""
     max_episode_steps: int | None = None
     device: str = "cpu"
     """Where the agent trains (part of the key: CPU and CUDA numbers differ in the last digits)."""
@@ -231,12 +232,14 @@ def load_run_dataset(run: TrainRun):
     from .data import exorl
 
     data = exorl.load(run.domain, run.algo, root=run.root)
+    # sub-sampled first, then filtered, as the reference code makes the didactic set: of a
+    # 100k RND sample about half the transitions move right and are kept
+    if run.transitions is not None and run.transitions < len(data):
+        data = data.subsample(run.transitions, seed=run.subsample_seed)
     if run.keep:
         from .data.dataset import keep_transitions
 
         data = keep_transitions(data, run.keep)
-    if run.transitions is not None and run.transitions < len(data):
-        data = data.subsample(run.transitions, seed=run.subsample_seed)
     return data
 
 

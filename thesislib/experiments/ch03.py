@@ -80,6 +80,7 @@ def needed_pairs(preset) -> list[tuple[str, str]]:
     pairs |= {(d, "rnd") for d in cc.size_domains}
     pairs |= {(MAZE, "rnd"), (MAZE, "random")} if cc.overestimate_sizes else set()
     pairs |= {(MAZE, "rnd")} if cc.didactic_methods else set()
+    pairs |= set(cc.sweep_settings) if cc.tau_sweep or cc.samples_sweep else set()
     pairs |= {(cc.finetune_domain, "random"), (cc.finetune_domain, "rnd")} if cc.finetune_methods else set()
     return sorted(pairs)
 
@@ -215,12 +216,13 @@ def build_grid(preset, sources: dict[tuple[str, str], DataSource], device: str =
     for algo in ("rnd", "random") if cc.overestimate_sizes else ():
         for size in cc.overestimate_sizes:
             add("overestimate", "fb", MAZE, algo, size)
-    for tau in cc.tau_sweep:
-        for m in cc.sweep_methods:
-            add("tau", m, MAZE, "rnd", cc.transitions, conservative_budget=float(tau))
-    for n in cc.samples_sweep:
-        for m in cc.sweep_methods:
-            add("samples", m, MAZE, "rnd", cc.transitions, ood_action_samples=int(n))
+    for domain, algo in cc.sweep_settings:
+        for tau in cc.tau_sweep:
+            for m in cc.sweep_methods:
+                add("tau", m, domain, algo, cc.transitions, conservative_budget=float(tau))
+        for n in cc.samples_sweep:
+            for m in cc.sweep_methods:
+                add("samples", m, domain, algo, cc.transitions, ood_action_samples=int(n))
     return Grid(runs)
 
 
@@ -244,21 +246,38 @@ def sensitivity_tables(grid: Grid, results: dict[TrainRun, dict], statistic: str
                                     ("samples", "ood_action_samples", "samples N")):
         if grid.runs[experiment]:
             frame = sweep_frame(grid, results, experiment, field)
-            tables[name] = iqm_table(frame, sorted(set(frame["method"])), by=["value"], statistic=statistic)
+            for key, part in sweep_panels(frame, name):
+                tables[key] = iqm_table(part, sorted(set(part["method"])), by=["value"], statistic=statistic)
     return tables
+
+
+def sweep_panels(frame: pd.DataFrame, name: str):
+    """``(panel name, rows)`` per (domain, dataset) of a sweep, one panel each as in the
+    thesis's appendix figures; a single setting keeps the bare ``name``."""
+    settings = frame[["domain", "dataset"]].drop_duplicates().to_numpy().tolist()
+    for domain, algo in settings:
+        rows = frame[(frame["domain"] == domain) & (frame["dataset"] == algo)]
+        yield (name if len(settings) == 1 else f"{name} · {domain} {algo.upper()}"), rows
 
 
 def sensitivity_reference(grid: Grid, results: dict[TrainRun, dict], method: str = "fb"
                           ) -> dict[str, dict[str, float]]:
     """``{method: {"IQM": v, "mean": w}}``: ``method``'s main-grid scores on the data the
     sensitivity sweeps train on (FB has no budget to sweep, so the figure draws it as a
-    line); empty when the grid has no sweep or no such run."""
-    swept = {(d, a, n) for exp in ("tau", "samples") for _, d, a, n, _ in grid.runs[exp]}
-    rows = [row for row in grid.runs["main"] if row[0] == method and tuple(row[1:4]) in swept]
-    if not rows:
-        return {}
-    x = score_matrix(scores_frame(Grid({"main": rows}), results, "main"), method)
-    return {method: {"IQM": MAX_SCORE * stats.iqm(x), "mean": MAX_SCORE * stats.mean(x)}}
+    line); empty when the grid has no sweep or no such run. Sweeps on several settings get
+    one such dict per panel, keyed by the panel names of :func:`sensitivity_tables`."""
+    swept = sorted({(d, a, n) for exp in ("tau", "samples") for _, d, a, n, _ in grid.runs[exp]})
+    out = {}
+    for d, a, n in swept:
+        rows = [row for row in grid.runs["main"] if row[0] == method and tuple(row[1:4]) == (d, a, n)]
+        if rows:
+            x = score_matrix(scores_frame(Grid({"main": rows}), results, "main"), method)
+            out[(d, a)] = {method: {"IQM": MAX_SCORE * stats.iqm(x), "mean": MAX_SCORE * stats.mean(x)}}
+    if len(swept) == 1:
+        return out.get(swept[0][:2], {})
+    # one reference per panel, keyed as :func:`sensitivity_tables` names them
+    return {f"{name} · {d} {a.upper()}": ref for (d, a), ref in out.items()
+            for name in ("budget τ", "samples N")}
 
 
 def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:

@@ -170,8 +170,9 @@ def sensitivity_figure(tables: Mapping[str, pd.DataFrame],
     (``tables[name]`` has columns value, method, IQM, low, high); with ``means`` (the same
     with a ``mean`` column) a second row shows the mean score, 95% CI. ``reference``
     (``{method: {"IQM": v, "mean": w}}``, e.g. FB on the same data, which has no budget)
-    is drawn as a dashed line in each row."""
+    is drawn as a dashed line in each row; keyed by panel names instead, each panel gets its own."""
     rows = [("IQM", tables)] + ([("mean", means)] if means else [])
+    per_panel = any(k in tables for k in reference or {})
     fig, axes = plt.subplots(len(rows), len(tables), figsize=(4.2 * len(tables), 3.4 * len(rows)),
                              layout="constrained", squeeze=False)
     for r, (col, tabs) in enumerate(rows):
@@ -183,7 +184,8 @@ def sensitivity_figure(tables: Mapping[str, pd.DataFrame],
                 yerr = [(g[col] - g["low"]).to_numpy(), (g["high"] - g[col]).to_numpy()]
                 ax.errorbar(g["value"].to_numpy(), g[col].to_numpy(), yerr=yerr, marker="o", capsize=3, color=c,
                             label=_label(m))
-            for m, v in (reference or {}).items():
+            ref = (reference or {}).get(name, {}) if per_panel else (reference or {})
+            for m, v in ref.items():
                 if col in v:
                     ax.axhline(v[col], ls="--", lw=1, color=COLOURS.get(_label(m), "0.4"), label=f"{_label(m)} (no τ)")
             ax.set(xscale="log", xlabel=name, ylabel=f"{col} score")

@@ -190,13 +190,17 @@ def make_run(preset, method: str, domain: str, parts: Sequence[Source], *, obser
                     max_episode_steps=pc.max_episode_steps, device=device, **kw)
 
 
-def memory_changes(cfg, model: str, state_size: int | None) -> dict:
+def memory_changes(cfg, model: str, state_size: int | None, gru_at_state_size: bool = True) -> dict:
     """The FBConfig fields of FB-M with ``model`` at hidden-state size ``state_size``; none
     where ``fbm`` already builds that (a GRU whose width is ``state_size``), so the run is
-    shared with the partially observed states grid's FB-M."""
+    shared with the partially observed states grid's FB-M. ``gru_at_state_size=False``
+    leaves the GRU at the main FB-M's width (``PartialObservabilityConfig.memory_gru_state_size``)."""
     changes = {}
-    if not (model == "gru" and getattr(cfg, "memory", "none") in ("none", "gru")):
+    is_gru = model == "gru" and getattr(cfg, "memory", "none") in ("none", "gru")
+    if not is_gru:
         changes["memory"] = model
+    if is_gru and not gru_at_state_size:
+        return changes
     builds = getattr(cfg, "memory_state_size", None)
     if builds is None and model == "gru":  # the GRU's state is its width (memory.encoder_for)
         builds = int(cfg.gru_hidden[-1])
@@ -240,14 +244,16 @@ def build_grid(preset, sources: dict[tuple[str, float], Source], device: str = "
         for model in pc.memory_models:
             add(Row("memory", f"fbm_{model}", "walker", mem_obs, route),
                 make_run(preset, "fbm", "walker", [std["walker"]], observation=mem_obs, route=route, device=device,
-                         config_changes=memory_changes(fb_config(preset), model, pc.memory_state_size)))
-    for L in pc.context_sweep:
-        add(Row("context_f", "fbm", "walker", mem_obs, "f_pi_only", float(L)),
-            make_run(preset, "fbm", "walker", [std["walker"]], observation=mem_obs, route="f_pi_only", device=device,
-                     config_changes={"context_length": int(L)}))
-        add(Row("context_b", "fbm", "walker", mem_obs, "b_only", float(L)),
-            make_run(preset, "fbm", "walker", [std["walker"]], observation=mem_obs, route="b_only", device=device,
-                     config_changes={"context_length_backward": int(L)}))
+                         config_changes=memory_changes(fb_config(preset), model, pc.memory_state_size,
+                                                       pc.memory_gru_state_size)))
+    for obs in pc.context_observations if pc.context_sweep else ():
+        for L in pc.context_sweep:
+            add(Row("context_f", "fbm", "walker", obs, "f_pi_only", float(L)),
+                make_run(preset, "fbm", "walker", [std["walker"]], observation=obs, route="f_pi_only",
+                         device=device, config_changes={"context_length": int(L)}))
+            add(Row("context_b", "fbm", "walker", obs, "b_only", float(L)),
+                make_run(preset, "fbm", "walker", [std["walker"]], observation=obs, route="b_only",
+                         device=device, config_changes={"context_length_backward": int(L)}))
     for v in pc.pomdp_sweep:
         add(Row("pomdp", "fb", "walker", "noisy", value=float(v)),
             make_run(preset, "fb", "walker", [std["walker"]], observation="noisy", noise_std=float(v), device=device))
