@@ -616,6 +616,17 @@ curves = X.curves_frame(grid, results, "main")
 report.figure(FIG.learning_curves_figure(curves), "learning_curves")
 
 # %% [markdown]
+# Every score above is taken at the step where the seed-averaged all-task IQM peaks (the
+# thesis's text). The reference code picks the step by the mean of the per-task scores
+# instead; the runs where the two rules pick different steps:
+
+# %%
+rules = X.best_step_rules(grid, results)
+display(rules if len(rules) else "the two rules pick the same step in every run")
+report.table(rules, "best_step_rules", caption="Runs whose best step differs between the thesis's rule (all-task "
+             "IQM) and the reference code's (mean of task scores); scores above use the thesis's")
+
+# %% [markdown]
 # ## Verdicts
 #
 # Claims of the thesis first (with this run's evidence and the rule that decides them),

@@ -326,6 +326,31 @@ def test_sweeps_cover_the_thesis_grid_at_full_and_one_panel_per_setting():
     assert lines["budget τ · walker RND"] == [100.0] and lines["budget τ · point_mass_maze RND"] == [300.0]
 
 
+def test_best_step_rules_show_where_the_reference_picks_another_step():
+    """Steps x seeds x tasks: step 0 has the higher all-task IQM (three good tasks), step 1
+    the higher mean (one huge task); the thesis's rule picks 0, the reference's 1."""
+    from thesislib.evaluation import best_step, reference_best_step
+
+    scores = np.array([[[500, 500, 500, 0]], [[2000, 100, 100, 100]]], float)
+    assert best_step(scores) == 0 and reference_best_step(scores) == 1
+    preset = get_preset("smoke")
+    grid = X.build_grid(preset, _sources(preset))
+    rows = grid.runs["main"][:2]
+    results = {}
+    for i, (*_, run) in enumerate(rows):
+        k = len(run.tasks)
+        same = np.full((2, 1, k), 10.0)
+        differs = np.zeros((2, 1, k))
+        differs[0, 0, : k - 1], differs[1, 0, 0] = 500.0, 3000.0
+        results[run] = {"scores": differs if i == 0 else same, "eval_steps": [10, 20]}
+    table = X.best_step_rules(X.Grid({"main": rows}), results)
+    assert len(table) == 1 and table.iloc[0]["method"] == rows[0][0]
+    assert (table.iloc[0]["thesis step"], table.iloc[0]["reference step"]) == (10, 20)
+    assert table.iloc[0]["mean at reference step"] > table.iloc[0]["mean at thesis step"]
+    with pytest.raises(ValueError, match="steps x seeds x tasks"):
+        reference_best_step(np.zeros((2, 3)))
+
+
 def test_the_didactic_goals_are_the_thesis_figures():
     """Top-left (-0.15, 0.15), near the start, and top-right (0.15, 0.15) (SPEC)."""
     from thesislib.envs.tasks import MAZE_GOALS
@@ -500,7 +525,7 @@ CH03_TABLES = ["datasets", "maze_coverage", "overestimate", "didactic", "all_tas
                "full_dataset_summary", "dataset_size_performance",
                *[f"sensitivity_{q}_{d}" for q in ("tau", "samples") for d in ("point_mass_maze_rnd", "walker_rnd")],
                "d4rl_performance", "d4rl_per_dataset", "d4rl_sanity", "d4rl_sensitivity_tau", "offline_finetuning",
-               "online_finetuning", "verdicts"]
+               "online_finetuning", "best_step_rules", "verdicts"]
 CH03_CLAIMS = ["overestimate.q_grows_as_data_shrink", "overestimate.q_grows_as_quality_drops",
                "didactic.vcfb_reaches_both_fb_neither", "main.vcfb_beats_fb", "main.mcfb_beats_fb",
                "main.vcfb_beats_cql", "main.mcfb_beats_cql", "main.rnd_gap_largest", "dvcfb.order",

@@ -224,6 +224,34 @@ def test_each_network_reads_its_view(walker_data, tmp_path, monkeypatch, method,
     assert res["transitions"] == 2_000
 
 
+def test_reward_labels_are_redrawn_at_every_evaluation(walker_data, tmp_path, monkeypatch):
+    """The reference's Chapter 4 protocol: fresh labels per evaluation, seeded by the step,
+    and each evaluation infers z from the labels drawn for it."""
+    from thesislib import evaluation, training
+    from thesislib.sweep import RunSpec, run_grid
+
+    drawn, used = [], []
+    real_labels, real_eval = training.task_labels, evaluation.Evaluator
+
+    def labels(data, task, k, seed=0, **kw):
+        out = real_labels(data, task, k, seed, **kw)
+        drawn.append((seed, out))
+        return out
+
+    class Eval(real_eval):
+        def __call__(self, agent):
+            used.append(self.labels["walker_stand"])
+            return super().__call__(agent)
+
+    monkeypatch.setattr(training, "task_labels", labels)
+    monkeypatch.setattr(evaluation, "Evaluator", Eval)
+    run = dataclasses.replace(_tiny_run(walker_data), steps=4)
+    run_grid([RunSpec(R.pomdp_run, run)], store=tmp_path, executor="serial", progress=False)
+    assert [seed for seed, _ in drawn[1:]] == [2, 4]  # after the evaluators' first set (seed 0)
+    assert used == [lab for _, lab in drawn[1:]]
+    assert not np.array_equal(used[0].rewards, used[1].rewards)
+
+
 def test_changed_dynamics_run_scores_each_test_scale(walker_data, tmp_path):
     from thesislib.sweep import RunSpec, run_grid
 

@@ -262,6 +262,19 @@ def test_killed_training_resumes_to_the_uninterrupted_numbers(tmp_path):
     assert resumed["evaluations"] == full["evaluations"]
 
 
+def test_evaluate_gets_the_step_where_it_takes_one():
+    """Chapter 4 redraws its reward labels per evaluation, seeded by the step it is given."""
+    seen = []
+    two = lambda ag, step: seen.append(step) or {"x": np.zeros(1)}  # noqa: E731
+    hist = train(make("fb", N_STATES, 1, TINY, seeds=(0,)), ring_dataset(episodes=2, T=20), steps=6, batch_size=8,
+                 eval_every=3, evaluate=two)
+    assert seen == [3, 6] == hist["eval_steps"]
+    one = lambda ag: {"x": np.ones(1)}  # noqa: E731
+    hist = train(make("fb", N_STATES, 1, TINY, seeds=(0,)), ring_dataset(episodes=2, T=20), steps=3, batch_size=8,
+                 eval_every=3, evaluate=one)
+    assert hist["evaluations"] == [{"x": [1.0]}]
+
+
 def test_nan_loss_stops_training_naming_method_step_and_term():
     agent = make("fb", N_STATES, 1, TINY, seeds=(0,))
     data = ring_dataset(episodes=2, T=20)

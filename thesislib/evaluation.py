@@ -45,6 +45,16 @@ def best_step(scores: np.ndarray) -> int:
     return int(np.argmax(learning_curve(scores)))
 
 
+def reference_best_step(scores: np.ndarray) -> int:
+    """The reference code's choice of step: the mean over seeds and tasks of the task scores
+    (each already an IQM of rollouts), where the thesis's text takes the all-task IQM
+    (:func:`best_step`); the package reports the thesis's and shows this one beside it."""
+    s = np.asarray(scores, dtype=float)
+    if s.ndim != 3:
+        raise ValueError(f"scores must be steps x seeds x tasks, got shape {s.shape}")
+    return int(np.argmax(s.mean(axis=(1, 2))))
+
+
 def select(scores: np.ndarray) -> tuple[int, np.ndarray]:
     """``(best step index, seeds x tasks scores at that step)``: what the thesis reports."""
     k = best_step(scores)

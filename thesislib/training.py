@@ -52,6 +52,15 @@ def _check(metrics: dict[str, float], method: str, step: int, ctx: RunContext | 
         check_finite(value, f"{method}: loss term {term!r}", step, ctx)
 
 
+def _takes_step(evaluate: Callable) -> bool:
+    import inspect
+
+    try:
+        return len(inspect.signature(evaluate).parameters) >= 2
+    except (TypeError, ValueError):  # a builtin or C callable: the one-argument form
+        return False
+
+
 def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
           eval_every: int | None = None, evaluate: Callable[[Any], dict] | None = None,
           ctx: RunContext | None = None, progress: bool = False, log_every: int = 100,
@@ -65,6 +74,9 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
 
     Returns ``{"eval_steps": [...], "evaluations": [evaluate(agent), ...], "log": {...}}``
     where ``log`` holds the metrics every ``log_every`` steps (means over seeds).
+    ``evaluate`` is called as ``evaluate(agent)``, or ``evaluate(agent, step)`` where it
+    takes two arguments (Chapter 4 draws fresh reward labels per evaluation, seeded by the
+    step, so a resumed run draws the same ones).
     """
     if steps <= 0 or batch_size <= 0:
         raise ValueError(f"steps and batch_size must be positive, got {steps} and {batch_size}")
@@ -128,7 +140,8 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
             if evaluate is not None:
                 state["eval_steps"].append(step)
                 # plain lists: checkpoints load with torch.load(weights_only=True)
-                state["evaluations"].append({t: np.asarray(v).tolist() for t, v in evaluate(agent).items()})
+                result = evaluate(agent, step) if _takes_step(evaluate) else evaluate(agent)
+                state["evaluations"].append({t: np.asarray(v).tolist() for t, v in result.items()})
             if ctx is not None:
                 ctx.checkpoint({"agent": agent.state_dict(),
                                 "rngs": [r.bit_generator.state for r in rngs],

@@ -305,6 +305,27 @@ def scores_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> 
     return pd.DataFrame(rows)
 
 
+def best_step_rules(grid: Grid, results: dict[TrainRun, dict], experiment: str = "main") -> pd.DataFrame:
+    """Runs whose best step differs between the thesis's rule (the seed-averaged all-task
+    IQM, :func:`~thesislib.evaluation.best_step`) and the reference code's (the mean of the
+    per-task scores, :func:`~thesislib.evaluation.reference_best_step`): the two steps and
+    the mean score over seeds x tasks at each. The package reports the thesis's."""
+    from ..evaluation import best_step, reference_best_step
+
+    rows = []
+    for method, domain, algo, size, run in grid.runs[experiment]:
+        res = results[run]
+        scores = resolved(res["scores"])
+        k, r = best_step(scores), reference_best_step(scores)
+        if k != r:
+            rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
+                         "thesis step": res["eval_steps"][k], "reference step": res["eval_steps"][r],
+                         "mean at thesis step": float(np.mean(scores[k])),
+                         "mean at reference step": float(np.mean(scores[r]))})
+    return pd.DataFrame(rows, columns=["method", "domain", "dataset", "size", "thesis step", "reference step",
+                                       "mean at thesis step", "mean at reference step"])
+
+
 def curves_frame(grid: Grid, results: dict[TrainRun, dict], experiment: str) -> pd.DataFrame:
     """Learning curves: one row per (method, domain, dataset, size, step, seed, task),
     scores rounded to :data:`SCORE_RESOLUTION`."""

@@ -174,7 +174,8 @@ def pomdp_run(run: POMDPRun, ctx: RunContext) -> dict:
     routing, F/π's windows and B's inputs read their own views
     (``training.train(views=...)``). Task inference: ``k`` reward-labelled states of B's
     view, or (B with memory) the ``label_context``-step windows ending at them
-    (``training.task_labels(context=..., observation=...)``). Evaluation: per test scale,
+    (``training.task_labels(context=..., observation=...)``), drawn afresh at every
+    evaluation (seeded by its step) as the reference code does. Evaluation: per test scale,
     ``eval_episodes`` rollouts per task in environments showing F/π's view (the
     carried-state rollouts of FB-M).
 
@@ -209,7 +210,13 @@ def pomdp_run(run: POMDPRun, ctx: RunContext) -> dict:
                                observation=view, noise_std=run.noise_std, flicker_prob=run.flicker_prob,
                                dynamics_scale=s) for s in scales}
 
-    def evaluate(a) -> dict:
+    def evaluate(a, step: int) -> dict:
+        # the reference code redraws the k reward labels at every evaluation (Chapter 4);
+        # seeded by the step, so a resumed run draws the same ones
+        fresh = {t: task_labels(data, t, run.labels, seed=step, context=context, observation=label_obs)
+                 for t in tasks}
+        for ev in evaluators.values():
+            ev.labels = fresh
         out = {}
         for s, ev in evaluators.items():
             out |= {f"{t}@{s}": r for t, r in ev(a).items()}
