@@ -145,3 +145,71 @@ def test_laplacian_smoothness_averages_over_features_as_the_reference():
     assert FB_TINY.laplacian_reduction == "mean"
     with pytest.raises(ValueError, match="reduction must be"):
         losses.laplacian_loss(phi, nxt, "max")
+
+
+# ------------------------------------------------------------------------------ HILP on walker
+def test_sf_vector_loss_fits_psi_to_phi_plus_the_lower_target_head():
+    """ψ_k ≈ φ(s') + γ ψ'_j with j the target head of smaller ψ'^T z; mean over n and d, sum over k."""
+    g = torch.Generator().manual_seed(0)
+    S, n, d = 1, 5, 3
+    next_P, z = torch.randn(S, 2, n, d, generator=g), torch.randn(S, n, d, generator=g)
+    phi_next, gamma = torch.randn(S, n, d, generator=g), torch.full((S, n), 0.9)
+    q = (next_P * z.unsqueeze(1)).sum(-1)
+    lower = torch.where((q[:, 0] < q[:, 1]).unsqueeze(-1), next_P[:, 0], next_P[:, 1])
+    target = phi_next + 0.9 * lower
+    assert losses.sf_vector_loss(target.unsqueeze(1).expand(S, 2, n, d).clone(), next_P, z, phi_next,
+                                 gamma).item() == pytest.approx(0.0, abs=1e-12)
+    P = torch.zeros(S, 2, n, d, requires_grad=True)
+    loss = losses.sf_vector_loss(P, next_P, z, phi_next, gamma)
+    assert loss.item() == pytest.approx(2 * (target ** 2).mean().item(), rel=1e-6)
+    loss.backward()
+    assert torch.allclose(P.grad[:, 0], -2 * target / (n * d))  # no gradient into the target heads
+
+
+def test_hilp_takes_the_reference_settings_on_walker_and_cheetah():
+    from thesislib.agents import for_domain
+
+    cfg = get_preset("full").fb
+    for domain in ("walker", "cheetah"):
+        c = for_domain(cfg, domain)
+        assert (c.hilp_discount, c.hilp_sf_loss) == (0.96, "vector")
+    for domain in ("quadruped", "point_mass_maze", "jaco"):
+        c = for_domain(cfg, domain)
+        assert (c.hilp_discount, c.hilp_sf_loss) == (0.98, "scalar")
+    tiny = dataclasses.replace(FB_TINY, hilp_hidden=(16, 16))
+    b = dict(batch(), future_obs=torch.randn(1, N, OBS))
+    out = {}
+    for loss in ("scalar", "vector"):
+        agent = make("hilp", OBS, ACT, dataclasses.replace(tiny, hilp_sf_loss=loss))
+        out[loss] = agent.update(b, 0)["sf_loss"]
+    assert out["scalar"] != pytest.approx(out["vector"])  # the same start, another loss
+    with pytest.raises(Exception, match="hilp_sf_loss must be 'scalar' or 'vector'"):
+        make("hilp", OBS, ACT, dataclasses.replace(tiny, hilp_sf_loss="matrix"))
+
+
+# ------------------------------------------------------------------------------ SF on the maze
+@pytest.mark.parametrize("name", ["sf_lap", "hilp"])
+def test_sf_goal_z_is_recomputed_from_the_state_at_every_step(name):
+    """The reference's goal reaching: z = √d normalise(φ(g) − φ(s)), one per observation."""
+    from thesislib.evaluation import EnvBatch, GoalDirection, TaskLabels, rollout_returns
+
+    cfg = dataclasses.replace(FB_TINY, hilp_hidden=(16, 16))
+    agent = make(name, 4, 2, cfg, seeds=(0, 1))
+    goal = np.array([0.15, 0.15, 0.0, 0.0], np.float32)
+    z_of = TaskLabels(goal=goal).infer(agent)
+    assert isinstance(z_of, GoalDirection)
+    obs = torch.randn(2, 3, 4)
+    z = z_of(obs)
+    phi_g, phi_s = agent.features(agent.goal_tensor(goal)), agent.features(obs)
+    want = (phi_g - phi_s) / (phi_g - phi_s).norm(dim=-1, keepdim=True) * np.sqrt(agent.d)
+    assert z.shape == (2, 3, agent.d) and torch.allclose(z, want, atol=1e-5)
+    assert not torch.allclose(z[:, 0], z[:, 1])  # another state, another z
+    fixed = make(name, 4, 2, dataclasses.replace(cfg, sf_goal_z="goal"), seeds=(0, 1))
+    assert TaskLabels(goal=goal).infer(fixed).shape == (2, agent.d)
+    envs = EnvBatch("point_mass_maze_reach_top_right", 2 * 2)
+    try:
+        assert rollout_returns(agent, z_of, envs, 2, max_steps=5).shape == (2, 2)
+    finally:
+        envs.close()
+    with pytest.raises(Exception, match="sf_goal_z must be 'relative' or 'goal'"):
+        make(name, 4, 2, dataclasses.replace(cfg, sf_goal_z="absolute"))

@@ -112,11 +112,25 @@ def rollout_returns(agent, tasks_z: torch.Tensor, env_batch: EnvBatch, episodes:
 
     def policy(obs: np.ndarray) -> np.ndarray:
         o = torch.as_tensor(obs, device=agent.device).reshape(S, episodes, -1)
+        z = tasks_z(o) if isinstance(tasks_z, GoalDirection) else tasks_z
         if memory is not None:  # FB-M: the hidden state is carried through the episode (Appendix C)
-            return agent.act_step(o, tasks_z, memory, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
-        return agent.act(o, tasks_z, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
+            return agent.act_step(o, z, memory, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
+        return agent.act(o, z, eval=True).reshape(S * episodes, -1).float().cpu().numpy()
 
     return env_batch.rollout(policy, max_steps).reshape(S, episodes)
+
+
+@dataclass(frozen=True)
+class GoalDirection:
+    """A goal task whose z is recomputed from every observation: the reference code's goal
+    reaching with successor features, ``z = √d normalise(φ(g) - φ(s))``
+    (``agent.infer_task_towards_goal``); ``self(obs)`` gives ``S x n x d``."""
+
+    agent: object
+    goal: np.ndarray
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.agent.infer_task_towards_goal(obs, self.goal)
 
 
 @dataclass
@@ -138,6 +152,8 @@ class TaskLabels:
             return agent.infer_task_from_trajectories(self.trajectories["seq_obs"],
                                                       self.trajectories["seq_prev_action"], self.rewards)
         if self.goal is not None:
+            if getattr(agent, "goal_relative", False):
+                return GoalDirection(agent, self.goal)
             return agent.infer_task_from_goal(self.goal)
         if self.obs is None or self.rewards is None:
             raise ValueError("a task needs reward-labelled states or a goal")

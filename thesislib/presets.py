@@ -172,10 +172,21 @@ class FBConfig:
     """False: z of the task-sampling mixture is √d-normalised φ(s') of a shuffled batch
     state, as FB's B(s) (the thesis: "identical to FB's"); True: φ(s')Σ⁻¹ with Σ the
     batch covariance of φ, as the reference SF code does."""
+    sf_goal_z: str = "relative"
+    """How SF-LAP and HILP are told a goal (the maze): "relative", z = √d normalise(φ(g) -
+    φ(s)) recomputed at every step (the reference code, which made the thesis's numbers), or
+    "goal", z = √d normalise(φ(g)) once per episode, as FB's z = B(g)."""
     hilp_hidden: tuple[int, ...] = (512, 512)
     """HILP's φ networks: obs -> 512 (LayerNorm + Tanh) -> 512 ReLU -> d (SPEC)."""
     hilp_discount: float = 0.98
-    """Discount of HILP's goal-conditioned value V(s, g) = -||φ(s) - φ(g)|| (reference: 0.98; 0.96 on walker)."""
+    """Discount of HILP's goal-conditioned value V(s, g) = -||φ(s) - φ(g)|| (reference: 0.98)."""
+    hilp_sf_loss: str = "scalar"
+    """HILP's successor-feature TD loss: "scalar" (ψ^T z, the thesis's Eq. (USF loss)) or
+    "vector" (ψ itself, :func:`~thesislib.agents.losses.sf_vector_loss`)."""
+    hilp_reference_domains: tuple[str, ...] = ("walker", "cheetah")
+    """Domains where HILP takes the reference code's settings, which made the thesis's HILP
+    numbers there: value discount ``hilp_discount_reference`` and the "vector" loss."""
+    hilp_discount_reference: float = 0.96
     hilp_expectile: float = 0.5
     hilp_polyak: float = 0.005
     """EMA coefficient of HILP's target φ networks (SPEC)."""

@@ -80,7 +80,11 @@ def _entry(name: str):
 
 def for_domain(config, domain: str):
     """The config with the domain's latent dimension and discount (the maze uses
-    d = 100 and γ = 0.99, Appendix C), as the agents read ``config.d`` / ``config.discount``."""
+    d = 100 and γ = 0.99, Appendix C), as the agents read ``config.d`` / ``config.discount``;
+    on ``hilp_reference_domains`` (walker, cheetah) HILP's value discount and SF loss are
+    the reference code's (γ = 0.96, the vector loss)."""
+    if domain in getattr(config, "hilp_reference_domains", ()):
+        return dataclasses.replace(config, hilp_discount=config.hilp_discount_reference, hilp_sf_loss="vector")
     if domain != "point_mass_maze":
         return config
     changes = {}

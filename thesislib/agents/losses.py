@@ -131,6 +131,23 @@ def td_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ((q - target.detach()) ** 2).mean(-1)
 
 
+def sf_vector_loss(P: torch.Tensor, next_P: torch.Tensor, z: torch.Tensor, phi_next: torch.Tensor,
+                   gamma: torch.Tensor) -> torch.Tensor:
+    """Successor features fitted as vectors, as the reference code's HILP on walker and
+    cheetah: ``ψ_k(s, a, z) ≈ φ(s') + γ ψ'(s', a', z)`` with ψ' the target head whose
+    ``ψ'^T z`` is smaller, the squared error averaged over the batch and the d features and
+    summed over the heads k (where the thesis's Eq. (USF loss) fits the scalar ``ψ^T z``).
+
+    ``P``: ``S x 2 x n x d``; ``next_P``: target heads at (s', a'), ``S x 2 x n x d``;
+    ``z``: ``S x n x d``; ``phi_next``: ``S x n x d``; ``gamma``: ``S x n`` (γ times the
+    data's discount). Returns ``S``."""
+    with torch.no_grad():
+        next_q = (next_P * z.unsqueeze(1)).sum(-1)  # S x 2 x n
+        lower = (next_q[:, 0] < next_q[:, 1]).unsqueeze(-1)
+        target = phi_next + gamma.unsqueeze(-1) * torch.where(lower, next_P[:, 0], next_P[:, 1])
+    return ((P - target.unsqueeze(1)) ** 2).mean((-1, -2)).sum(1)
+
+
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
     """Asymmetric squared loss of IQL / HILP: ``mean |τ - 1(u < 0)| u^2`` with ``u = target - v``.
 

@@ -102,6 +102,10 @@ class SF(StackedAgent):
         if conservative not in SF_CONSERVATIVE:
             raise AgentConfigError(f"successor features support conservative in {SF_CONSERVATIVE} "
                                    f"(no measure-conservative USF exists, Appendix C), not {conservative!r}")
+        if getattr(cfg, "sf_goal_z", "relative") not in ("relative", "goal"):
+            raise AgentConfigError(f"sf_goal_z must be 'relative' or 'goal', not {cfg.sf_goal_z!r}")
+        if getattr(cfg, "hilp_sf_loss", "scalar") not in ("scalar", "vector"):
+            raise AgentConfigError(f"hilp_sf_loss must be 'scalar' or 'vector', not {cfg.hilp_sf_loss!r}")
         if cfg.penalty_samples not in ("thesis", "reference"):
             raise AgentConfigError(f"penalty_samples must be 'thesis' or 'reference', not {cfg.penalty_samples!r}")
         self.cfg, self.features_kind, self.conservative, self.d = cfg, features, conservative, int(cfg.d)
@@ -208,12 +212,16 @@ class SF(StackedAgent):
         # ---- ψ update, Eq. (USF loss) with clipped double-Q targets
         with torch.no_grad():
             next_a = noisy_action(self.actor(next_obs, z), noise[:, 0], cfg.policy_noise_std, cfg.policy_noise_clip)
-            next_q = _q(self.psi_target(next_obs, next_a, z), z)  # S x 2 x n
+            next_P = self.psi_target(next_obs, next_a, z)  # S x 2 x n x d
+            next_q = _q(next_P, z)  # S x 2 x n
             target = (phi_next * z).sum(-1) + cfg.discount * discount * next_q.min(1).values
         h_sz = self.psi.embed_sz(obs, z)
         P = self.psi.from_sz(obs, action, h_sz)  # S x 2 x n x d
         Q = _q(P, z)  # S x 2 x n
-        sf = losses.td_loss(Q, target.unsqueeze(1)).sum(1)  # S
+        if self.features_kind == "hilp" and cfg.hilp_sf_loss == "vector":
+            sf = losses.sf_vector_loss(P, next_P, z, phi_next, cfg.discount * discount)
+        else:
+            sf = losses.td_loss(Q, target.unsqueeze(1)).sum(1)  # S
         loss = sf + phi_loss
         out |= {"sf_loss": sf.detach()}
         # ---- VC-SF: Eq. (VC-SF loss) with α from Eq. (α Lagrangian)
@@ -289,6 +297,18 @@ class SF(StackedAgent):
     def infer_task_from_goal(self, goal_obs) -> torch.Tensor:
         """``z = √d normalise(φ(g))`` for a goal state (``S x d``)."""
         return normalise_rows(self.features(self.goal_tensor(goal_obs))[:, 0], math.sqrt(self.d))
+
+    @property
+    def goal_relative(self) -> bool:
+        """Whether goal tasks take z from the current state too (``cfg.sf_goal_z``)."""
+        return self.cfg.sf_goal_z == "relative"
+
+    @torch.no_grad()
+    def infer_task_towards_goal(self, obs, goal_obs) -> torch.Tensor:
+        """``z = √d normalise(φ(g) - φ(s))`` for ``S x n`` observations (``S x n x d``): the
+        reference code's goal reaching, recomputed at every step of a rollout."""
+        o = self.tensor(obs, self.obs_dim, "obs")
+        return normalise_rows(self.features(self.goal_tensor(goal_obs)) - self.features(o), math.sqrt(self.d))
 
     @torch.no_grad()
     def q_value(self, obs, action, task) -> torch.Tensor:
