@@ -233,8 +233,9 @@ class OfflineBaselineConfig:
     """GC-IQL goal prior (Appendix C): P(current state), P(future state), P(random state)."""
     gciql_goal_future: float = 0.99
     """Future goals are Geometric(1 - 0.99) steps ahead in the same episode (HIQL, SPEC)."""
-    cql_lagrange_budget: float = 5.0
-    """Budget of CQL's Lagrangian α (only used when ``cql_lagrange``; no preset does)."""
+    cql_lagrange_budget: float = 50.0
+    """Budget τ of CQL's Lagrangian α, the reference code's command-line default (only used
+    when ``cql_lagrange``: the thesis's table says "CQL Lagrange: False", which every preset follows)."""
     td3_actor_delay: int = 1
     """Actor (and target-actor) update every k critic steps: 1 as in ExORL's TD3, which the
     thesis adopts (Appendix C); Fujimoto et al.'s TD3 uses 2."""
