@@ -265,6 +265,21 @@ report.table(metrics, "aggregate_metrics", caption="rliable aggregates (scores /
 report.table(X.per_task_table(main, methods), "per_task_100k", caption="Per-task score (mean over seeds), 100k")
 
 # %% [markdown]
+# **The maze, where learning is partial.** Every claim below is decided by the thesis's
+# statistic. On the maze it hides partial learning: the all-task IQM trims the lowest
+# and highest quarter of the 3 seeds × 4 goals, so it is 0 whenever fewer than 2 of the 4
+# goals are reached. As *secondary evidence only* (it decides nothing), each goal's mean
+# score over seeds and the maze's domain mean, with 95% bootstrap CIs:
+
+# %%
+secondary = X.maze_secondary(main, methods)
+if len(secondary):
+    shown_secondary = secondary.assign(method=secondary["method"].map(L)).set_index(["dataset", "goal", "method"])
+    display(shown_secondary)
+    report.table(shown_secondary, "maze_secondary", caption="Secondary evidence (decides no claim): the maze's "
+                 "per-goal mean score over seeds and its domain mean over seeds x goals, 95% bootstrap CIs, 100k")
+
+# %% [markdown]
 # **Sanity first**: every method against uniform-random and zero actions on each
 # (domain, dataset) it was trained on. Then the thesis's claims about the 100k datasets;
 # each is decided only where the methods it compares pass this check on the settings it
@@ -293,8 +308,8 @@ for x, y, key, text in claims_100k:
         poi = X.compare(main, x, y)
         X.claim(report, key, X.better(poi), text, f"{poi_text(poi)}; IQM {L[x]} "
                 f"{agg.set_index('method').loc[x, 'IQM']:.3g} vs {L[y]} {agg.set_index('method').loc[y, 'IQM']:.3g}",
-                rule="holds if the 95% stratified-bootstrap CI of P(A > B) over every seed x task lies above 1/2",
-                broken=broken(main, x, y))
+                rule="holds if the 95% stratified-bootstrap CI of P(A > B) over every seed x task lies above 1/2"
+                     + X.maze_note(main), broken=broken(main, x, y))
 for m in ("vcfb", "mcfb"):
     if {m, "fb"} <= set(methods):
         a = agg.set_index("method")["IQM"]
@@ -307,7 +322,7 @@ if {"vcfb", "fb"} <= set(rnd_main["method"]):
     poi = X.compare(rnd_main, "vcfb", "fb")
     X.claim(report, "main.rnd_gap_largest", X.better(poi),
             "On RND, VC-FB beats FB (the thesis: the largest gap of the three datasets, 2.5x)", poi_text(poi),
-            rule="holds if the 95% CI of P(VC-FB > FB) on the RND settings lies above 1/2",
+            rule="holds if the 95% CI of P(VC-FB > FB) on the RND settings lies above 1/2" + X.maze_note(rnd_main),
             broken=broken(rnd_main, "vcfb", "fb"))
 
 # %% [markdown]

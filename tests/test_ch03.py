@@ -351,6 +351,24 @@ def test_best_step_rules_show_where_the_reference_picks_another_step():
         reference_best_step(np.zeros((2, 3)))
 
 
+def test_maze_secondary_evidence_sees_a_goal_the_iqm_hides():
+    """One goal of four reached by every seed: the all-task IQM is 0, its per-goal mean and
+    the domain mean are not, and the maze note is said only where maze rows are pooled."""
+    rows = [{"method": m, "domain": X.MAZE, "dataset": "rnd", "size": 100, "seed": s, "task": f"{X.MAZE}_reach_{g}",
+             "score": (600.0 if m == "vcfb" else 300.0) if g == "top_left" else 0.0}
+            for m in ("fb", "vcfb") for s in range(3) for g in ("top_left", "top_right", "bottom_left", "bottom_right")]
+    frame = pd.DataFrame(rows)
+    assert (X.iqm_table(frame, ["fb", "vcfb"])["IQM"] == 0).all()
+    sec = X.maze_secondary(frame, ["fb", "vcfb"], reps=200).set_index(["goal", "method"])
+    assert sec.loc[("top_left", "vcfb"), "mean"] == pytest.approx(600.0)
+    assert sec.loc[("top_right", "fb"), "mean"] == 0.0
+    assert sec.loc[("domain mean", "vcfb"), "mean"] == pytest.approx(150.0)
+    assert sec.loc[("domain mean", "fb"), "low"] <= 75.0 <= sec.loc[("domain mean", "fb"), "high"]
+    assert "fewer than 2 of its 4 goals" in X.maze_note(frame)
+    assert X.maze_note(frame.assign(domain="walker")) == ""
+    assert X.maze_secondary(frame.assign(domain="walker"), ["fb"]).empty
+
+
 def test_the_didactic_goals_are_the_thesis_figures():
     """Top-left (-0.15, 0.15), near the start, and top-right (0.15, 0.15) (SPEC)."""
     from thesislib.envs.tasks import MAZE_GOALS
@@ -525,7 +543,7 @@ CH03_TABLES = ["datasets", "maze_coverage", "overestimate", "didactic", "all_tas
                "full_dataset_summary", "dataset_size_performance",
                *[f"sensitivity_{q}_{d}" for q in ("tau", "samples") for d in ("point_mass_maze_rnd", "walker_rnd")],
                "d4rl_performance", "d4rl_per_dataset", "d4rl_sanity", "d4rl_sensitivity_tau", "offline_finetuning",
-               "online_finetuning", "best_step_rules", "verdicts"]
+               "online_finetuning", "best_step_rules", "maze_secondary", "verdicts"]
 CH03_CLAIMS = ["overestimate.q_grows_as_data_shrink", "overestimate.q_grows_as_quality_drops",
                "didactic.vcfb_reaches_both_fb_neither", "main.vcfb_beats_fb", "main.mcfb_beats_fb",
                "main.vcfb_beats_cql", "main.mcfb_beats_cql", "main.rnd_gap_largest", "dvcfb.order",

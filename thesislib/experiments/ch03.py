@@ -544,6 +544,32 @@ def per_task_table(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame
     return wide[[m for m in methods if m in wide.columns]].rename(columns=METHOD_LABELS)
 
 
+#: said wherever a verdict pools maze scores (issue: "verdicts that can see partial learning")
+MAZE_IQM_NOTE = ("the maze's all-task IQM trims the lowest and the highest quarter of its seed x task scores, "
+                 "so it is 0 whenever fewer than 2 of its 4 goals are reached; the per-task scores and the "
+                 "domain mean (maze_secondary) are secondary evidence")
+
+
+def maze_note(scores: pd.DataFrame) -> str:
+    """``"; " + MAZE_IQM_NOTE`` where ``scores`` hold maze rows, else ``""`` (for a claim's rule)."""
+    return f"; {MAZE_IQM_NOTE}" if MAZE in set(scores["domain"]) else ""
+
+
+def maze_secondary(scores: pd.DataFrame, methods: Sequence[str], reps: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """Secondary evidence on the maze, beside the thesis's all-task IQM: each goal's mean
+    score over seeds and the domain mean over seeds x tasks, with 95% bootstrap CIs
+    (:func:`iqm_table` with ``statistic="mean"``), per dataset and method; empty without maze rows."""
+    maze = scores[(scores["domain"] == MAZE) & scores["method"].isin(methods)]
+    if maze.empty:
+        return pd.DataFrame(columns=["dataset", "goal", "method", "mean", "low", "high"])
+    per_goal = iqm_table(maze, methods, by=["dataset", "task"], reps=reps, seed=seed, statistic="mean")
+    per_goal["goal"] = per_goal.pop("task").str.removeprefix(f"{MAZE}_reach_")
+    domain = iqm_table(maze, methods, by=["dataset"], reps=reps, seed=seed, statistic="mean").assign(
+        goal="domain mean")
+    out = pd.concat([per_goal, domain], ignore_index=True)
+    return out[["dataset", "goal", "method", "mean", "low", "high"]]
+
+
 # --------------------------------------------------------------------------------------
 # Sanity baselines: uniform-random and constant (zero) actions, scored like the agents
 # --------------------------------------------------------------------------------------
