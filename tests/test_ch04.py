@@ -425,7 +425,10 @@ def test_ch04_notebook_runs_at_smoke(tmp_path):
     # the thesis's numbers sit beside the reproduced ones
     states = pd.read_csv(out / "partially_observed_states.csv", index_col=[0, 1, 2])
     assert states.loc[("walker", "flickering", "FB-M"), "thesis (IQM / oracle)"] == pytest.approx(0.8)
-    assert values["values"]["failure.iqm.B only"]["thesis"] == pytest.approx(330)
+    # the failure-mode figure (Gaussian-noise views) gives no numbers; the memory-model
+    # figure's flickering ones sit beside the memory comparison
+    assert values["values"]["failure.iqm.B only"]["thesis"] is None
+    assert any(v["thesis"] is not None for k, v in values["values"].items() if k.startswith("memory.iqm."))
     verdicts = pd.read_csv(out / "verdicts.csv", index_col=0)
     assert all(isinstance(r, str) and len(r) > 30 for r in verdicts["rule"])
     # smoke has one seed: a zero-width CI decides nothing, and the evidence says so
