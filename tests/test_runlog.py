@@ -136,3 +136,19 @@ def test_building_runs_print_nothing_on_the_terminal(tmp_path, capfd):
     for spec in specs:
         log = (RunStore(tmp_path).run_dir(spec.fn, spec.config) / runlog.LOG_FILE).read_text()
         assert "[ENVIRONMENT] (INFO)" in log and "Simulation Progress" in log  # the simulator talked, into the log
+
+
+def test_progress_redraws_keep_only_their_last_frame(tmp_path, capfd):
+    """A bar redrawn with carriage returns leaves one line per bar in the log, not every frame."""
+    log = tmp_path / "run.log"
+    log.write_bytes(b"earlier attempt\r kept as it was\n")
+    start = log.stat().st_size
+    with runlog.output_to(log):
+        sys.stdout.write("collect:  10%\rcollect:  50%\rcollect: 100%\n")
+        sys.stdout.write("a plain line\n")
+        sys.stdout.flush()
+    text = log.read_bytes().decode()  # bytes: read_text would turn "\r" into "\n"
+    assert text.startswith("earlier attempt\r kept as it was\n")  # bytes before the attempt untouched
+    tail = text[start:]
+    assert "collect: 100%" in tail and "10%" not in tail and "50%" not in tail and "\r" not in tail
+    assert "a plain line" in tail and "run started" in tail

@@ -9,7 +9,8 @@ building runs it buries the progress lines of ``regenerate``.
 So a sweep computes each run inside :func:`output_to`: the run's standard output and
 error (file descriptors 1 and 2, so output from compiled code and from every library is
 included) go to ``run.log`` (:data:`LOG_FILE`) beside the run's ``result.json``; each
-attempt appends a header line. Progress bars the run leaves open are closed when it ends,
+attempt appends a header line, and a progress bar's redraws (``\r`` frames) are reduced to
+their last frame when the run ends. Progress bars the run leaves open are closed when it ends,
 so that their last frame goes to the log too, not to the terminal when the process exits. Python warnings raised during the run are written there
 too and, unless :func:`is_noise` says they are known noise, also to the error stream the
 run would have written to, so a warning that matters is still seen (``regenerate``
@@ -83,6 +84,7 @@ def output_to(path: str | os.PathLike) -> Iterator[Path]:
             os.write(terminal, text.encode("utf-8", errors="replace"))
 
     bars_before = _open_bars()
+    start = path.stat().st_size if path.exists() else 0
     try:
         with open(path, "ab", buffering=0) as log:
             started = datetime.datetime.now().isoformat(timespec="seconds")
@@ -106,3 +108,23 @@ def output_to(path: str | os.PathLike) -> Iterator[Path]:
         for fd, saved in saved_fds.items():
             os.dup2(saved, fd)
             os.close(saved)
+        with contextlib.suppress(OSError):
+            compact_redraws(path, start)
+
+
+def compact_redraws(path: str | os.PathLike, start: int = 0) -> None:
+    """Keep only the last frame of every line a progress bar redrew with carriage returns
+    (``"\r"``) in ``path`` from byte ``start`` on: the log records events, not redraws."""
+    path = Path(path)
+    with open(path, "r+b") as f:
+        f.seek(start)
+        tail = f.read()
+        if b"\r" not in tail:
+            return
+        lines = []
+        for line in tail.split(b"\n"):
+            frames = [fr for fr in line.split(b"\r") if fr.strip()]
+            lines.append(frames[-1] if frames else b"")
+        f.seek(start)
+        f.write(b"\n".join(lines))
+        f.truncate()
