@@ -579,8 +579,15 @@ def sanity_scores(preset, domains: Iterable[str], *, evaluations: int = 1, **swe
     A learnt run is scored at the best of its evaluation steps, so a baseline is scored at
     the best of ``evaluations`` rounds of rollouts (pass the runs' number of evaluations)."""
     fb = preset.conservative.fb or preset.fb
-    specs = [RunSpec(sanity_run, SanityRun(d, p, tuple(preset.seeds), fb.eval_episodes,
-                                           preset.conservative.max_episode_steps, evaluations=evaluations))
+    return baseline_scores(domains, preset.seeds, fb.eval_episodes, preset.conservative.max_episode_steps,
+                           evaluations=evaluations, **sweep_kw)
+
+
+def baseline_scores(domains: Iterable[str], seeds: Sequence[int], episodes: int, max_episode_steps: int | None,
+                    *, evaluations: int = 1, **sweep_kw) -> pd.DataFrame:
+    """Uniform-random and zero-action scores (:func:`~.ch03_runs.sanity_run`) per domain,
+    in :func:`scores_frame`'s long format: the sanity baselines of Chapters 3 and 4."""
+    specs = [RunSpec(sanity_run, SanityRun(d, p, tuple(seeds), episodes, max_episode_steps, evaluations=evaluations))
              for d in sorted(set(domains)) for p in ("random", "zero")]
     rows = []
     for spec, res in zip(specs, run_grid(specs, **sweep_kw)):

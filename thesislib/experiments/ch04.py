@@ -360,20 +360,8 @@ def sanity_scores(preset, domains: Iterable[str], *, evaluations: int = 1, **swe
     read no observation, so one score serves every view), ``dataset`` = "none". Like a
     learnt run, which is scored at the best of its evaluation steps, a baseline is scored at
     the best of ``evaluations`` rounds of rollouts (pass the runs' number of evaluations)."""
-    from .ch03_runs import SanityRun, sanity_run
-
-    cfg, pc = fb_config(preset), preset.partial
-    specs = [RunSpec(sanity_run, SanityRun(d, p, tuple(preset.seeds), cfg.eval_episodes, pc.max_episode_steps,
-                                           evaluations=evaluations))
-             for d in sorted(set(domains)) for p in ("random", "zero")]
-    rows = []
-    for spec, res in zip(specs, run_grid(specs, **sweep_kw)):
-        for i, seed in enumerate(res["seeds"]):
-            for j, task in enumerate(res["tasks"]):
-                rows.append({"method": f"{spec.config.policy} actions", "domain": spec.config.domain,
-                             "dataset": "none", "size": None, "seed": seed, "task": task,
-                             "score": res["scores"][i][j]})
-    return pd.DataFrame(rows)
+    return X3.baseline_scores(domains, preset.seeds, fb_config(preset).eval_episodes, preset.partial.max_episode_steps,
+                              evaluations=evaluations, **sweep_kw)
 
 
 def sanity_table(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
