@@ -85,6 +85,21 @@ def test_serial_executor(tmp_path):
     assert out[0]["y"] == 25 and out[0]["pid"] == os.getpid()
 
 
+def test_compute_seconds_count_every_returned_run_once(tmp_path, monkeypatch):
+    """What the runs took to make, cached or not: a cache read adds nothing new, a new run adds its time."""
+    import json
+
+    monkeypatch.setattr(S, "_COMPUTE", {})
+    run_grid(specs([1, 2]), executor="serial", store=tmp_path, progress=False)
+    made = [json.loads(p.read_text())["wall_time_s"] for p in tmp_path.glob("*/*/result.json")]
+    assert len(made) == 2 and S.compute_seconds() == pytest.approx(sum(made))
+    run_grid(specs([1, 2]), executor="serial", store=tmp_path, progress=False)  # all cached: no double count
+    assert S.compute_seconds() == pytest.approx(sum(made))
+    monkeypatch.setattr(S, "_COMPUTE", {})
+    run_grid(specs([2]), executor="serial", store=tmp_path, progress=False)  # a fresh process reads the cache
+    assert 0 < S.compute_seconds() <= sum(made)
+
+
 def test_unknown_executor():
     with pytest.raises(UnknownExecutorError, match="valid executors are: serial, local, submitit, ray"):
         run_grid(specs([1]), executor="slurmish")

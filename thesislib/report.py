@@ -179,7 +179,12 @@ class Report:
 
     def write(self) -> Path:
         path = self.out_dir / "values.json"
+        from .sweep import compute_seconds
+
         atomic_write_json(path, {"chapter": self.chapter, "preset": self.preset,
                                  "values": self.values, "claims": self.claims, "checks": self.checks,
-                                 "figures": self.figures, "tables": self.tables})
+                                 "figures": self.figures, "tables": self.tables,
+                                 # the runs' own compute, summed: what the notebook costs from an
+                                 # empty cache, where its wall time may be a cache read
+                                 "runs_compute_s": round(compute_seconds(), 1)})
         return path

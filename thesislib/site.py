@@ -551,8 +551,11 @@ class Site:
                             f'✘ {ch.count("check", False)}' if any(v["kind"] == "check" for v in ch.verdicts) else "")
                          + "</li>")
         wall = ch.run.get("wall_time_s")
-        items.append("<li>Wall time of the run that made these figures: "
+        compute = ch.values.get("runs_compute_s")
+        items.append("<li>Wall time of the notebook's execution that made these figures: "
                      + (f"{wall / 60:.1f} min ({wall:.0f} s)" if wall is not None else "not recorded")
+                     + (f"; its runs took {compute / 60:.1f} min to compute (summed over runs, cached ones "
+                        "at the time they took when made)" if compute else "")
                      + "</li>")
         return '<ul class="status">' + "".join(items) + "</ul>"
 
@@ -573,11 +576,14 @@ class Site:
                       f'<span class="verdict undecided">– {ch.count("claim", "not decided")}</span>'
                       if ch.verdicts else "—")
             wall = ch.run.get("wall_time_s")
+            compute = ch.values.get("runs_compute_s")
             rows.append(f'<tr id="status-{ch.slug}"><td>{name}</td><td>{html.escape(ch.status)}</td>'
                         f"<td>{len(ch.figures) if ch.has_figures else '—'}</td><td>{claims}</td>"
-                        f"<td>{f'{wall / 60:.1f} min' if wall is not None else 'not recorded'}</td></tr>")
+                        f"<td>{f'{wall / 60:.1f} min' if wall is not None else 'not recorded'}</td>"
+                        f"<td>{f'{compute / 60:.1f} min' if compute else 'not recorded'}</td></tr>")
         table = ('<table class="site-table" id="chapters"><thead><tr><th>chapter</th><th>status</th>'
-                 "<th>figures</th><th>claims hold / fail</th><th>wall time</th></tr></thead><tbody>"
+                 "<th>figures</th><th>claims hold / fail</th><th>wall time (this execution)</th>"
+                 "<th>runs' compute (sum)</th></tr></thead><tbody>"
                  + "".join(rows) + "</tbody></table>")
         figures = []
         for r in self.readme_rows:

@@ -399,6 +399,27 @@ def make_executor(kind: str = "local", *, max_workers: int | None = None,
     raise UnknownExecutorError(f"unknown executor {kind!r}; valid executors are: {', '.join(EXECUTORS)}")
 
 
+#: compute seconds (``result.json``'s ``wall_time_s``) of every run a sweep of this process
+#: returned, cached or not, by run folder (each counted once)
+_COMPUTE: dict[str, float] = {}
+
+
+def compute_seconds() -> float:
+    """What the runs this process's sweeps returned took to compute, summed over runs
+    (cached ones at the time they took when they were made): the run time a regeneration
+    from an empty cache spends, where the notebook's own wall time may be a cache read."""
+    return float(sum(_COMPUTE.values()))
+
+
+def _tally(store: RunStore, specs: Sequence[RunSpec]) -> None:
+    from .results import RESULT_FILE
+
+    for s in specs:
+        d = store.run_dir(s.fn, s.config, name=s.name)
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+            _COMPUTE[str(d)] = float(json.loads((d / RESULT_FILE).read_text(encoding="utf-8"))["wall_time_s"])
+
+
 def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
              store: RunStore | str | os.PathLike | None = None, progress: bool = True,
              max_workers: int | None = None, desc: str = "runs") -> list[dict]:
@@ -417,6 +438,7 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
     if not todo:
         if sink and specs:  # regenerate's terminal says the sweep was read from the cache
             RunProgress(len(specs), cached=len(specs), desc=desc, sink=sink, clock=time.monotonic).close()
+        _tally(store, specs)
         return results  # type: ignore[return-value]
 
     owned = isinstance(executor, str)
@@ -457,6 +479,7 @@ def run_grid(specs: Sequence[RunSpec], *, executor: str | cf.Executor = "local",
         tracker.close()
         if owned:
             pool.shutdown()
+    _tally(store, specs)
     if failures:
         raise SweepError(failures)
     return results  # type: ignore[return-value]
