@@ -137,8 +137,9 @@ main = X.main_runs(runs, bcfg.controllers)
 #
 # Emissions and reward cover the evaluation period (after commissioning) of the simulated
 # days; the thesis's numbers are one year in its buildings. Each cell is the mean over
-# runs and its 95% percentile-bootstrap CI (:func:`thesislib.stats.interval_estimate`); a
-# controller run once (the Oracle, or any at `smoke`) has a CI of one point. Latency is a
+# runs and its 95% Student-t interval (:func:`thesislib.stats.t_interval`: at 2 runs a
+# percentile bootstrap is their min and max); a controller run once (the Oracle, or any
+# at `smoke`) has an interval of one point. Latency is a
 # measurement of this machine's CPU, not a claim.
 
 # %%
@@ -146,7 +147,7 @@ cis = X.intervals(main)
 table = X.results_table(cis)
 display(table)
 flat = X.means(table)
-report.table(X.flat_table(table), "results", caption="Chapter 5 controllers (mean over runs and 95% bootstrap CI, "
+report.table(X.flat_table(table), "results", caption="Chapter 5 controllers (mean over runs and 95% Student-t interval, "
              "evaluation period)")
 for (building, ctrl), row in flat.iterrows():
     for metric in X.METRICS:
@@ -219,7 +220,7 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 # code. At `default` the period is the preset's January days (10), so the verdicts speak
 # of these buildings and this period only, not of the thesis's year.
 #
-# **Rule.** "A is better than B" holds only when the 95% bootstrap CIs of their means
+# **Rule.** "A is better than B" holds only when the 95% Student-t intervals of their means
 # over runs do not overlap, in the claimed direction; overlapping CIs, or a single run of
 # both (or a single system-ID run), do not support a claim. The comfort claim compares the share of days outside
 # [19, 24] °C the same way: PEARL is comfortable "like the RBC" when its CI's upper end is

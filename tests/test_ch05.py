@@ -18,11 +18,36 @@ def _main(values: dict[str, list[float]], building: str = "b", metric: str = "re
 
 
 # ---------------------------------------------------------------------------- tables
-def test_mean_ci_is_the_mean_and_a_point_for_one_run():
+def test_mean_ci_is_the_t_interval_and_a_point_for_one_run():
+    """mean ± t_{0.975, n-1} s / √n: for 1, 2, 3, 6 the mean 3, s = √(14/3), t = 3.182446."""
     m, lo, hi = X.mean_ci([1.0, 2.0, 3.0, 6.0])
-    assert m == pytest.approx(3.0) and lo < m < hi
-    assert 1.0 <= lo and hi <= 6.0
+    half = 3.182446305284263 * np.sqrt(14 / 3) / 2
+    assert (m, lo, hi) == pytest.approx((3.0, 3.0 - half, 3.0 + half))
+    # two runs: the interval is 12.7 half-ranges wide, not the min-max a bootstrap gives
+    m, lo, hi = X.mean_ci([1.0, 3.0])
+    assert (lo, hi) == pytest.approx((2.0 - 12.706204736, 2.0 + 12.706204736))
     assert X.mean_ci([5.0]) == (5.0, 5.0, 5.0)
+
+
+def test_t_interval_and_spearman_interval_against_closed_forms():
+    from thesislib import stats
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=7)
+    m, lo, hi = stats.t_interval(x, confidence=0.9)
+    import scipy.stats
+
+    want = scipy.stats.t.interval(0.9, 6, loc=x.mean(), scale=x.std(ddof=1) / np.sqrt(7))
+    assert (lo, hi) == pytest.approx(want) and m == pytest.approx(x.mean())
+    with pytest.raises(ValueError, match="confidence"):
+        stats.t_interval(x, confidence=1.5)
+    hours = np.repeat([3.0, 6.0, 12.0, 24.0], 3)
+    rho, lo, hi = stats.spearman_interval(hours, 10.0 / hours + rng.normal(0, 0.01, hours.size))
+    assert rho < -0.9 and hi < 0
+    rho, lo, hi = stats.spearman_interval(hours, np.tile([1.0, 2.0, 3.0], 4))  # no trend in hours
+    assert rho == pytest.approx(0.0, abs=1e-12) and lo < 0 < hi
+    with pytest.raises(ValueError, match=">= 3 pairs"):
+        stats.spearman_interval([1, 2], [3, 4])
 
 
 def test_results_table_has_every_cell_once_with_mean_and_ci():
@@ -165,7 +190,14 @@ def test_system_id_claims():
     single = {c.key: c for c in X.system_id_claims(one, no_change=np.array([1.0]))}
     assert not any(single[k].holds for k in ("system_id.mv_beats_rw", "system_id.mv_beats_untrained",
                                              "system_id.mv_beats_no_change")), "one run: no CI, no verdict"
-    assert single["system_id.mv_falls_with_data"].holds, "a comparison of means, no CI needed"
+    assert single["system_id.mv_falls_with_data"].holds, "fewer than 3 points: the two ends' means"
+    # the whole curve decides: an error that rises from 3 h to 24 h and falls at 72 h does not fall
+    rows = [{"strategy": "max_variance", "seed": s, "hours": h, "error": e + 0.01 * s}
+            for s in range(3) for h, e in ((0, 4.0), (3, 1.0), (6, 1.5), (12, 2.0), (24, 2.5), (72, 0.9))]
+    rows += [{"strategy": "random_walk", "seed": s, "hours": h, "error": 1.0} for s in range(3) for h in (0, 3, 72)]
+    bumpy = {c.key: c for c in X.system_id_claims(pd.DataFrame(rows), no_change=np.array([1.0, 1.0, 1.0]))}
+    assert not bumpy["system_id.mv_falls_with_data"].holds
+    assert "Spearman" in bumpy["system_id.mv_falls_with_data"].evidence
 
 
 def test_record_writes_claims_in_order(tmp_path):

@@ -105,6 +105,43 @@ def interval_estimate(scores, statistic: Aggregate = iqm, *, reps: int = 2000,
     return point, float(low), float(high)
 
 
+def t_interval(values, confidence: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean of independent runs and its Student-t interval,
+    ``mean ± t_{(1+c)/2, n-1} s / √n``, which keeps its coverage at the few runs a
+    building study affords (a percentile bootstrap of two runs is their min and max).
+    One run (or identical runs) gives the point itself: no interval, no verdict."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    x = np.asarray(values, float).ravel()
+    if x.size == 0:
+        raise ValueError("t_interval needs at least one value")
+    m = float(x.mean())
+    if x.size < 2:
+        return m, m, m
+    half = float(scipy.stats.t.ppf((1 + confidence) / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
+    return m, m - half, m + half
+
+
+def spearman_interval(x, y, *, reps: int = 2000, confidence: float = 0.95,
+                      rng: np.random.Generator | int = 0) -> tuple[float, float, float]:
+    """``(rho, low, high)``: Spearman's rank correlation of the pairs ``(x_i, y_i)`` and its
+    percentile-bootstrap CI over pairs (resamples with one distinct x are skipped): a
+    monotonicity test that looks at the whole curve, not only its two ends."""
+    x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+    if x.shape != y.shape or x.size < 3:
+        raise ValueError(f"spearman_interval needs >= 3 pairs of equal length, got {x.size} and {y.size}")
+    rho = float(scipy.stats.spearmanr(x, y)[0])
+    rng = np.random.default_rng(rng)
+    boot = []
+    for _ in range(reps):
+        i = rng.integers(0, x.size, x.size)
+        if np.unique(x[i]).size > 1 and np.unique(y[i]).size > 1:
+            boot.append(scipy.stats.spearmanr(x[i], y[i])[0])
+    alpha = (1 - confidence) / 2
+    low, high = np.percentile(boot, [100 * alpha, 100 * (1 - alpha)]) if boot else (rho, rho)
+    return rho, float(low), float(high)
+
+
 def poi_interval(scores_x, scores_y, *, reps: int = 2000, confidence: float = 0.95,
                  rng: np.random.Generator | int = 0) -> tuple[float, float, float]:
     """Probability of improvement with a CI from independent stratified resampling of X and Y."""

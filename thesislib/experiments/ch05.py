@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..stats import interval_estimate
+from ..stats import spearman_interval, t_interval
 from ..sweep import RunSpec, grid, run_grid
 from .ch05_runs import BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
 
@@ -46,7 +46,7 @@ DECOMPOSITION_CELLS = {"MPC-DNN": ("Deterministic", "Random Shooting (RS)"),
 #: the learners PEARL is compared with (the Oracle is pre-trained: not a learner here)
 LEARNERS = ("PPO", "SAC", "MPC-DNN")
 SANITY = ("Random", "Constant", "Blind planner")
-RULE = "95% bootstrap CIs of the means over runs do not overlap, in the claimed direction"
+RULE = "95% Student-t intervals of the means over runs do not overlap, in the claimed direction"
 #: the thesis's mean daily reward of its Oracle in Mixed-Use (Table agent decomposition)
 THESIS_ORACLE_DAILY = -477000.0
 #: the thesis's PEARL latency per action, seconds (its laptop GPU)
@@ -125,9 +125,10 @@ def system_id_curve_table(sysid: pd.DataFrame) -> pd.DataFrame:
 # Tables
 # --------------------------------------------------------------------------------------
 def mean_ci(values) -> tuple[float, float, float]:
-    """(mean, low, high): the mean over runs and its 95% percentile-bootstrap CI
-    (:func:`thesislib.stats.interval_estimate`, 2,000 resamples, seeded)."""
-    return interval_estimate(np.asarray(values, float)[:, None], np.mean, reps=2000)
+    """(mean, low, high): the mean over runs and its 95% Student-t interval
+    (:func:`thesislib.stats.t_interval`; a percentile bootstrap of 2 runs is their min and
+    max, which claims far more than 2 runs show). One run: the point, no interval."""
+    return t_interval(values)
 
 
 CIs = dict[tuple[str, str, str], tuple[float, float, float]]
@@ -326,7 +327,24 @@ def system_id_claims(sysid: pd.DataFrame, no_change: np.ndarray) -> list[Claim]:
         Claim("system_id.mv_beats_no_change", bool(several and mv[2] < nc[1]),
               'After the longest commissioning, the MV model beats predicting "no change"',
               f"MV {mv[3]} vs no change {nc[3]}", RULE),
-        Claim("system_id.mv_falls_with_data", bool(mv_curve.iloc[-1] < mv_curve.loc[shortest]),
-              "The MV model's error falls with commissioning data (thesis: correlates with the period)",
-              mv_curve.round(3).to_string(), "mean error at the longest period below the shortest non-zero one"),
+        falls_claim(sysid[(sysid.strategy == "max_variance") & (sysid.hours > 0)], mv_curve, shortest),
     ]
+
+
+def falls_claim(mv: pd.DataFrame, mv_curve: pd.Series, shortest: float) -> Claim:
+    """"The MV model's error falls with commissioning data", decided on the whole curve:
+    Spearman's ρ between the hours and the error of every (run, duration) above 0 h, with a
+    95% bootstrap CI that must lie below 0 (with fewer than 3 such points, the two ends'
+    means)."""
+    if len(mv) >= 3 and mv.hours.nunique() >= 2:
+        rho, lo, hi = spearman_interval(mv.hours.to_numpy(), mv.error.to_numpy())
+        return Claim("system_id.mv_falls_with_data", bool(hi < 0),
+                     "The MV model's error falls with commissioning data (thesis: correlates with the period)",
+                     f"Spearman ρ(hours, error) {rho:.2f} [{lo:.2f}, {hi:.2f}] over {len(mv)} (run, duration) "
+                     f"points; mean error by hours: " + ", ".join(f"{h:g} h {e:.3g}" for h, e in mv_curve.items()),
+                     "the 95% bootstrap CI of Spearman's rank correlation between commissioning hours (> 0) and "
+                     "planning error lies below 0")
+    return Claim("system_id.mv_falls_with_data", bool(mv_curve.iloc[-1] < mv_curve.loc[shortest]),
+                 "The MV model's error falls with commissioning data (thesis: correlates with the period)",
+                 mv_curve.round(3).to_string(), "fewer than 3 points: mean error at the longest period below the "
+                 "shortest non-zero one")
