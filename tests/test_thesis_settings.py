@@ -213,3 +213,33 @@ def test_sf_goal_z_is_recomputed_from_the_state_at_every_step(name):
         envs.close()
     with pytest.raises(Exception, match="sf_goal_z must be 'relative' or 'goal'"):
         make(name, 4, 2, dataclasses.replace(cfg, sf_goal_z="absolute"))
+
+
+# ------------------------------------------------------------------------------ evaluation
+@pytest.mark.parametrize("name", ["fb", "sf_lap"])
+def test_every_task_at_once_gives_the_per_task_rollouts(name):
+    """One actor call per environment step for all tasks: the same returns as one
+    rollout per task (the actor batched over more rows), a quarter of the calls."""
+    from thesislib import evaluation as E
+
+    cfg = dataclasses.replace(FB_TINY, hilp_hidden=(16, 16))
+    agent = make(name, 4, 2, cfg, seeds=(0, 1))
+    tasks = ("point_mass_maze_reach_top_left", "point_mass_maze_reach_top_right",
+             "point_mass_maze_reach_bottom_left", "point_mass_maze_reach_bottom_right")
+    from thesislib.training import task_labels
+
+    labels = {t: task_labels(None, t, 0) for t in tasks}  # maze goals: no data needed
+    calls = []
+    act = agent.act
+    agent.act = lambda o, z, eval=True: calls.append(o.shape) or act(o, z, eval=eval)
+    ev = E.Evaluator(labels, agent.S, 2, max_steps=40)
+    try:
+        together = ev(agent)
+        assert len(calls) == 40 and calls[0] == (2, 4 * 2, 4)
+        apart = {t: E.rollout_returns(agent, labels[t].infer(agent), ev._batches[t], 2, 40) for t in tasks}
+    finally:
+        ev.close()
+    for t in tasks:
+        assert together[t].shape == (2, 2)
+        np.testing.assert_allclose(together[t], apart[t], rtol=1e-4, atol=1e-6)
+    assert len(calls) == 40 + 4 * 40

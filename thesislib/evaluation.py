@@ -7,7 +7,8 @@ where that curve is highest; aggregation over tasks, domains and datasets is by 
 95% stratified-bootstrap confidence intervals (:mod:`thesislib.stats`).
 
 Rollouts step many environments in lock-step and query the policy once per step on
-the whole batch of observations (every seed x every rollout of a task).
+the whole batch of observations: every seed x every rollout of a task, and for the
+memory-free zero-shot agents (FB, USF) of every task at once.
 """
 
 from __future__ import annotations
@@ -120,6 +121,39 @@ def rollout_returns(agent, tasks_z: torch.Tensor, env_batch: EnvBatch, episodes:
     return env_batch.rollout(policy, max_steps).reshape(S, episodes)
 
 
+def rollout_tasks(agent, tasks_z: dict, batches: dict[str, EnvBatch], episodes: int,
+                  max_steps: int | None = None) -> dict[str, np.ndarray]:
+    """``{task: S x episodes}`` returns of a memory-free zero-shot agent on every task at
+    once: all seeds x rollouts x tasks step in lock-step and the actor is called once per
+    environment step on the ``S x (tasks x episodes)`` observations (each task's rows with
+    its own z, or a :class:`GoalDirection` evaluated on them). The same environments and
+    actions as one :func:`rollout_returns` per task, with a quarter of the actor calls on a
+    4-task domain; the actor's batched matmuls may differ from the per-task ones in the
+    last bits."""
+    S, tasks = agent.S, list(tasks_z)
+    for t in tasks:
+        if len(batches[t].envs) != S * episodes:
+            raise ValueError(f"{t}: {len(batches[t].envs)} environments, need seeds x episodes = {S * episodes}")
+    steps = {t: [e.reset() for e in batches[t].envs] for t in tasks}
+    returns = {t: np.zeros(S * episodes) for t in tasks}
+    n = 0
+    while max_steps is None or n < max_steps:
+        active = [t for t in tasks if not steps[t][0].last()]
+        if not active:
+            break
+        obs = {t: torch.as_tensor(np.stack([flatten(s.observation) for s in steps[t]]).astype(np.float32),
+                                  device=agent.device).reshape(S, episodes, -1) for t in active}
+        z = torch.cat([tasks_z[t](obs[t]) if isinstance(tasks_z[t], GoalDirection)
+                       else agent.task_tensor(tasks_z[t], episodes) for t in active], 1)
+        act = agent.act(torch.cat([obs[t] for t in active], 1), z, eval=True).float().cpu().numpy()
+        for k, t in enumerate(active):
+            a = act[:, k * episodes:(k + 1) * episodes].reshape(S * episodes, -1).astype(np.float64)
+            steps[t] = [e.step(x) for e, x in zip(batches[t].envs, a)]
+            returns[t] += [s.reward or 0.0 for s in steps[t]]
+        n += 1
+    return {t: returns[t].reshape(S, episodes) for t in tasks}
+
+
 @dataclass(frozen=True)
 class GoalDirection:
     """A goal task whose z is recomputed from every observation: the reference code's goal
@@ -176,11 +210,12 @@ class Evaluator:
                          for k, t in enumerate(self.tasks)}
 
     def __call__(self, agent) -> dict[str, np.ndarray]:
-        out = {}
-        for task in self.tasks:
-            z = self.labels[task].infer(agent)
-            out[task] = rollout_returns(agent, z, self._batches[task], self.episodes, self.max_steps)
-        return out
+        zs = {task: self.labels[task].infer(agent) for task in self.tasks}
+        if getattr(agent, "batched_tasks", False) and not getattr(agent, "recurrent", False):
+            # FB and USF: one actor call per environment step for every task (rollout_tasks)
+            return rollout_tasks(agent, zs, self._batches, self.episodes, self.max_steps)
+        return {task: rollout_returns(agent, zs[task], self._batches[task], self.episodes, self.max_steps)
+                for task in self.tasks}
 
     def close(self) -> None:
         for b in self._batches.values():

@@ -238,6 +238,9 @@ class FB(StackedAgent):
     tasks from reward-labelled trajectories when B has memory (``needs_trajectories``).
     """
 
+    #: evaluated on every task at once (:func:`thesislib.evaluation.rollout_tasks`) unless recurrent
+    batched_tasks = True
+
     _modules = ("F", "B", "actor", "F_target", "B_target")
     _optimisers = ("fb_opt", "actor_opt")
 

@@ -94,6 +94,9 @@ class SF(StackedAgent):
     carry ``future_obs`` drawn with ``future_gamma``.
     """
 
+    #: evaluated on every task at once (:func:`thesislib.evaluation.rollout_tasks`)
+    batched_tasks = True
+
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, features: Features = "laplacian",
                  conservative: str = "none", seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
