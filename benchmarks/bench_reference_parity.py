@@ -206,9 +206,10 @@ def package_curve(method: str, data, cfg, *, seeds: int, updates: int, eval_ever
             "scores": c["scores"], "ms_per_update": c["ms_per_update"], "engine": c.get("engine")}
 
 
-def within_spread(package: dict, reference: dict) -> list[dict]:
+def within_spread(package: dict, reference: dict, tol: float = 0.5) -> list[dict]:
     """Per evaluation both sides share: is each task's package seed-mean inside the
-    reference's [min, max] over seeds?"""
+    reference's [min, max] over seeds (widened by ``tol`` of 1,000, so that returns of
+    1e-28 and 0 count as equal)?"""
     out = []
     ref_at = dict(zip(reference["eval_steps"], np.asarray(reference["scores"])))
     for step, p in zip(package["eval_steps"], np.asarray(package["scores"])):
@@ -216,7 +217,7 @@ def within_spread(package: dict, reference: dict) -> list[dict]:
             continue
         r = ref_at[step]
         mean = p.mean(0)
-        inside = (mean >= r.min(0)) & (mean <= r.max(0))
+        inside = (mean >= r.min(0) - tol) & (mean <= r.max(0) + tol)
         out.append({"step": step, "package_mean": mean.tolist(), "reference_min": r.min(0).tolist(),
                     "reference_max": r.max(0).tolist(), "inside": inside.tolist(), "all_inside": bool(inside.all())})
     return out
