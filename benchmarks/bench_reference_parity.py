@@ -27,7 +27,6 @@ Without ``THESISLIB_REFERENCE_ZSRL`` it says what it needs and exits 2; CI never
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
 import json
 import math
@@ -252,7 +251,7 @@ def main(argv=None) -> int:
     data = exorl.load(DOMAIN, "rnd", root=root)
     if args.transitions < len(data):
         data = data.subsample(args.transitions, seed=42)
-    cfg = agents.for_domain(dataclasses.replace(CONFIGS[args.config]), DOMAIN)
+    cfg = agents.for_domain(CONFIGS[args.config], DOMAIN)
     episodes = args.episodes or cfg.eval_episodes
     FB, CFB = import_reference(ref_path)
     out = Path(args.out)

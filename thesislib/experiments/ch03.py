@@ -251,13 +251,19 @@ def sensitivity_tables(grid: Grid, results: dict[TrainRun, dict], statistic: str
     return tables
 
 
+def panel_name(name: str, domain: str, algo: str, several: bool) -> str:
+    """A sweep panel's name: the swept quantity, with its (domain, dataset) where a sweep
+    has several (:func:`sensitivity_tables` and :func:`sensitivity_reference` agree on it)."""
+    return f"{name} · {domain} {algo.upper()}" if several else name
+
+
 def sweep_panels(frame: pd.DataFrame, name: str):
     """``(panel name, rows)`` per (domain, dataset) of a sweep, one panel each as in the
     thesis's appendix figures; a single setting keeps the bare ``name``."""
     settings = frame[["domain", "dataset"]].drop_duplicates().to_numpy().tolist()
     for domain, algo in settings:
         rows = frame[(frame["domain"] == domain) & (frame["dataset"] == algo)]
-        yield (name if len(settings) == 1 else f"{name} · {domain} {algo.upper()}"), rows
+        yield panel_name(name, domain, algo, len(settings) > 1), rows
 
 
 def sensitivity_reference(grid: Grid, results: dict[TrainRun, dict], method: str = "fb"
@@ -276,8 +282,7 @@ def sensitivity_reference(grid: Grid, results: dict[TrainRun, dict], method: str
     if len(swept) == 1:
         return out.get(swept[0][:2], {})
     # one reference per panel, keyed as :func:`sensitivity_tables` names them
-    return {f"{name} · {d} {a.upper()}": ref for (d, a), ref in out.items()
-            for name in ("budget τ", "samples N")}
+    return {panel_name(name, d, a, True): ref for (d, a), ref in out.items() for name in ("budget τ", "samples N")}
 
 
 def run_all(preset, sources, *, device: str = "cpu", **sweep_kw) -> tuple[Grid, dict[TrainRun, dict]]:
