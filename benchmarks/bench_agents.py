@@ -23,6 +23,7 @@ import dataclasses
 import json
 import math
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -216,9 +217,10 @@ def eval_rate(device, episodes: int = 10, steps: int = 200) -> dict:
 
 
 def amp_quality(device, steps: int = 1000) -> dict:
-    """Does bf16 autocast change results? FB on the ring MDP (thesislib.ring) in fp32 and
+    """Does bf16 autocast change results? FB on the ring MDP (tests/fixtures/ring.py) in fp32 and
     bf16 (same seed, same batches): correlation and error of Q against exact DP."""
-    from thesislib.ring import fb_q_check, ring_dataset
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test fixtures
+    from fixtures.ring import fb_q_check, ring_dataset
     from thesislib.training import train
 
     cfg = FBConfig(d=8, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),

@@ -10,12 +10,15 @@ the pool on CPU-bound toy runs.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 from thesislib.results import RunStore
 from thesislib.sweep import RunSpec, run_grid
-from thesislib.toy import ToyConfig, counting_run, square_run
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test fixtures
+from fixtures.toy import ToyConfig, counting_run, square_run  # noqa: E402
 
 
 def timed(fn):

@@ -15,7 +15,7 @@ import torch
 from thesislib.agents import engine, losses, make
 from thesislib.presets import FBConfig, get_preset
 from thesislib.results import RunStore
-from thesislib.ring import N_STATES, ring_dataset
+from fixtures.ring import N_STATES, ring_dataset
 from thesislib.training import train
 
 from test_fb import _maybe_crash  # a simulated kill, once per step number

@@ -16,7 +16,7 @@ from thesislib.data.dataset import OfflineDataset
 from thesislib.evaluation import best_step, learning_curve, select, task_scores
 from thesislib.presets import FBConfig, get_preset
 from thesislib.results import NonFiniteError, RunStore
-from thesislib.ring import N_STATES, fb_q_check, ring_dataset
+from fixtures.ring import N_STATES, fb_q_check, ring_dataset
 from thesislib.training import train
 
 TINY = FBConfig(d=8, forward_hidden=(64, 64), backward_hidden=(64, 64), preprocessor_hidden=(64,),

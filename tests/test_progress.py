@@ -185,7 +185,7 @@ PROGRESS = True
 # %%
 import pathlib
 from thesislib.sweep import grid, run_grid
-from thesislib.toy import ToyConfig, square_run
+from fixtures.toy import ToyConfig, square_run
 results = run_grid(grid(square_run, ToyConfig(), x=[1.0, 2.0]), executor="serial", store=RESULTS_DIR,
                    progress=PROGRESS, desc="toy runs")
 pathlib.Path(OUT_DIR).mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from thesislib import regenerate as RG
 from thesislib.__main__ import main
 from thesislib.presets import UnknownPresetError
 from thesislib.results import RunStore
-from thesislib.toy import ToyConfig, square_run
+from fixtures.toy import ToyConfig, square_run
 
 GOOD = '''# %% tags=["parameters"]
 PRESET = "default"
@@ -228,7 +228,7 @@ def test_a_direct_papermill_run_leaves_figures_untouched(tmp_path):
 
 WARN_NB = GOOD.replace("# %%\nimport json, pathlib", """# %%
 from thesislib.sweep import RunSpec, run_grid
-from thesislib.toy import ToyConfig, square_run
+from fixtures.toy import ToyConfig, square_run
 [r] = run_grid([RunSpec(square_run, ToyConfig(x=3))], executor=EXECUTOR, store=RESULTS_DIR, progress=False)
 assert r["y"] == 9
 import json, pathlib""")

@@ -10,7 +10,7 @@ import pytest
 
 from thesislib import results as R
 from thesislib.results import NonFiniteError, RunStore, cached_run, run_key
-from thesislib.toy import ToyConfig, counting_run, square_run
+from fixtures.toy import ToyConfig, counting_run, square_run
 
 
 def test_cache_hit_and_miss(tmp_path):
@@ -139,7 +139,7 @@ def test_result_and_config_files(tmp_path):
     assert record["code"] == R.code_fingerprint(square_run)
     config = json.loads((d / "config.json").read_text())
     assert config["config"]["x"] == 2 and config["code"] == record["code"]
-    assert "thesislib.toy" in config["code_modules"]
+    assert "fixtures.toy" in config["code_modules"]
     assert not list(d.glob(".*.tmp")), "no temporary files left behind"
 
 
@@ -222,7 +222,7 @@ def test_killed_run_resumes_from_checkpoint(tmp_path):
     cfg = ToyConfig(steps=steps, sleep=sleep)
     store = RunStore(tmp_path)
     ckpt = store.run_dir(counting_run, cfg) / "checkpoint.pt"
-    proc = subprocess.Popen([sys.executable, "-m", "thesislib.toy", str(tmp_path), str(steps), str(sleep)])
+    proc = subprocess.Popen([sys.executable, "-m", "fixtures.toy", str(tmp_path), str(steps), str(sleep)])
     deadline = time.time() + 60
     while not ckpt.exists() and time.time() < deadline:
         time.sleep(0.05)

@@ -13,7 +13,7 @@ from thesislib import sweep as S
 from thesislib.results import RunStore
 from thesislib.sweep import (RunSpec, SerialExecutor, SweepError, UnknownExecutorError,
                              grid, make_executor, run_grid)
-from thesislib.toy import ToyConfig, square_run
+from fixtures.toy import ToyConfig, square_run
 
 
 def specs(xs, **kw):
