@@ -3,8 +3,9 @@
 One preset fixes how large every experiment of every chapter is.
 
 * ``smoke``   exists so that the test suite exercises every code path in minutes.
-* ``default`` is the largest size at which each chapter notebook finishes within an
-  hour on a 2-core CPU, chosen so that the thesis's qualitative claims already show.
+* ``default`` is the largest size at which each chapter notebook finishes within about an
+  hour on a 2-core CPU. At this size Chapters 3 and 4's agents do not yet learn enough to
+  decide the thesis's claims there (docs/learning_budget.md); the notebooks say so.
 * ``full``    carries the thesis's own hyperparameters (Appendix C tables) and is meant
   for GPUs, spread over many machines with :mod:`thesislib.sweep`.
 
@@ -506,11 +507,8 @@ class PEARLConfig:
     temperature: float = 2.0
     """tau of the elite weights exp(tau z), z an elite's return standardised over the elites
     (Eq. "mppi update"; the thesis gives no value and cites Hansen et al. 2022, whose
-    temperature is 0.5 on unscaled returns). Measured at `default` (with the planner then warm-started): U = 100
-    candidates with tau = 0.5, which steadies the executed action on a recorded cold-office
-    model, won one cold-office seed (-45.5k vs Random -54.3k) and lost the other (-59.6k),
-    and lost the Mediterranean office to Random (-10.4k vs -9.93k; tau 2, U 25: -9.07k);
-    so tau 2 and U 25 are kept (docs/ch05.md)."""
+    temperature is 0.5 on unscaled returns). tau = 2 with U = 25 did no worse than tau = 0.5
+    with U = 100 at `default` (the measurement: docs/ch05.md)."""
     warm_start: bool = False
     """Whether each control step's MPPI search starts from the last plan shifted by one step
     (True, Hansen et al. 2022) or from the thesis's initial Gaussian, mean mu^0 = 0 (the
@@ -867,7 +865,7 @@ def _default() -> Preset:
                     eval_every=2_000, eval_episodes=3, engine="compiled")
     return Preset(
         name="default",
-        description="at most an hour per chapter on a 2-core CPU; the qualitative claims show",
+        description="about an hour per chapter on a 2-core CPU",
         background=BackgroundConfig(),
         fb=FBConfig(
             engine="compiled",
@@ -913,25 +911,19 @@ def _default() -> Preset:
             online_steps=0,
             # narrower networks (64 wide), a smaller batch, 8,000 steps and N = 1 penalty
             # samples per source instead of the thesis's (Appendix C): what fits the grid in
-            # the issue's 75 minutes on 2 cores. Probes (docs/ch03.md): at this width FB learns a
-            # maze goal from full-coverage data within 8k updates, where 1,500 updates of
-            # 128-wide nets learnt nothing (docs/ch03.md, "Chapter 3 probe")
+            # about an hour on 2 cores (measurements: docs/ch03.md, docs/learning_budget.md)
             fb=FBConfig(**small_fb, d_maze=32, learning_steps=ch3_steps, actor_lr_conservative=1e-4,
                         ood_action_samples=1,  # Appendix G's scheme at N = 1: 6 samples per state
                         # α's step size scaled to the run's length, so that log α can move as
-                        # far as the thesis's 1e-4 x 1M updates allow (100): at 1e-4 α stays
-                        # near its initial 1 for all 8,000 updates (docs/ch03.md)
+                        # far as the thesis's 1e-4 x 1M updates allow (docs/ch03.md)
                         alpha_lr=1e-4 * 1_000_000 / ch3_steps),
             offline=OfflineBaselineConfig(critic_hidden=(64, 64), actor_hidden=(64, 64), learning_steps=ch3_steps,
                                           batch_size=128, lr=3e-4),
         ),
         partial=PartialObservabilityConfig(
-            # the issue's minimum (noisy and flickering walker; the failure modes; one
-            # changed-dynamics setting), the three memory models and the POMDP sweep; measured
-            # here a run takes ~2 min (FB, 8,000 updates) to ~6 min (FB-M), so
-            # this grid fits the issue's 75 minutes. Left to `full`: cheetah and quadruped (a
-            # cheetah probe's oracle scored walk 16 after 8,000 updates: nothing to lose to
-            # partial views) and the context sweep (4 more FB-M runs)
+            # noisy and flickering walker, the failure modes, one changed-dynamics setting,
+            # the three memory models and the POMDP sweep: what fits about an hour (run
+            # times: docs/ch04.md). Left to `full`: cheetah, quadruped and the context sweep
             domains=("walker",),
             transitions=100_000,
             dynamics_domains=("walker",),
@@ -944,24 +936,18 @@ def _default() -> Preset:
             memory_state_size=64,
             context_sweep=(),
             pomdp_sweep=(0.05, 0.1, 0.2),
-            # Chapter 3's `default` size (64 wide, batch 128, 8,000 updates: walker's oracle FB
-            # scored stand 174 there, where 1,500 updates of 128-wide nets learnt nothing), a
-            # 64-wide GRU and L = 4 / 2 for F/π and B (thesis: GRU 512, L = 32 / 8): measured on
-            # one thread, an FB-M update takes 116 ms at L = 8 / 4 and 71 ms at L = 4 / 2, FB
-            # 22 ms (docs/ch04.md); a flicker gap longer than 3 steps has probability
-            # 0.2^4 = 0.0016, so L = 4 bridges almost every one
+            # Chapter 3's `default` networks, a 64-wide GRU and L = 4 / 2 for F/π and B
+            # (thesis: GRU 512, L = 32 / 32) to fit the hour (update costs: docs/ch04.md); a
+            # flicker gap longer than 3 steps has probability 0.2^4 = 0.0016, so L = 4
+            # bridges almost every one
             fb=FBConfig(**small_fb, gru_hidden=(64, 64), context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
                                   system_id_runs=2, system_id_refit_every=6),
-        # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments (URLB:
-        # 1024 wide, lr 1e-4, one environment): on the maze it reaches all four rooms within
-        # 40 episodes, where the 256-wide lr-1e-4 explorer stayed in the top two after 300
-        # (docs/agents.md "Datasets", docs/ch03.md); one update every 4
-        # environment steps (URLB: 2): with one every 8 its deterministic actor held the point
-        # mass against a wall for long stretches (20% of the maze base's states pinned, 18% of
-        # them in 10 cells), and FB diverged on that data (docs/ch03.md)
+        # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments, one
+        # update every 4 environment steps (URLB: 1024 wide, lr 1e-4, one environment, one
+        # update every 2); why: docs/agents.md "Datasets" and docs/ch03.md
         datasets=DatasetsConfig(explore_hidden=128, explore_lr=1e-3, explore_envs=16, explore_update_every=4),
         seeds=(0, 1, 2),
     )
