@@ -89,6 +89,28 @@ def test_fb_loss_decreases_and_solves_goals_zero_shot():
     assert all(t["q_correlation"] > 0.5 for t in res["tasks"])
 
 
+def test_chapter2_fb_loss_is_chapter3s_loss_in_its_straightforward_form():
+    """Chapter 2's discrete FB calls agents/losses.py: equal to the loss written out."""
+    torch.manual_seed(0)
+    model, target = SU.DiscreteFB(9, 4, 5, 16), SU.DiscreteFB(9, 4, 5, 16)
+    n, gamma, ortho = 12, 0.9, 1.0
+    s, s2 = torch.randint(9, (n,)), torch.randint(9, (n,))  # state indices (one-hot inside)
+    a, z = torch.randint(4, (n,)), torch.randn(n, 5)
+    loss, info = SU.fb_loss(model, target, s, a, s2, z, gamma, ortho)
+    rows = torch.arange(n)
+    M = model.forward_F(s, z)[rows, a] @ model.backward_B(s2).T
+    with torch.no_grad():
+        M_bar = target.forward_F(s2, z)[rows, target.q(s2, z).argmax(-1)] @ target.backward_B(s2).T
+    off = ~torch.eye(n, dtype=torch.bool)
+    fb = 0.5 * ((M - gamma * M_bar)[off] ** 2).mean() - M.diagonal().mean()
+    BBt = model.backward_B(s2) @ model.backward_B(s2).T
+    orth = -2 * BBt.diagonal().mean() + (BBt[off] ** 2).mean()
+    torch.testing.assert_close(loss, fb + ortho * orth, rtol=1e-5, atol=1e-5)
+    assert info["fb_loss"] == pytest.approx(fb.item(), rel=1e-5, abs=1e-6)
+    loss.backward()
+    assert all(p.grad is not None for p in model.parameters()) and all(p.grad is None for p in target.parameters())
+
+
 def test_stitching():
     demo_tr = O.dataset_transitions(O.STITCH_DATASET)
     Q = O.offline_q_learning_graph(demo_tr, O.STITCH_GOAL)

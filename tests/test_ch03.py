@@ -13,6 +13,7 @@ from thesislib import regenerate as RG
 from thesislib.data.dataset import DatasetError, OfflineDataset, keep_transitions
 from thesislib.experiments import ch03 as X
 from thesislib.presets import get_preset
+from thesislib.report import Report
 
 
 def _dataset(actions: np.ndarray, positions: np.ndarray | None = None) -> OfflineDataset:
@@ -131,7 +132,7 @@ def test_sanity_table_flags_a_method_that_does_not_beat_random():
     assert not bool(t.loc[("walker", "VC-FB", "random actions"), "beats"])
 
 
-def test_sanity_table_per_dataset_and_the_gate_on_claims():
+def test_sanity_table_per_dataset_and_the_gate_on_claims(tmp_path):
     """A method that beats random on one dataset but not on another passes the pooled
     per-domain check yet fails the per-(domain, dataset) one, and the gate sees it."""
     good = _scores({"fb": 500.0}, noise=1.0)
@@ -150,16 +151,12 @@ def test_sanity_table_per_dataset_and_the_gate_on_claims():
     assert X.sanity_failures(sized, sanity, ["fb"]) == ["FB"]
     assert X.sanity_failures(good, sanity, ["fb"]) == []
 
-    book = []
-
-    class Book:
-        def claim(self, key, holds, text, evidence, rule):
-            book.append((key, holds, evidence))
-            return holds
-
-    assert not X.claim(Book(), "x", True, "FB > CQL", "P 0.9", rule="CI above 1/2",
+    report = Report(tmp_path, chapter=3, preset="smoke")
+    assert not X.claim(report, "x", True, "FB > CQL", "P 0.9", rule="CI above 1/2",
                        broken=X.sanity_failures(df, sanity, ["fb", "cql"]))
-    assert "would hold by the comparison alone" in book[-1][2] and "for FB" in book[-1][2]
+    verdict = report.claims["x"]
+    assert verdict["state"] == "not decided"
+    assert "would hold by the comparison alone" in verdict["evidence"] and "for FB" in verdict["evidence"]
 
 
 def test_returns_in_the_tolerance_tail_are_ties_not_wins():

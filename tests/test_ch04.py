@@ -331,21 +331,18 @@ def test_claim_rules():
     assert X.sanity_failures(mixed, gate, ["good"]) == ["good"]
 
 
-def test_a_claim_comparing_broken_methods_is_not_decided():
-    book = []
+def test_a_claim_comparing_broken_methods_is_not_decided(tmp_path):
+    from thesislib.report import Report
 
-    class Book:
-        def claim(self, key, holds, text, evidence, rule):
-            book.append((key, holds, evidence, rule))
-            return holds
-
-    assert X.claim(Book(), "a", True, "A > B", "P 0.9", rule="CI above 1/2", broken=[])
-    assert not X.claim(Book(), "b", True, "A > B", "P 0.9", rule="CI above 1/2", broken=["FB"])
-    (_, _, _, rule_a), (_, holds, evidence, rule_b) = book
-    assert rule_a == rule_b and "sanity check" in rule_b and not holds
-    assert "not decided (would hold by the comparison alone): the sanity check fails for FB" in evidence
-    assert X.claim(Book(), "c", True, "A > B", "P 0.9", rule="CI above 1/2")  # not gated
-    assert book[-1][3] == "CI above 1/2"
+    report = Report(tmp_path, chapter=4, preset="smoke")
+    assert X.claim(report, "a", True, "A > B", "P 0.9", rule="CI above 1/2", broken=[])
+    assert not X.claim(report, "b", True, "A > B", "P 0.9", rule="CI above 1/2", broken=["FB"])
+    a, b = report.claims["a"], report.claims["b"]
+    assert a["rule"] == b["rule"] and "sanity check" in b["rule"] and not b["holds"]
+    assert (a["state"], b["state"]) == ("holds", "not decided")
+    assert "not decided (would hold by the comparison alone): the sanity check fails for FB" in b["evidence"]
+    assert X.claim(report, "c", True, "A > B", "P 0.9", rule="CI above 1/2")  # not gated
+    assert report.claims["c"]["rule"] == "CI above 1/2"
 
 
 def test_failure_modes_need_every_routing_below_the_oracle():
@@ -363,26 +360,17 @@ def test_failure_modes_need_every_routing_below_the_oracle():
     assert not X.failure_modes(mixed, oracle)[0]
 
 
-class _Verdicts:
-    def __init__(self):
-        self.rows = []
+def test_claim_with_one_seed_never_holds(tmp_path):
+    from thesislib.report import Report
 
-    def claim(self, key, holds, text, evidence, *, rule):
-        self.rows.append(("claim", key, holds, evidence, rule))
-
-    def check(self, key, holds, text, evidence, *, rule):
-        self.rows.append(("check", key, holds, evidence, rule))
-
-
-def test_claim_with_one_seed_never_holds():
-    report = _Verdicts()
+    report = Report(tmp_path, chapter=4, preset="smoke")
     X.claim(report, "a", True, "A", "P = 0.9", rule="CI above 1/2")
     X.claim(report, "b", True, "B", "P = 0.9", rule="CI above 1/2", kind="check", single_seed=True)
-    assert report.rows[0] == ("claim", "a", True, "P = 0.9", "CI above 1/2")
-    kind, key, holds, evidence, rule = report.rows[1]
-    assert (kind, key, holds) == ("check", "b", False)
-    assert evidence.endswith("(one seed: the CI has no width, no verdict)")
-    assert rule == "CI above 1/2; with a single seed nothing holds"
+    assert (report.claims["a"]["holds"], report.claims["a"]["evidence"]) == (True, "P = 0.9")
+    b = report.checks["b"]
+    assert (b["holds"], b["state"]) == (False, "not decided")
+    assert b["evidence"].endswith("(one seed: the CI has no width, no verdict)")
+    assert b["rule"] == "CI above 1/2; with a single seed nothing holds"
 
 
 # ------------------------------------------------------------------------------ notebook

@@ -86,6 +86,8 @@ def test_decomposition_table_drops_the_commissioning_day_and_places_each_cell():
     swapped = table.rename(index={"MPPI": "Random Shooting (RS)", "Random Shooting (RS)": "MPPI"})
     assert not {c.key: c for c in X.decomposition_claims(swapped, 1)}["decomposition.mppi_beats_rs"].holds
     assert X.decomposition_claims(table[["Probabilistic"]], 1) == [], "no verdict without all four cells"
+    assert not any(c.decided for c in claims.values()), "one run per cell: a difference of two numbers"
+    assert all(c.decided for c in X.decomposition_claims(table, runs_per_cell=3))
 
 
 def test_oracle_daily_reward_averages_its_runs_after_day_one():
@@ -204,9 +206,16 @@ def test_record_writes_claims_in_order(tmp_path):
     from thesislib.report import Report
 
     report = Report(tmp_path, chapter=5, preset="smoke")
-    X.record(report, [X.Claim("a", True, "A", "ev", "rule"), X.Claim("b", False, "B")])
-    assert list(report.claims) == ["a", "b"]
-    assert report.claims["a"] == {"holds": True, "claim": "A", "evidence": "ev", "rule": "rule"}
+    X.record(report, [X.Claim("a", True, "A", "ev", "rule"), X.Claim("b", False, "B"),
+                      X.Claim("c", False, "C", "one run each", "rule", decided=False)])
+    assert list(report.claims) == ["a", "b", "c"]
+    assert report.claims["a"] == {"holds": True, "state": "holds", "claim": "A", "evidence": "ev", "rule": "rule"}
+    assert [report.claims[k]["state"] for k in "bc"] == ["does not hold", "not decided"]
+
+
+def test_single_run_comparisons_are_not_decided():
+    assert X.decided({("b", "A"): 1, ("b", "B"): 2}, "b", ("A", "B"))
+    assert not X.decided({("b", "A"): 1, ("b", "B"): 1, ("b", "C"): 3}, "b", ("A", "C"), ("A", "B"))
 
 
 def test_grid_covers_the_preset():

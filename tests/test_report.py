@@ -73,7 +73,7 @@ def test_claims_and_checks_are_listed_apart(tmp_path):
     frame = report.claims_frame()
     assert list(frame.index) == ["fb.zero_shot", "q.beats_pg", "vi.fixed_point"], "claims first, then checks"
     assert list(frame["kind"]) == ["claim", "claim", "check"]
-    assert list(frame["holds"]) == ["NO", "yes", "yes"]
+    assert list(frame["verdict"]) == ["does not hold", "holds", "holds"]
     assert frame.loc["fb.zero_shot", "rule"] == "lower CI end > 0.25"
     values = json.loads(report.write().read_text())
     assert sorted(values["claims"]) == ["fb.zero_shot", "q.beats_pg"]

@@ -136,22 +136,31 @@ class Report:
         return value
 
     def claim(self, key: str, holds: bool, text: str, evidence: str | None = None, *,
-              rule: str | None = None) -> bool:
+              rule: str | None = None, state: str | None = None) -> bool:
         """Record whether a qualitative claim of the thesis holds in this run; ``rule``
-        says why a threshold in the test is where it is."""
-        return self._verdict("claim", key, holds, text, evidence, rule)
+        says why a threshold in the test is where it is. ``state`` is one of
+        :data:`thesislib.analysis.STATES` (None: "holds" or "does not hold" from ``holds``);
+        a claim that is "not decided" does not hold."""
+        return self._verdict("claim", key, holds, text, evidence, rule, state)
 
     def check(self, key: str, holds: bool, text: str, evidence: str | None = None, *,
-              rule: str | None = None) -> bool:
+              rule: str | None = None, state: str | None = None) -> bool:
         """Record a check of the implementation (an identity that must hold at any size,
         e.g. a closed form matching an exact evaluation); listed apart from the claims."""
-        return self._verdict("check", key, holds, text, evidence, rule)
+        return self._verdict("check", key, holds, text, evidence, rule, state)
 
-    def _verdict(self, kind, key, holds, text, evidence, rule) -> bool:
+    def _verdict(self, kind, key, holds, text, evidence, rule, state) -> bool:
+        from .analysis import STATES
+
         if key in self.claims or key in self.checks:
             raise ValueError(f"verdict {key!r} recorded twice")
+        state = state or ("holds" if holds else "does not hold")
+        if state not in STATES:
+            raise ValueError(f"verdict {key!r}: state must be one of {STATES}, not {state!r}")
+        if (state == "holds") != bool(holds):
+            raise ValueError(f"verdict {key!r}: holds={bool(holds)} contradicts state {state!r}")
         book = self.claims if kind == "claim" else self.checks
-        book[key] = {"holds": bool(holds), "claim": text, "evidence": evidence, "rule": rule}
+        book[key] = {"holds": bool(holds), "state": state, "claim": text, "evidence": evidence, "rule": rule}
         return bool(holds)
 
     def figure(self, fig, name: str) -> list[Path]:
@@ -169,13 +178,20 @@ class Report:
         return csv
 
     def claims_frame(self) -> pd.DataFrame:
-        """Claims of the thesis first, then checks of the implementation (``kind``)."""
+        """Claims of the thesis first, then checks of the implementation (``kind``), each
+        with its ``verdict``: holds, does not hold, or not decided."""
         rows = [(key, kind, c) for kind, book in (("claim", self.claims), ("check", self.checks))
                 for key, c in book.items()]
-        return pd.DataFrame([{"kind": kind, "claim": c["claim"], "holds": "yes" if c["holds"] else "NO",
+        return pd.DataFrame([{"kind": kind, "claim": c["claim"], "verdict": c["state"],
                               "evidence": c["evidence"], "rule": c["rule"]} for _, kind, c in rows],
                             index=[key for key, _, _ in rows],
-                            columns=["kind", "claim", "holds", "evidence", "rule"])
+                            columns=["kind", "claim", "verdict", "evidence", "rule"])
+
+    def summary(self) -> str:
+        """"h hold, n do not hold, u not decided, of N verdicts"."""
+        states = [c["state"] for book in (self.claims, self.checks) for c in book.values()]
+        return (f"{states.count('holds')} hold, {states.count('does not hold')} do not hold, "
+                f"{states.count('not decided')} not decided, of {len(states)} verdicts")
 
     def write(self) -> Path:
         path = self.out_dir / "values.json"

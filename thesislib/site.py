@@ -32,6 +32,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .analysis import STATES, state_of  # noqa: F401  (STATES: the three states a verdict is shown in)
 from .regenerate import NOTEBOOKS, REPO_ROOT
 
 SITE_DIR = REPO_ROOT / "_build" / "site"
@@ -347,31 +348,28 @@ class Chapter:
 
 
 def read_verdicts(path: Path) -> list[dict]:
-    """``verdicts.csv`` as ``{key, kind, claim, holds, evidence, rule}`` rows (files from
-    before the ``kind`` column: every row is a claim)."""
+    """``verdicts.csv`` as ``{key, kind, claim, holds, state, evidence, rule}`` rows. The
+    state is the file's ``verdict`` column; files from before it have a yes/NO ``holds``
+    column, whose state is read from the evidence (:func:`~thesislib.analysis.state_of`),
+    and files from before the ``kind`` column hold claims only."""
     if not path.is_file():
         return []
     with path.open(encoding="utf-8", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    out = [{"key": r.get("") or "", "kind": r.get("kind") or "claim", "claim": r.get("claim", ""),
-            "holds": str(r.get("holds", "")).strip().lower() in ("yes", "true", "1"),
-            "evidence": r.get("evidence") or "", "rule": r.get("rule") or ""} for r in rows]
-    for v in out:
-        v["state"] = verdict_state(v["holds"], v["evidence"])
+    out = []
+    for r in rows:
+        state = (r.get("verdict") or "").strip()
+        holds = state == "holds" if state else str(r.get("holds", "")).strip().lower() in ("yes", "true", "1")
+        v = {"key": r.get("") or "", "kind": r.get("kind") or "claim", "claim": r.get("claim", ""),
+             "holds": holds, "evidence": r.get("evidence") or "", "rule": r.get("rule") or ""}
+        v["state"] = state_of({**v, "state": state or None})
+        out.append(v)
     return out
 
 
-#: the three states a verdict is shown in
-STATES = ("holds", "does not hold", "not decided")
-
-
 def verdict_state(holds: bool, evidence: str) -> str:
-    """"holds", "does not hold" or "not decided": the notebooks mark a claim whose compared
-    methods fail the sanity check (or whose runs the preset lacks) "not decided" in its
-    evidence, and store it with holds = NO; it is neither a success nor a failure."""
-    if "not decided" in evidence.lower() or "not checked" in evidence.lower():
-        return "not decided"
-    return "holds" if holds else "does not hold"
+    """The state of a verdict recorded before states were (:func:`~thesislib.analysis.state_of`)."""
+    return state_of({"holds": holds, "evidence": evidence})
 
 
 def chapters(figures_dir: Path, notebooks_dir: Path, artefacts: list[dict]) -> list[Chapter]:

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 import torch.nn.functional as Fn
 
+from ..agents.losses import fb_measure_loss, orthonormality_loss
 from ..nets import mlp, soft_update, target_copy
 from ..results import RunContext
 from ..utils import run_device, seed_everything
@@ -155,8 +156,9 @@ def sample_z(model: DiscreteFB, s: torch.Tensor, ratio: float, gen: torch.Genera
 
 def fb_loss(model: DiscreteFB, target: DiscreteFB, s, a, s2, z, gamma: float,
             ortho: float) -> tuple[torch.Tensor, dict]:
-    """The FB loss (SPEC "Forward-backward"): with M = F(s,a,z) B(s')^T over the batch,
-    1/2 mean_offdiag (M - gamma Mbar)^2 - mean diag(M), plus the orthonormality term."""
+    """The FB loss of Chapter 3's agents (:func:`thesislib.agents.losses.fb_measure_loss`,
+    Eq. FB loss, and :func:`~thesislib.agents.losses.orthonormality_loss`) for a discrete
+    action: M = F(s,a,z) B(s')^T over the batch, the target's action the argmax of its Q."""
     n = len(s)
     rows = torch.arange(n, device=s.device)
     F_sa = model.forward_F(s, z)[rows, a]  # batch x d
@@ -167,10 +169,8 @@ def fb_loss(model: DiscreteFB, target: DiscreteFB, s, a, s2, z, gamma: float,
         F_next = target.forward_F(s2, z)[rows, a2]
         M_bar = F_next @ target.backward_B(s2).T  # batch x batch
     M = F_sa @ B_next.T  # batch x batch
-    off = ~torch.eye(n, dtype=torch.bool, device=s.device)
-    loss_fb = 0.5 * ((M - gamma * M_bar)[off] ** 2).mean() - M.diagonal().mean()
-    BBt = B_next @ B_next.T
-    loss_ortho = -2 * BBt.diagonal().mean() + (BBt[off] ** 2).mean()
+    loss_fb = fb_measure_loss(M, M_bar, torch.full((n,), gamma, device=s.device))
+    loss_ortho = orthonormality_loss(B_next)
     loss = loss_fb + ortho * loss_ortho
     return loss, {"fb_loss": loss_fb.item(), "ortho_loss": loss_ortho.item()}
 

@@ -31,6 +31,8 @@ import numpy as np
 import pandas as pd
 
 from .. import stats
+from ..analysis import better, poi_text, similar  # noqa: F401  (the rules, re-exported)
+from ..analysis import record as claim  # noqa: F401
 from ..results import RunStore
 from ..sweep import RunSpec, run_grid
 from ..training import TrainRun, domain_tasks, train_run
@@ -461,21 +463,6 @@ def compare(scores: pd.DataFrame, x: str, y: str, *, reps: int = 2000, seed: int
     return stats.poi_interval(score_matrix(g, x), score_matrix(g, y), reps=reps, rng=seed)
 
 
-def better(poi: tuple[float, float, float]) -> bool:
-    """The verdict rule of every "A > B" claim: the 95% CI of P(A > B) lies above 1/2."""
-    return poi[1] > 0.5
-
-
-def similar(poi: tuple[float, float, float]) -> bool:
-    """The rule of every "A ≈ B" claim: the 95% CI of P(A > B) contains 1/2."""
-    return poi[1] <= 0.5 <= poi[2]
-
-
-def poi_text(poi: tuple[float, float, float]) -> str:
-    """A probability of improvement with its CI, as the verdicts' evidence shows it."""
-    return f"P = {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
-
-
 def thesis_value(thesis: pd.DataFrame, artefact: str, setting: str, method: str,
                  metric: str = "iqm_score") -> float | None:
     """The thesis's number for one cell of ``thesis`` (:func:`thesislib.reference.thesis_reported`),
@@ -643,28 +630,6 @@ def sanity_failures(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequenc
         if not ok:
             out.append(label(m))
     return out
-
-
-def claim(report, key: str, holds: bool, text: str, evidence: str, *, rule: str, kind: str = "claim",
-          single_seed: bool = False, broken: Sequence[str] | None = None):
-    """Record a verdict in ``report`` (a claim, or with ``kind="check"`` a check). With one
-    seed (``single_seed``) the bootstrap over seeds has no spread (a zero-width CI), so no
-    verdict holds, and the evidence and rule say so.
-
-    ``broken`` (:func:`sanity_failures` of the methods the claim compares; None: the claim
-    is not gated): a comparison between methods that do not beat uniform-random and zero
-    actions says nothing about the methods, so the claim holds only where that list is empty."""
-    if broken is not None:
-        rule = f"{rule}; and only if every method it compares beats uniform-random and zero actions (sanity check)"
-        if broken:
-            verdict = "would hold" if holds else "fails"
-            holds = False
-            evidence = (f"{evidence}; not decided ({verdict} by the comparison alone): the sanity check fails "
-                        f"for {', '.join(broken)} (not above both uniform-random and zero actions)")
-    if single_seed:
-        holds, evidence = False, f"{evidence} (one seed: the CI has no width, no verdict)"
-        rule = f"{rule}; with a single seed nothing holds"
-    return (report.check if kind == "check" else report.claim)(key, bool(holds), text, evidence, rule=rule)
 
 
 # --------------------------------------------------------------------------------------

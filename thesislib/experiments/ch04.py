@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
+from ..analysis import not_worse  # noqa: F401  (a rule of this chapter's claims, re-exported)
 from ..results import RunStore
 from ..sweep import RunSpec, run_grid
 from ..training import domain_tasks
@@ -389,12 +390,6 @@ def below_fraction_of(table: pd.DataFrame, method: str, fraction: float = 0.5) -
     ``method``'s 95% CI of IQM lies below ``fraction`` x the oracle's IQM."""
     t = table[table["method"] == method].set_index(["domain", "dataset"])
     return t["high / oracle"] < fraction
-
-
-def not_worse(poi: tuple[float, float, float]) -> bool:
-    """The rule of an "A ≥ B" claim: the 95% CI of P(A > B) reaches 1/2 or above (B is
-    not significantly better)."""
-    return poi[2] >= 0.5
 
 
 def collapsed(scores: pd.DataFrame, sanity: pd.DataFrame, method: str, domain: str = "walker") -> bool:

@@ -220,12 +220,22 @@ class Claim:
     text: str
     evidence: str | None = None
     rule: str | None = None
+    decided: bool = True
+    """False where the runs cannot decide it (one run per side: no interval); the claim is
+    then recorded "not decided" (:data:`thesislib.analysis.STATES`) and does not hold."""
 
 
 def record(report, claims: Sequence[Claim]) -> None:
-    """Record every claim in ``report``, in order."""
+    """Record every claim in ``report``, in order, each in its state."""
     for c in claims:
-        report.claim(c.key, c.holds, c.text, c.evidence, rule=c.rule)
+        state = ("holds" if c.holds else "does not hold") if c.decided else "not decided"
+        report.claim(c.key, c.holds and c.decided, c.text, c.evidence, rule=c.rule, state=state)
+
+
+def decided(n_runs: Mapping, building: str, *pairs: tuple[str, str]) -> bool:
+    """Whether every comparison of ``pairs`` has an interval on at least one side (the rule
+    of :func:`better`)."""
+    return all(n_runs[(building, a)] >= 2 or n_runs[(building, b)] >= 2 for a, b in pairs)
 
 
 def better(cis: CIs, n_runs: Mapping, building: str, a: str, b: str, metric: str,
@@ -252,7 +262,8 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
     where = ("thesis: 31% less in Mixed-Use" if building == "mixed_use"
              else "thesis: only in Mixed-Use; the RBC emits least in Offices and the Seminar Centre")
     holds, ev = better(cis, n_runs, building, "PEARL", "RBC", "emissions_t")
-    claims = [Claim(f"{building}.pearl_emits_less", holds, f"PEARL emits less than the RBC ({where})", ev, RULE)]
+    claims = [Claim(f"{building}.pearl_emits_less", holds, f"PEARL emits less than the RBC ({where})", ev, RULE,
+                    decided(n_runs, building, ("PEARL", "RBC")))]
     (mp, lp, hp), (mr, lr, hr) = (cis[(building, c, "infraction_days_pct")] for c in ("PEARL", "RBC"))
     claims.append(Claim(f"{building}.pearl_comfort", hp <= hr,
                         "PEARL keeps the building as comfortable as the RBC (thesis: infractions comparable to "
@@ -265,22 +276,25 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
         note = (" (a sanity baseline)" if other in SANITY else " (thesis: in every building)" if other != "RBC"
                 else "")
         claims.append(Claim(f"{building}.pearl_beats_{other.lower().replace('-', '_').replace(' ', '_')}", holds,
-                            f"PEARL earns more reward than {other}{note}", ev, RULE))
+                            f"PEARL earns more reward than {other}{note}", ev, RULE,
+                            decided(n_runs, building, ("PEARL", other))))
     wins = [better(cis, n_runs, building, "PEARL", o, "reward", lower=False)[0] for o in others]
     claims.append(Claim(f"{building}.pearl_highest_reward", all(wins),
                         "PEARL reaches the highest reward of all controllers but the Oracle (thesis: in every "
                         "building)",
                         "beats: " + ", ".join(o for o, w in zip(others, wins) if w) + "; does not beat: "
-                        + ", ".join(o for o, w in zip(others, wins) if not w), RULE))
+                        + ", ".join(o for o, w in zip(others, wins) if not w), RULE,
+                        decided(n_runs, building, *(("PEARL", o) for o in others))))
     emissions = [better(cis, n_runs, building, "PEARL", o, "emissions_t") for o in learners]
     claims.append(Claim(f"{building}.pearl_emits_least_of_learners", bool(learners) and all(w for w, _ in emissions),
                         "PEARL emits the least of all learners (PPO, SAC, MPC-DNN; thesis: in all cases bar one)",
-                        "; ".join(ev for _, ev in emissions), RULE))
+                        "; ".join(ev for _, ev in emissions), RULE,
+                        decided(n_runs, building, *(("PEARL", o) for o in learners))))
     if "Oracle" in controllers:
         holds, ev = better(cis, n_runs, building, "Oracle", "PEARL", "reward", lower=False)
         claims.append(Claim(f"{building}.oracle_beats_pearl", holds,
                             "The pre-trained Oracle earns more reward than PEARL (thesis: in every building)", ev,
-                            RULE))
+                            RULE, decided(n_runs, building, ("Oracle", "PEARL"))))
     return claims
 
 
@@ -291,12 +305,17 @@ def decomposition_claims(decomposition: pd.DataFrame, runs_per_cell: int) -> lis
     rs = "Random Shooting (RS)"
     planner_gap = (decomposition.loc["MPPI"] - decomposition.loc[rs]).abs().mean()
     network_gap = (decomposition["Probabilistic"] - decomposition["Deterministic"]).abs().mean()
+    enough = runs_per_cell >= 2  # one run per cell: a difference of two numbers, not decided
     return [Claim("decomposition.mppi_matters_more", planner_gap > network_gap,
                   "The planner (MPPI vs RS) matters more than the network (probabilistic vs deterministic)",
                   f"mean |MPPI - RS| {planner_gap:.3g} vs |prob - det| {network_gap:.3g} daily reward "
-                  f"({runs_per_cell} run(s) per cell: means only)"),
+                  f"({runs_per_cell} run(s) per cell: means only)",
+                  "holds if the mean |MPPI - RS| gap exceeds the mean |probabilistic - deterministic| gap of the "
+                  "cells' mean daily rewards; not decided with one run per cell", enough),
             Claim("decomposition.mppi_beats_rs", bool((decomposition.loc["MPPI"] > decomposition.loc[rs]).all()),
-                  "MPPI beats random shooting with either network", decomposition.round(1).to_string())]
+                  "MPPI beats random shooting with either network", decomposition.round(1).to_string(),
+                  "holds if MPPI's mean daily reward exceeds RS's with both networks; not decided with one run "
+                  "per cell", enough)]
 
 
 def _ci_text(x) -> tuple[float, float, float, str]:
