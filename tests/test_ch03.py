@@ -348,6 +348,25 @@ def test_best_step_rules_show_where_the_reference_picks_another_step():
         reference_best_step(np.zeros((2, 3)))
 
 
+def test_best_step_rules_read_the_scores_the_run_chose_from():
+    """Scores below the rounding resolution still order the steps for the run's own
+    choice: the table names the step the run stored, not the first of the rounded ties."""
+    preset = get_preset("smoke")
+    grid = X.build_grid(preset, _sources(preset))
+    rows = grid.runs["main"][:1]
+    (*_, run), = rows
+    k = len(run.tasks)
+    scores = np.zeros((3, 2, k))
+    scores[1] += 0.004  # a raw all-task IQM above step 0's, rounded away to 0
+    scores[2, :, 0] = 400.0  # the largest mean, one task: the reference's step; IQM 0
+    results = {run: {"scores": scores, "eval_steps": [10, 20, 30], "best_step": 20}}
+    table = X.best_step_rules(X.Grid({"main": rows}), results)
+    assert (table.iloc[0]["thesis step"], table.iloc[0]["reference step"]) == (20, 30)
+    results[run]["best_step"] = 10
+    with pytest.raises(ValueError, match="the run stored 10"):
+        X.best_step_rules(X.Grid({"main": rows}), results)
+
+
 def test_maze_secondary_evidence_sees_a_goal_the_iqm_hides():
     """One goal of four reached by every seed: the all-task IQM is 0, its per-goal mean and
     the domain mean are not, and the maze note is said only where maze rows are pooled."""

@@ -322,8 +322,14 @@ def best_step_rules(grid: Grid, results: dict[TrainRun, dict], experiment: str =
     rows = []
     for method, domain, algo, size, run in grid.runs[experiment]:
         res = results[run]
-        scores = resolved(res["scores"])
-        k, r = best_step(scores), reference_best_step(scores)
+        # both rules read the scores the run chose its step from (unrounded), so the thesis's
+        # step is the one every table above uses (res["best_step"]); the means are of the
+        # rounded scores, as the tables show them
+        raw, scores = np.asarray(res["scores"], dtype=float), resolved(res["scores"])
+        k, r = best_step(raw), reference_best_step(raw)
+        if "best_step" in res and res["eval_steps"][k] != res["best_step"]:
+            raise ValueError(f"{method} on {domain}/{algo}: the thesis's rule picks step {res['eval_steps'][k]}, "
+                             f"the run stored {res['best_step']}")
         if k != r:
             rows.append({"method": method, "domain": domain, "dataset": algo, "size": size,
                          "thesis step": res["eval_steps"][k], "reference step": res["eval_steps"][r],
