@@ -299,3 +299,19 @@ def test_protocol_iqm_best_step_and_selection():
     assert best_step(scores) == 2
     k, best = select(scores)
     assert k == 2 and best.shape == (2, 4)
+
+
+def test_one_polyak_helper_for_every_agent_equals_the_fused_lerp_bit_for_bit():
+    """FB, SF and the offline baselines share nets.soft_update; it is the fused
+    ``_foreach_lerp_`` the agents used before, to the bit, and the closed form to rounding."""
+    from thesislib.nets import soft_update
+
+    torch.manual_seed(0)
+    online, target = torch.nn.Linear(7, 5), torch.nn.Linear(7, 5)
+    fused = [p.detach().clone() for p in target.parameters()]
+    expected = [(1 - 0.005) * t + 0.005 * o for t, o in zip(fused, online.parameters())]
+    torch._foreach_lerp_(fused, [p.detach() for p in online.parameters()], 0.005)
+    soft_update(target, online, 0.005)
+    for got, want, closed in zip(target.parameters(), fused, expected):
+        assert torch.equal(got, want)
+        torch.testing.assert_close(got, closed.detach())

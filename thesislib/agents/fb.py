@@ -31,6 +31,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from ..nets import soft_update
 from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .memory import MEMORY_MODELS, State, encoder_for
@@ -540,9 +541,8 @@ class FB(StackedAgent):
         self.actor_opt.step()
 
         # ---- Polyak targets
-        with torch.no_grad():
-            for tgt, src in ((self.F_target, self.F), (self.B_target, self.B)):
-                torch._foreach_lerp_(list(tgt.parameters()), list(src.parameters()), cfg.polyak)
+        for tgt, src in ((self.F_target, self.F), (self.B_target, self.B)):
+            soft_update(tgt, src, cfg.polyak)
         return out | {"actor_loss": pi_loss.detach()}
 
     def _penalty(self, nets, obs, action, next_obs, z, Fo, h_sz, Bn, M, r) -> torch.Tensor:

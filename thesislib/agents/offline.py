@@ -55,6 +55,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from ..nets import soft_update
 from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .networks import StackedMLP, TwinHeads
@@ -66,11 +67,6 @@ GCIQL_LOG_STD = (-5.0, 2.0)  # HIQL's policy (log_std_min = -5)
 def _rep(x: torch.Tensor, k: int) -> torch.Tensor:
     """``S x n x .`` -> ``S x k x n x .`` (k copies)."""
     return x.unsqueeze(1).expand(x.shape[0], k, *x.shape[1:])
-
-
-def _polyak(target: nn.Module, online: nn.Module, tau: float) -> None:
-    with torch.no_grad():
-        torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
 
 
 def _frozen_copy(online: nn.Module, make) -> nn.Module:
@@ -185,9 +181,9 @@ class TD3(_SingleTask):
             pi_loss = losses.actor_loss(Qa[:, 0], Qa[:, 1])
             _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
             if cfg.td3_target_actor:
-                _polyak(self.actor_target, self.actor, cfg.polyak)
+                soft_update(self.actor_target, self.actor, cfg.polyak)
             out["actor_loss"] = pi_loss.detach()
-        _polyak(self.critic_target, self.critic, cfg.polyak)
+        soft_update(self.critic_target, self.critic, cfg.polyak)
         return mean_metrics(out)
 
     @torch.no_grad()
@@ -281,7 +277,7 @@ class CQL(_SingleTask):
         Qa = self.q(obs, a).min(1).values
         pi_loss = losses.sac_actor_loss(Qa, log_pi, temperature)
         _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
-        _polyak(self.critic_target, self.critic, cfg.cql_polyak)
+        soft_update(self.critic_target, self.critic, cfg.cql_polyak)
         return mean_metrics({"critic_loss": critic_loss.detach(), "td_loss": td.detach(),
                              "penalty": penalty.detach(), "alpha": alpha, "actor_loss": pi_loss.detach(),
                              "temperature": temperature, "entropy": -log_pi.detach().mean(-1),
@@ -374,7 +370,7 @@ class GCIQL(StackedAgent):
         self.actor_opt.zero_grad(set_to_none=True)
         pi_loss.sum().backward()
         self.actor_opt.step()
-        _polyak(self.value_target, self.value, cfg.polyak)
+        soft_update(self.value_target, self.value, cfg.polyak)
         return mean_metrics({"value_loss": v_loss.detach(), "actor_loss": pi_loss.detach(),
                              "v": V.detach().mean((1, 2)), "adv": adv.mean(-1)})
 

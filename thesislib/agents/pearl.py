@@ -44,9 +44,11 @@ RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, acti
 
 
 # ============================================================================ ensemble
-class StackedLinear(nn.Module):
-    """K independent linear layers applied to a (K, N, in) batch; weights drawn from
-    ``generator`` (a CPU generator; torch's global one if None)."""
+class EnsembleLinear(nn.Module):
+    """K independent linear layers applied to a (K, N, in) batch, the K members' weights
+    drawn together from one ``generator`` (a CPU generator; torch's global one if None).
+    Unlike :class:`thesislib.agents.networks.StackedLinear`, whose slices are seeds each
+    drawn from its own generator, these are the members of one model's ensemble."""
 
     def __init__(self, k: int, d_in: int, d_out: int, *, generator: torch.Generator | None = None):
         super().__init__()
@@ -84,9 +86,9 @@ class ProbabilisticEnsemble(nn.Module):
         super().__init__()
         self.members, self.d_in, self.d_out, self.bounded = members, d_in, d_out, bounded
         dims = [d_in] + [width] * (layers - 1)
-        self.hidden = nn.ModuleList([StackedLinear(members, a, b, generator=generator)
+        self.hidden = nn.ModuleList([EnsembleLinear(members, a, b, generator=generator)
                                      for a, b in zip(dims[:-1], dims[1:])])
-        self.head = StackedLinear(members, dims[-1], 2 * d_out, generator=generator)
+        self.head = EnsembleLinear(members, dims[-1], 2 * d_out, generator=generator)
         self.act = activation()
         self.max_logvar = nn.Parameter(torch.full((d_out,), 0.5))
         self.min_logvar = nn.Parameter(torch.full((d_out,), -10.0))

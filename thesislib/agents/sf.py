@@ -59,6 +59,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from ..nets import soft_update
 from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .fb import Actor, BackwardNet, ForwardNet, _q, action_samples
@@ -254,11 +255,9 @@ class SF(StackedAgent):
         self.actor_opt.step()
 
         # ---- Polyak / EMA targets
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.psi_target.parameters()), list(self.psi.parameters()), cfg.polyak)
-            if self.features_kind == "hilp":
-                torch._foreach_lerp_(list(self.phi_target.parameters()), list(self.phi.parameters()),
-                                     cfg.hilp_polyak)
+        soft_update(self.psi_target, self.psi, cfg.polyak)
+        if self.features_kind == "hilp":
+            soft_update(self.phi_target, self.phi, cfg.hilp_polyak)
         return out | {"actor_loss": pi_loss.detach(), "q": Q.detach().min(1).values.mean(-1)}
 
     def _penalty(self, obs, next_obs, z, P, h_sz, Q) -> torch.Tensor:
