@@ -152,3 +152,28 @@ def test_progress_redraws_keep_only_their_last_frame(tmp_path, capfd):
     tail = text[start:]
     assert "collect: 100%" in tail and "10%" not in tail and "50%" not in tail and "\r" not in tail
     assert "a plain line" in tail and "run started" in tail
+
+
+def test_the_log_records_events_not_only_output(tmp_path, capfd):
+    """started, checkpoint, resumed, finished (with its wall time) and failed (with the error)."""
+    from fixtures.toy import ToyConfig, counting_run
+
+    from thesislib.results import RunContext
+
+    log = tmp_path / runlog.LOG_FILE
+    ctx = RunContext(dir=tmp_path, name="toy", key="k")
+    with runlog.output_to(log):
+        ctx.checkpoint({"total": 1.0}, 3)
+    assert ctx.resume() is not None
+    with pytest.raises(RuntimeError, match="on purpose"):
+        with runlog.output_to(log):
+            raise RuntimeError("failed on purpose\nsecond line")
+    events = [line.split(" ", 2)[2] for line in log.read_text().splitlines() if line.startswith("==== ")]
+    assert events[0].startswith("run started (process ")
+    assert events[1] == "checkpoint at step 3"
+    assert events[2].startswith("run finished (") and events[2].endswith(" s)")
+    assert events[3] == "resumed from the checkpoint at step 3"
+    assert events[4].startswith("run started")
+    assert events[5].startswith("run failed: RuntimeError: failed on purpose (")  # its first line only
+    assert len(events) == 6
+    assert ToyConfig and counting_run  # the fixtures the sweep tests run through the same log

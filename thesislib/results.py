@@ -408,6 +408,13 @@ class RunContext:
         of numbers, strings, torch tensors, numpy arrays and numpy generators (see
         :func:`to_plain_state`); anything else is refused with a clear error."""
         atomic_torch_save(self.checkpoint_path, {"step": int(step), "state": to_plain_state(state)})
+        self._event(f"checkpoint at step {int(step)}")
+
+    def _event(self, text: str) -> None:
+        from .runlog import LOG_FILE, event
+
+        with contextlib.suppress(OSError):  # the log is a record; a full disk must not stop the run
+            event(self.dir / LOG_FILE, text)
 
     def resume(self, map_location: Any = "cpu") -> tuple[Any, int] | None:
         """The last checkpoint as ``(state, step)``, or None for a fresh run. It is read
@@ -426,6 +433,7 @@ class RunContext:
             warnings.warn(f"unreadable checkpoint moved to {bad} ({type(err).__name__}: {err}); "
                           "starting afresh", stacklevel=2)
             return None
+        self._event(f"resumed from the checkpoint at step {step}")
         return state, step
 
     def check_finite(self, value: float, what: str, step: int) -> float:

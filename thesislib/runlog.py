@@ -8,9 +8,11 @@ building runs it buries the progress lines of ``regenerate``.
 
 So a sweep computes each run inside :func:`output_to`: the run's standard output and
 error (file descriptors 1 and 2, so output from compiled code and from every library is
-included) go to ``run.log`` (:data:`LOG_FILE`) beside the run's ``result.json``; each
-attempt appends a header line, and a progress bar's redraws (``\r`` frames) are reduced to
-their last frame when the run ends. Progress bars the run leaves open are closed when it ends,
+included) go to ``run.log`` (:data:`LOG_FILE`) beside the run's ``result.json``. The log
+records events as ``==== <time> <event>`` lines (:func:`event`): each attempt's start, its
+checkpoints and resumption (:class:`~thesislib.results.RunContext`), and its end, finished
+with its wall time or failed with the error; a progress bar's redraws (``\r`` frames) are
+reduced to their last frame when the run ends. Progress bars the run leaves open are closed when it ends,
 so that their last frame goes to the log too, not to the terminal when the process exits. Python warnings raised during the run are written there
 too and, unless :func:`is_noise` says they are known noise, also to the error stream the
 run would have written to, so a warning that matters is still seen (``regenerate``
@@ -23,6 +25,7 @@ import contextlib
 import datetime
 import os
 import sys
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -59,6 +62,16 @@ def is_noise(category: type[Warning], filename: str) -> bool:
     return any(issubclass(category, noisy) and package in parts for noisy, package in NOISE)
 
 
+def event(path: str | os.PathLike, text: str) -> None:
+    """Append ``==== <time> <text>`` to the log at ``path`` (a run's events: started,
+    checkpoint, resumed, finished, failed)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    with open(path, "ab", buffering=0) as log:
+        log.write(f"==== {stamp} {text}\n".encode("utf-8", errors="replace"))
+
+
 @contextlib.contextmanager
 def output_to(path: str | os.PathLike) -> Iterator[Path]:
     """Send this process's standard output and error to ``path`` (appended) inside the
@@ -85,16 +98,20 @@ def output_to(path: str | os.PathLike) -> Iterator[Path]:
 
     bars_before = _open_bars()
     start = path.stat().st_size if path.exists() else 0
+    began = time.perf_counter()
+    outcome = "run finished"
     try:
+        event(path, f"run started (process {os.getpid()})")
         with open(path, "ab", buffering=0) as log:
-            started = datetime.datetime.now().isoformat(timespec="seconds")
-            log.write(f"==== {started} run started (process {os.getpid()})\n".encode())
             for fd in (1, 2):
                 os.dup2(log.fileno(), fd)
         sys.stdout, sys.stderr = _fd_stream(1), _fd_stream(2)
         with warnings.catch_warnings():
             warnings.showwarning = show
             yield path
+    except BaseException as err:
+        outcome = f"run failed: {type(err).__name__}: {err}".splitlines()[0][:500]
+        raise
     finally:
         # a bar the run left open (Sinergym's, of an episode it started) would draw its last
         # frame when the process exits, on the terminal: it is closed here, into the log
@@ -110,6 +127,7 @@ def output_to(path: str | os.PathLike) -> Iterator[Path]:
             os.close(saved)
         with contextlib.suppress(OSError):
             compact_redraws(path, start)
+            event(path, f"{outcome} ({time.perf_counter() - began:.1f} s)")
 
 
 def compact_redraws(path: str | os.PathLike, start: int = 0) -> None:
