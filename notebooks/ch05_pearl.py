@@ -135,8 +135,10 @@ main = X.main_runs(runs, bcfg.controllers)
 # %% [markdown]
 # ## Table: emissions, temperature infractions, latency, reward (mean and 95% CI over runs)
 #
-# Emissions and reward cover the evaluation period (after commissioning) of the simulated
-# days; the thesis's numbers are one year in its buildings. Each cell is the mean over
+# Emissions, reward and both comfort metrics (the share of days whose mean temperature
+# leaves [19, 24] °C, and the share of control steps that do) cover the same evaluation
+# period, after commissioning, of the simulated days; the thesis's numbers are one year in
+# its buildings. Each cell is the mean over
 # runs and its 95% Student-t interval (:func:`thesislib.stats.t_interval`: at 2 runs a
 # percentile bootstrap is their min and max); a controller run once (the Oracle, or any
 # at `smoke`) has an interval of one point. Latency is a

@@ -281,3 +281,25 @@ def test_every_chapter5_preset_config_is_valid_and_every_field_documented():
                     f"{cls}.{stmt.target.id} has no docstring"
     fields = {f.name for c in (PEARLConfig, PPOConfig, SACConfig, BuildingsConfig) for f in dataclasses.fields(c)}
     assert not fields & {"emissions_phi", "control_step_minutes"}, "fields nothing reads are gone"
+
+
+def test_comfort_metrics_cover_the_same_steps_as_emissions():
+    """The commissioning hours count in no metric: a first day that is too warm only while
+    the system is identified has no infraction, and the per-step share is reported too."""
+    from thesislib.experiments import ch05_runs as BR
+    from thesislib.envs.buildings.interface import STEPS_PER_DAY
+
+    cfg = BR.BuildingRunConfig(controller="rbc", building="mixed_use", days=2)
+    k = BR._commissioning_steps(cfg)
+    assert 0 < k < STEPS_PER_DAY
+    temps = np.full(2 * STEPS_PER_DAY, 21.0)
+    temps[:k] = 40.0 + 30.0 * STEPS_PER_DAY / k  # day 1's mean over all its steps is far above 24 C
+    temps[STEPS_PER_DAY + 5] = 30.0  # one evaluated step outside [19, 24] on day 2
+    infos = [{"comfort_temperatures": [t], "energy_kwh": 1.0, "emissions_g": 10.0 * (i >= k), "reward": -1.0}
+             for i, t in enumerate(temps)]
+    m = BR._metrics(infos, cfg)
+    assert m["infraction_days_pct"] == 0.0
+    assert m["infraction_steps_pct"] == pytest.approx(100 / (2 * STEPS_PER_DAY - k))
+    assert m["emissions_t"] == pytest.approx(10.0 * (2 * STEPS_PER_DAY - k) / 1e6)
+    assert m["reward"] == -(2 * STEPS_PER_DAY - k)
+    assert "infraction_steps_pct" in X.METRICS

@@ -38,7 +38,7 @@ NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind pla
          "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
          "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
 #: the main table's metrics (Chapter 5, "Results")
-METRICS = ("emissions_t", "infraction_days_pct", "latency_s", "reward")
+METRICS = ("emissions_t", "infraction_days_pct", "infraction_steps_pct", "latency_s", "reward")
 #: (network, planner) of each cell of Table "agent decomposition"
 DECOMPOSITION_CELLS = {"MPC-DNN": ("Deterministic", "Random Shooting (RS)"),
                        "PEARL[Probabilistic,RS]": ("Probabilistic", "Random Shooting (RS)"),

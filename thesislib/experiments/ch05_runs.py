@@ -264,13 +264,18 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
     if not np.all(np.isfinite(rewards)):
         raise FloatingPointError(f"{cfg.controller} in {cfg.building}: non-finite reward")
     daily_T = temps.reshape(-1, per_day).mean(1)
-    evaluation = slice(_commissioning_steps(cfg), None)
+    first = _commissioning_steps(cfg)
+    evaluation = slice(first, None)
     T_eval = temps[evaluation]
+    # every metric covers the same steps, after commissioning: a day's mean is over its
+    # evaluated steps (the first day's over those after the commissioning hours)
+    eval_days = np.arange(first, len(temps)) // per_day
+    daily_T_eval = np.bincount(eval_days, weights=T_eval)[eval_days.min():] / np.bincount(eval_days)[eval_days.min():]
     return {
         "emissions_t": float(emissions[evaluation].sum() / 1e6),
         "cumulative_emissions_t": (np.cumsum(emissions) / 1e6)[per_day - 1::per_day].tolist(),
         "daily_mean_temperature": daily_T.tolist(),
-        "infraction_days_pct": float(100 * np.mean((daily_T < T_LOW) | (daily_T > T_HIGH))),
+        "infraction_days_pct": float(100 * np.mean((daily_T_eval < T_LOW) | (daily_T_eval > T_HIGH))),
         "infraction_steps_pct": float(100 * np.mean((T_eval < T_LOW) | (T_eval > T_HIGH))),
         "reward": float(rewards[evaluation].sum()),
         "daily_reward": rewards.reshape(-1, per_day).sum(1).tolist(),
