@@ -1,7 +1,6 @@
 """The static site: thesis captions, chapter status, pages, and (marker ``browser``) every
 page loaded in headless Chromium."""
 
-import csv
 import os
 import re
 import shutil
@@ -111,6 +110,18 @@ def test_verdicts_csv_with_and_without_the_kind_column(tmp_path):
         ("claim", True, ""), ("check", False, "r, s")]
 
 
+def test_verdicts_csv_with_the_verdict_column(tmp_path):
+    """Today's files carry the state itself; older ones have it read from the evidence."""
+    states = tmp_path / "states.csv"
+    states.write_text("\n".join([",kind,claim,verdict,evidence,rule", "a,claim,x,holds,e,r", "b,claim,y,does not hold,f,r",
+                                 "c,claim,z,not decided,g; not decided (fails by the comparison alone),r"]) + "\n")
+    assert [(v["key"], v["holds"], v["state"]) for v in S.read_verdicts(states)] == [
+        ("a", True, "holds"), ("b", False, "does not hold"), ("c", False, "not decided")]
+    old = tmp_path / "old.csv"
+    old.write_text(",kind,claim,holds,evidence,rule\nc,claim,z,NO,g; not decided (fails by the comparison alone),r\n")
+    assert [v["state"] for v in S.read_verdicts(old)] == ["not decided"]
+
+
 def _figures_with_an_executed_notebook(dest: Path) -> Path:
     """The committed figures/, plus (where none is committed yet) a Chapter 2 notebook
     "executed" without a kernel: its source with the references to its saved figures that
@@ -157,12 +168,13 @@ def test_site_shows_every_chapter_its_figures_captions_and_verdicts(built_site):
                      ch02, re.S)
     assert re.search(r'id="fig-emissions_temperature".*?Thesis Figure 5\.2.*?Energym performance', ch05, re.S)
     assert re.search(r'id="table-results".*?Thesis Table 5\.1', ch05, re.S)
-    # the verdict tables: one ✔ / ✘ per row of verdicts.csv
+    # the verdict tables: one ✔ / ✘ / – per row of verdicts.csv, in its state
     for page, chapter in ((ch02, "ch02"), (ch05, "ch05")):
-        with open(figures / chapter / "verdicts.csv", newline="") as fh:
-            holds = [r["holds"] for r in csv.DictReader(fh)]
-        assert page.count("✔ holds</td>") == holds.count("yes")
-        assert page.count("✘ does not hold</td>") == holds.count("NO")
+        states = [v["state"] for v in S.read_verdicts(figures / chapter / "verdicts.csv")]
+        assert states
+        assert page.count("✔ holds</td>") == states.count("holds")
+        assert page.count("✘ does not hold</td>") == states.count("does not hold")
+        assert page.count("– not decided</td>") == states.count("not decided")
     # the notebook itself: prose and code from the executed notebook
     assert "Chapter 2 — Background, demonstrated" in ch02 and "jp-CodeCell" in ch02
     assert "value_iteration_demo" in ch02
