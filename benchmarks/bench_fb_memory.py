@@ -169,11 +169,11 @@ class LoopS4D(nn.Module):
 class PlainMemory(nn.Module):
     def __init__(self, kind: str, in_dim: int, cfg: FBConfig):
         super().__init__()
-        embed, out = cfg.gru_hidden[0], cfg.preprocessor_out
+        embed, out = cfg.memory_embed, cfg.preprocessor_out
         self.kind = kind
         self.embed = _mlp([in_dim, embed, embed], out_act="relu")
         if kind == "gru":
-            self.core, width = nn.GRU(embed, cfg.gru_hidden[-1], batch_first=True), cfg.gru_hidden[-1]
+            self.core, width = nn.GRU(embed, cfg.gru_hidden, batch_first=True), cfg.gru_hidden
         elif kind == "transformer":
             dim = cfg.transformer_dim
             self.inp = nn.Linear(embed, dim)
@@ -354,7 +354,7 @@ def main() -> None:
             load = os.getloadavg()[0]
             sec = time_pair(fns, device, 1, reps)
             row = dict(size=size, memory=memory, context_forward=L, context_backward=L, batch=cfg.batch_size,
-                       ms=sec["thesislib"] * 1e3, reps=reps, gru_hidden=list(cfg.gru_hidden),
+                       ms=sec["thesislib"] * 1e3, reps=reps, memory_embed=cfg.memory_embed, gru_hidden=cfg.gru_hidden,
                        transformer_dim=cfg.transformer_dim, s4d=[cfg.s4d_dim, cfg.s4d_state],
                        forward_hidden=list(cfg.forward_hidden), preprocessor_hidden=list(cfg.preprocessor_hidden),
                        load_average_1min=[round(load, 2), round(os.getloadavg()[0], 2)])

@@ -81,7 +81,7 @@ one_seed = len(preset.seeds) < 2  # a bootstrap over one seed has no width: noth
 unchecked = []  # the thesis's claims this preset has no runs for (listed beside the verdicts)
 print(f"preset {preset.name!r}: seeds {preset.seeds}; device {device}; {fb_cfg.learning_steps:,} learning steps, "
       f"batch {fb_cfg.batch_size}, d = {fb_cfg.d}, F/B widths {fb_cfg.forward_hidden}/{fb_cfg.backward_hidden}; "
-      f"GRU {fb_cfg.gru_hidden}, context L = {fb_cfg.context_length} (F/π) / {fb_cfg.context_length_backward} (B); "
+      f"embedding {fb_cfg.memory_embed}, GRU {fb_cfg.gru_hidden}, context L = {fb_cfg.context_length} (F/π) / {fb_cfg.context_length_backward} (B); "
       f"R = {fb_cfg.eval_episodes} rollouts per task every {fb_cfg.eval_every:,} steps")
 print(f"domains {pc.domains}, views {pc.observations} (σ = {pc.noise_std}, p = {pc.flicker_prob}), "
       f"methods {pc.methods} + oracle; writing to {OUT_DIR}; results cache {RESULTS_DIR}")

@@ -99,7 +99,7 @@ def test_the_thesis_sized_comparison_keeps_the_main_gru_unless_asked():
     reference), so it is the states grid's run; transformer and S4d get 32² = 1024 numbers."""
     preset = get_preset("full")
     pc, cfg = preset.partial, preset.fb
-    assert pc.memory_state_size == 1024 and cfg.gru_hidden == (512, 512) and not pc.memory_gru_state_size
+    assert pc.memory_state_size == 1024 and cfg.gru_hidden == 512 and not pc.memory_gru_state_size
     assert X.memory_changes(cfg, "gru", 1024, gru_at_state_size=False) == {}
     assert X.memory_changes(cfg, "gru", 1024, gru_at_state_size=True) == {"memory_state_size": 1024}
     grid = X.build_grid(preset, _sources(preset))
@@ -183,7 +183,7 @@ def _tiny_run(walker_data, **kw):
     from thesislib.presets import FBConfig
 
     cfg = FBConfig(d=4, forward_hidden=(16,), backward_hidden=(16,), preprocessor_hidden=(16,), preprocessor_out=16,
-                   actor_hidden=(16,), gru_hidden=(8, 8), context_length=3, context_length_backward=2,
+                   actor_hidden=(16,), memory_embed=8, gru_hidden=8, context_length=3, context_length_backward=2,
                    batch_size=16, hilp_hidden=(16,))
     return R.POMDPRun(method=kw.pop("method", "fb"), domain="walker", parts=(R.DataPart("random", walker_data, "t"),),
                       config=cfg, tasks=("walker_stand",), steps=2, eval_every=2, eval_episodes=1, labels=64,

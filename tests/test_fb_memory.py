@@ -395,8 +395,8 @@ def test_full_preset_is_the_thesis_protocol():
     assert (part.noise_std, part.flicker_prob) == (0.2, 0.2)
     assert (part.dynamics_train, part.dynamics_test) == ((0.5, 1.5), (1.0, 2.0))
     assert part.memory_state_size == 1024 and part.context_sweep == (2, 4, 8, 16, 32)
-    assert (fb.gru_hidden, fb.context_length, fb.transformer_dim, fb.transformer_heads, fb.s4d_dim) == \
-        ((512, 512), 32, 32, 4, 32)
+    assert (fb.memory_embed, fb.gru_hidden, fb.context_length, fb.transformer_dim, fb.transformer_heads,
+            fb.s4d_dim) == (512, 512, 32, 32, 4, 32)
     assert p.seeds == (0, 1, 2, 3, 4) and fb.learning_steps == 1_000_000 and fb.eval_every == 20_000
 
 
@@ -436,7 +436,7 @@ def test_fbm_solves_a_cue_recall_pomdp_that_memoryless_fb_cannot():
     FB sees the same blank observation whichever the cue, so its Q cannot prefer the
     correct action for both cues."""
     data = cue_dataset()
-    base = dataclasses.replace(get_preset("smoke").fb, d=8, lr=3e-3, discount=0.9, gru_hidden=(32, 32),
+    base = dataclasses.replace(get_preset("smoke").fb, d=8, lr=3e-3, discount=0.9, memory_embed=32, gru_hidden=32,
                                context_length=2, context_length_backward=1, polyak=0.05)
     labelled = data.episode_start[:50] + 2  # the final states
     w = windows(data, labelled, 2)

@@ -38,7 +38,7 @@ def test_full_carries_thesis_hyperparameters():
     # Appendix G's 12 samples per state (6 uniform, 2 + 2 policy, 2 data copies): N = 2 (SPEC)
     assert (fb.conservative_budget, fb.conservative_budget_d4rl, fb.ood_action_samples) == (50, 45, 2)
     assert fb.penalty_samples == "reference"
-    assert (fb.gru_hidden, fb.context_length) == ((512, 512), 32)
+    assert (fb.memory_embed, fb.gru_hidden, fb.context_length) == (512, 512, 32)
     off = full.offline
     assert (off.batch_size, off.lr, off.cql_alpha, off.iql_expectile) == (1024, 1e-4, 0.01, 0.7)
     pearl = full.buildings.pearl

@@ -131,7 +131,12 @@ class FBConfig:
     :mod:`thesislib.agents.engine`; the `default` and `full` presets) or "eager" (autograd
     and ``torch.optim``: the reference, the fallback, and `smoke`, whose 40-update runs
     would spend more time compiling than training). FB-M and FB-stack train eagerly."""
-    gru_hidden: tuple[int, ...] = (512, 512)
+    memory_embed: int = 512
+    """Width of the linear embedding through which every memory model (GRU, transformer,
+    S4d) reads its (observation, action) inputs."""
+    gru_hidden: int = 512
+    """Hidden units of FB-M's GRU (the thesis: 512); ``memory_state_size`` overrides it in
+    the memory-model comparison."""
     context_length: int = 32
     """L of F and π (the thesis: 32, Chapter 4 "Implementation" and Table "Hyperparameters")."""
     context_length_backward: int = 32
@@ -140,8 +145,8 @@ class FBConfig:
     transformer_heads: int = 4
     transformer_dim: int = 32
     # ---- FB with memory (Chapter 4; Appendix C "FB With Memory", "Context Lengths")
-    memory: str = "none"
-    """Memory model of agent ``fbm`` ("gru", "transformer", "s4d"); "none" means a GRU there.
+    memory: str = "gru"
+    """FB-M's memory model: "gru", "transformer" or "s4d". Only agent ``fbm`` reads it:
     ``fb`` is always memory-free and ``fb_stack`` always stacks frames."""
     memory_route: str = "all"
     """Which networks get memory: "all", "b_only" or "f_pi_only" (Fig. chapter4/memory-models)."""
@@ -153,7 +158,7 @@ class FBConfig:
     """S4d states per channel (32 x 32 = 1024 numbers of hidden state)."""
     memory_state_size: int | None = None
     """Equal hidden-state size for the memory-model comparison (the thesis: 32**2 = 1024):
-    the GRU's width and S4d's dim x states; None: ``gru_hidden[-1]`` and ``s4d_state``."""
+    the GRU's width and S4d's dim x states; None: ``gru_hidden`` and ``s4d_state``."""
     stack_frames: int = 4
     """FB-stack: the most recent (observation, action) pairs stacked (Mnih et al. 2015)."""
     eval_window: int | None = None
@@ -423,7 +428,7 @@ class PartialObservabilityConfig:
     memory_state_size: int | None = 32 ** 2
     """Equal hidden-state size of the memory-model comparison (the thesis: 32² = 1024)."""
     memory_gru_state_size: bool = False
-    """False: the comparison's GRU is the main FB-M's (``gru_hidden``, (512, 512) in the
+    """False: the comparison's GRU is the main FB-M's (``gru_hidden``, 512 in the
     thesis's table and the reference code, which made the figure), so those runs are shared;
     True: the GRU too is ``memory_state_size`` wide (the thesis's text, 32² = 1024)."""
     context_sweep: tuple[int, ...] = (2, 4, 8, 16, 32)
@@ -773,7 +778,7 @@ def _smoke() -> Preset:
             learning_steps=50,
             batch_size=64,
             z_inference_labels=256,
-            gru_hidden=(32, 32),
+            memory_embed=32, gru_hidden=32,
             context_length=4,
             context_length_backward=2,
             eval_every=25,
@@ -834,7 +839,7 @@ def _smoke() -> Preset:
             context_sweep=(2,),
             pomdp_sweep=(0.2,),
             fb=FBConfig(d=8, forward_hidden=(32, 32), backward_hidden=(32, 32), preprocessor_hidden=(32,),
-                        preprocessor_out=32, actor_hidden=(32,), gru_hidden=(16, 16), context_length=4,
+                        preprocessor_out=32, actor_hidden=(32,), memory_embed=16, gru_hidden=16, context_length=4,
                         context_length_backward=2, learning_steps=20, batch_size=64, z_inference_labels=256,
                         eval_every=10, eval_episodes=1, hilp_hidden=(32, 32)),
             max_episode_steps=50,
@@ -876,7 +881,7 @@ def _default() -> Preset:
             learning_steps=20_000,
             batch_size=512,
             z_inference_labels=5_000,
-            gru_hidden=(128, 128),
+            memory_embed=128, gru_hidden=128,
             eval_every=5_000,
             eval_episodes=5,
             dataset_transitions=100_000,
@@ -940,7 +945,7 @@ def _default() -> Preset:
             # (thesis: GRU 512, L = 32 / 32) to fit the hour (update costs: docs/ch04.md); a
             # flicker gap longer than 3 steps has probability 0.2^4 = 0.0016, so L = 4
             # bridges almost every one
-            fb=FBConfig(**small_fb, gru_hidden=(64, 64), context_length=4, context_length_backward=2,
+            fb=FBConfig(**small_fb, memory_embed=64, gru_hidden=64, context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
         buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,

@@ -290,8 +290,8 @@ class FB(StackedAgent):
         cfg = self.cfg
         kind = memory
         if memory == "auto":
-            kind = getattr(cfg, "memory", "none")
-            kind = "gru" if kind == "none" else kind
+            kind = getattr(cfg, "memory", "gru")
+            kind = "gru" if kind == "none" else kind  # configs from before "gru" was the default
         if kind not in MEMORY:
             raise AgentConfigError(f"memory must be one of {MEMORY} or 'auto', not {memory!r}")
         route = getattr(cfg, "memory_route", "all") if kind not in ("none", "stack") else "all"

@@ -372,7 +372,7 @@ def encoder_for(kind: str, in_dim: int, cfg, gens: Generators, device, *, contex
     ``context x transformer_dim`` (32 x 32 at the thesis's sizes).
     """
     size = getattr(cfg, "memory_state_size", None)
-    embed, gru_hidden = int(cfg.gru_hidden[0]), int(cfg.gru_hidden[-1])
+    embed, gru_hidden = int(cfg.memory_embed), int(cfg.gru_hidden)
     N = int(cfg.s4d_state)
     if size:
         gru_hidden = int(size)

@@ -197,14 +197,14 @@ def memory_changes(cfg, model: str, state_size: int | None, gru_at_state_size: b
     shared with the partially observed states grid's FB-M. ``gru_at_state_size=False``
     leaves the GRU at the main FB-M's width (``PartialObservabilityConfig.memory_gru_state_size``)."""
     changes = {}
-    is_gru = model == "gru" and getattr(cfg, "memory", "none") in ("none", "gru")
+    is_gru = model == "gru" and getattr(cfg, "memory", "gru") in ("none", "gru")
     if not is_gru:
         changes["memory"] = model
     if is_gru and not gru_at_state_size:
         return changes
     builds = getattr(cfg, "memory_state_size", None)
     if builds is None and model == "gru":  # the GRU's state is its width (memory.encoder_for)
-        builds = int(cfg.gru_hidden[-1])
+        builds = int(cfg.gru_hidden)
     if state_size is not None and state_size != builds:
         changes["memory_state_size"] = state_size
     return changes
