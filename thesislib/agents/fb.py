@@ -31,6 +31,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from ..nets import soft_update
 from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .memory import MEMORY_MODELS, State, encoder_for
@@ -289,8 +290,8 @@ class FB(StackedAgent):
         cfg = self.cfg
         kind = memory
         if memory == "auto":
-            kind = getattr(cfg, "memory", "none")
-            kind = "gru" if kind == "none" else kind
+            kind = getattr(cfg, "memory", "gru")
+            kind = "gru" if kind == "none" else kind  # configs from before "gru" was the default
         if kind not in MEMORY:
             raise AgentConfigError(f"memory must be one of {MEMORY} or 'auto', not {memory!r}")
         route = getattr(cfg, "memory_route", "all") if kind not in ("none", "stack") else "all"
@@ -540,9 +541,8 @@ class FB(StackedAgent):
         self.actor_opt.step()
 
         # ---- Polyak targets
-        with torch.no_grad():
-            for tgt, src in ((self.F_target, self.F), (self.B_target, self.B)):
-                torch._foreach_lerp_(list(tgt.parameters()), list(src.parameters()), cfg.polyak)
+        for tgt, src in ((self.F_target, self.F), (self.B_target, self.B)):
+            soft_update(tgt, src, cfg.polyak)
         return out | {"actor_loss": pi_loss.detach()}
 
     def _penalty(self, nets, obs, action, next_obs, z, Fo, h_sz, Bn, M, r) -> torch.Tensor:
