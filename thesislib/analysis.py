@@ -172,23 +172,25 @@ def evaluate_claims(report, scores: pd.DataFrame, claims: Sequence[Claim], *,
         if not set(claim.methods) <= present:
             skipped.append(claim)
             continue
-        parts, holds, pooled, broken = [], True, [], []
+        parts, holds, broken = [], True, []
+        pooled: dict = {}  # each distinct stratum once: several comparisons may share one
         for c in claim.comparisons:
-            rows = stratum(scores, c.where)
+            if c.where not in pooled:
+                pooled[c.where] = stratum(scores, c.where)
+            rows = pooled[c.where]
             poi = compare(rows, c.x, c.y)
             holds &= RULES[c.rule](poi)
             parts.append(c.text(poi, name))
-            pooled.append(rows)
         evidence = "; ".join(parts)
         if claim.iqm and iqm is not None:
             x, y = claim.comparisons[0].x, claim.comparisons[0].y
             evidence += f"; IQM {name(x)} {iqm[x]:.3g} vs {name(y)} {iqm[y]:.3g}"
         gated = claim.gate is not None and failures is not None
         if gated:
-            gate_rows = [stratum(scores, claim.gate_where)] if claim.gate_where is not None else pooled
+            gate_rows = [stratum(scores, claim.gate_where)] if claim.gate_where is not None else pooled.values()
             for rows in gate_rows:
                 broken += [b for b in failures(rows, claim.gated) if b not in broken]
-        rule = claim.rule + (rule_note(pd.concat(pooled)) if rule_note is not None else "")
+        rule = claim.rule + (rule_note(pd.concat(pooled.values())) if rule_note is not None else "")
         record(report, claim.key, holds, claim.text, evidence, rule=rule, kind=claim.kind,
                single_seed=single_seed, broken=broken if gated else None)
     return skipped

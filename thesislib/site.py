@@ -367,11 +367,6 @@ def read_verdicts(path: Path) -> list[dict]:
     return out
 
 
-def verdict_state(holds: bool, evidence: str) -> str:
-    """The state of a verdict recorded before states were (:func:`~thesislib.analysis.state_of`)."""
-    return state_of({"holds": holds, "evidence": evidence})
-
-
 def chapters(figures_dir: Path, notebooks_dir: Path, artefacts: list[dict]) -> list[Chapter]:
     titles = {a["chapter"]: a["caption"] for a in artefacts if a["kind"] == "chapter"}
     found = []
@@ -476,7 +471,7 @@ def verdict_table(verdicts: list[dict], kind: str) -> str:
            "<th>evidence</th><th>key</th></tr></thead><tbody>"]
     for v in rows:
         rule = f'<br><span class="muted">rule: {html.escape(v["rule"])}</span>' if v["rule"] else ""
-        state = v.get("state") or verdict_state(v["holds"], v["evidence"])
+        state = state_of(v)
         out.append(f"<tr>{_verdict_cell(state)}<td>{html.escape(v['claim'])}{rule}</td>"
                    f"<td>{html.escape(v['evidence'])}</td><td><code>{html.escape(v['key'])}</code></td></tr>")
     out.append("</tbody></table>")

@@ -243,7 +243,7 @@ def better(cis: CIs, n_runs: Mapping, building: str, a: str, b: str, metric: str
     """(holds, evidence): ``a``'s CI lies wholly below (``lower``) or above ``b``'s; never
     when both were run once (no CI at all). ``n_runs[(building, controller)]`` counts runs."""
     (ma, la, ha), (mb, lb, hb) = cis[(building, a, metric)], cis[(building, b, metric)]
-    single = n_runs[(building, a)] < 2 and n_runs[(building, b)] < 2
+    single = not decided(n_runs, building, (a, b))
     holds = (ha < lb if lower else la > hb) and not single
     return bool(holds), (f"{a} {ma:.4g} [{la:.4g}, {ha:.4g}] vs {b} {mb:.4g} [{lb:.4g}, {hb:.4g}]"
                          + (" (one run each: no CI, no verdict)" if single else ""))

@@ -269,8 +269,8 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
     T_eval = temps[evaluation]
     # every metric covers the same steps, after commissioning: a day's mean is over its
     # evaluated steps (the first day's over those after the commissioning hours)
-    eval_days = np.arange(first, len(temps)) // per_day
-    daily_T_eval = np.bincount(eval_days, weights=T_eval)[eval_days.min():] / np.bincount(eval_days)[eval_days.min():]
+    day = np.arange(first, len(temps)) // per_day - first // per_day  # 0 = the first evaluated day
+    daily_T_eval = np.bincount(day, weights=T_eval) / np.bincount(day)
     return {
         "emissions_t": float(emissions[evaluation].sum() / 1e6),
         "cumulative_emissions_t": (np.cumsum(emissions) / 1e6)[per_day - 1::per_day].tolist(),
