@@ -288,7 +288,7 @@ def test_states_table_normalises_by_the_domains_oracle(smoke, grid):
     scores = {"oracle": 400.0, "fb": 100.0, "hilp": 50.0, "fb_stack": 200.0, "fbm": 300.0}
     results = _fake_results(grid, lambda row, seed: scores.get(row.method, 0.0))
     states = X.scores_frame(grid, results, "states")
-    t = X.states_table(states, ["fb", "hilp", "fb_stack", "fbm"]).set_index(["dataset", "method"])
+    t = X.states_table(states, ["fb", "hilp", "fb_stack", "fbm"]).set_index(["setting", "method"])
     for obs in smoke.partial.observations:
         for m, s in scores.items():
             if m != "oracle":
@@ -301,7 +301,7 @@ def test_states_table_normalises_by_the_domains_oracle(smoke, grid):
 def test_dynamics_frame_names_the_test_scales(smoke, grid):
     results = _fake_results(grid, lambda row, seed: 10.0)
     dyn = X.scores_frame(grid, results, "dynamics")
-    assert set(dyn["dataset"]) == {f"x{s:g}" for s in smoke.partial.dynamics_test}
+    assert set(dyn["setting"]) == {f"x{s:g}" for s in smoke.partial.dynamics_test}
     t = X.dynamics_table(dyn, [*smoke.partial.methods, "oracle"])
     assert np.allclose(t["IQM / oracle"], 1.0)
 
@@ -309,7 +309,7 @@ def test_dynamics_frame_names_the_test_scales(smoke, grid):
 def test_claim_rules():
     assert X.not_worse((0.4, 0.3, 0.55)) and not X.not_worse((0.2, 0.1, 0.45))
     rng = np.random.default_rng(0)
-    rows = [{"method": m, "domain": "walker", "dataset": "flickering", "size": "all", "seed": s, "task": t,
+    rows = [{"method": m, "domain": "walker", "setting": "flickering", "variant": "all", "seed": s, "task": t,
              "score": base + rng.normal(0, 1)} for m, base in (("good", 500.0), ("bad", 0.0)) for s in range(3)
             for t in ("a", "b", "c", "d")]
     sanity = pd.DataFrame([{"method": "random actions", "domain": "walker", "dataset": "none", "size": None,
@@ -317,7 +317,7 @@ def test_claim_rules():
                            for t in ("a", "b", "c", "d")])
     scores = pd.DataFrame(rows)
     assert not X.collapsed(scores, sanity, "good") and X.collapsed(scores, sanity, "bad")
-    oracle = scores[scores["method"] == "good"].assign(method="oracle", dataset="full")
+    oracle = scores[scores["method"] == "good"].assign(method="oracle", setting="full")
     both = X.with_oracle(scores[scores["method"] == "bad"], oracle)
     assert X.better(X.compare(both, "oracle", "bad"))
     # the sanity gate: "good" beats both baselines, "bad" neither; zero actions score like random ones
@@ -327,7 +327,7 @@ def test_claim_rules():
     assert X.sanity_failures(scores, gate, ["good", "bad"]) == ["bad"]
     # a method that beats the baselines on one view but not on the other fails the check
     mixed = pd.concat([scores[scores["method"] == "good"],
-                       scores[scores["method"] == "bad"].assign(method="good", dataset="noisy")])
+                       scores[scores["method"] == "bad"].assign(method="good", setting="noisy")])
     assert X.sanity_failures(mixed, gate, ["good"]) == ["good"]
 
 
@@ -349,10 +349,10 @@ def test_failure_modes_need_every_routing_below_the_oracle():
     rng = np.random.default_rng(0)
 
     def rows(method, route, base):
-        return [{"method": method, "domain": "walker", "dataset": "flickering", "size": route, "seed": s,
+        return [{"method": method, "domain": "walker", "setting": "flickering", "variant": route, "seed": s,
                  "task": t, "score": base + rng.normal(0, 1)} for s in range(3) for t in ("a", "b", "c", "d")]
 
-    oracle = pd.DataFrame(rows("oracle", None, 500.0)).assign(dataset="full")
+    oracle = pd.DataFrame(rows("oracle", None, 500.0)).assign(setting="full")
     low = pd.DataFrame(rows("fb", "all", 0.0) + rows("fb", "f_pi_only", 0.0) + rows("fb", "b_only", 0.0))
     hold, parts = X.failure_modes(low, oracle)
     assert hold and [p.split(":")[0] for p in parts] == ["all", "F and π only", "B only"]

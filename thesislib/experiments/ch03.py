@@ -417,22 +417,28 @@ def coverage_table(cover: dict[str, np.ndarray]) -> pd.DataFrame:
 # --------------------------------------------------------------------------------------
 # Aggregates and comparisons (IQM with stratified-bootstrap CIs, rliable's protocol)
 # --------------------------------------------------------------------------------------
-def score_matrix(scores: pd.DataFrame, method: str) -> np.ndarray:
-    """``seeds x tasks`` for one method, tasks = every (domain, dataset, size, task) of the
-    frame in a fixed order (the strata of the bootstrap). Scores are divided by 1,000 (the
-    maximum return), so thresholds and the optimality gap read in [0, 1]."""
+#: the columns that name one setting of a scores frame: with the task, the strata of the
+#: stratified bootstrap. Another chapter passes its own (``strata=``), e.g. Chapter 4's
+#: (domain, observation setting, variant).
+STRATA: tuple[str, ...] = ("domain", "dataset", "size")
+
+
+def score_matrix(scores: pd.DataFrame, method: str, *, strata: Sequence[str] = STRATA) -> np.ndarray:
+    """``seeds x tasks`` for one method, tasks = every (``*strata``, task) of the frame in a
+    fixed order (the strata of the bootstrap). Scores are divided by 1,000 (the maximum
+    return), so thresholds and the optimality gap read in [0, 1]."""
     sub = scores[scores["method"] == method]
     if sub.empty:
         raise KeyError(f"no scores for method {method!r}; methods: {sorted(scores['method'].unique())}")
-    wide = sub.pivot_table(index="seed", columns=["domain", "dataset", "size", "task"], values="score")
+    wide = sub.pivot_table(index="seed", columns=[*strata, "task"], values="score")
     if wide.isna().any().any():
         raise ValueError(f"{method}: some seeds miss some tasks")
     return wide.sort_index(axis=1).to_numpy() / MAX_SCORE
 
 
-def _common(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
-    """Rows of the (domain, dataset, size) settings that every method in ``methods`` ran."""
-    keys = ["domain", "dataset", "size"]
+def _common(scores: pd.DataFrame, methods: Sequence[str], strata: Sequence[str] = STRATA) -> pd.DataFrame:
+    """Rows of the ``strata`` settings that every method in ``methods`` ran."""
+    keys = list(strata)
     sets = [set(map(tuple, scores[scores["method"] == m][keys].fillna(-1).drop_duplicates().to_numpy()))
             for m in methods]
     shared = set.intersection(*sets) if sets else set()
@@ -441,7 +447,7 @@ def _common(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
 
 
 def iqm_table(scores: pd.DataFrame, methods: Sequence[str], *, by: Sequence[str] = (), reps: int = 2000,
-              seed: int = 0, statistic: str = "IQM") -> pd.DataFrame:
+              seed: int = 0, statistic: str = "IQM", strata: Sequence[str] = STRATA) -> pd.DataFrame:
     """IQM (x 1,000) with 95% CIs per method (and per ``by`` group) over the settings every
     method ran; ``statistic="mean"`` gives the mean instead (column ``mean``)."""
     estimators = {"IQM": stats.iqm, "mean": stats.mean}
@@ -453,9 +459,9 @@ def iqm_table(scores: pd.DataFrame, methods: Sequence[str], *, by: Sequence[str]
         present = [m for m in methods if m in set(g["method"])]
         if not present:
             continue
-        g = _common(g, present)
+        g = _common(g, present, strata)
         for k, m in enumerate(present):
-            p, lo, hi = stats.interval_estimate(score_matrix(g, m), estimators[statistic], reps=reps,
+            p, lo, hi = stats.interval_estimate(score_matrix(g, m, strata=strata), estimators[statistic], reps=reps,
                                                 rng=np.random.default_rng([seed, k]))
             key = key if isinstance(key, tuple) else (key,)
             rows.append({**dict(zip(by, key)), "method": m, statistic: MAX_SCORE * p, "low": MAX_SCORE * lo,
@@ -463,10 +469,12 @@ def iqm_table(scores: pd.DataFrame, methods: Sequence[str], *, by: Sequence[str]
     return pd.DataFrame(rows)
 
 
-def compare(scores: pd.DataFrame, x: str, y: str, *, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """P(x > y) with its 95% CI over the settings both ran (``stats.poi_interval``)."""
-    g = _common(scores, [x, y])
-    return stats.poi_interval(score_matrix(g, x), score_matrix(g, y), reps=reps, rng=seed)
+def compare(scores: pd.DataFrame, x: str, y: str, *, reps: int = 2000, seed: int = 0,
+            strata: Sequence[str] = STRATA) -> tuple[float, float, float]:
+    """P(x > y) with its 95% CI over the ``strata`` settings both ran (``stats.poi_interval``)."""
+    g = _common(scores, [x, y], strata)
+    return stats.poi_interval(score_matrix(g, x, strata=strata), score_matrix(g, y, strata=strata), reps=reps,
+                              rng=seed)
 
 
 def thesis_value(thesis: pd.DataFrame, artefact: str, setting: str, method: str,
@@ -598,18 +606,19 @@ def baseline_scores(domains: Iterable[str], seeds: Sequence[int], episodes: int,
 
 
 def sanity_table(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str], *,
-                 per_dataset: bool = False) -> pd.DataFrame:
+                 per_dataset: bool = False, setting: str = "dataset") -> pd.DataFrame:
     """Each method against each sanity baseline, per domain (and with ``per_dataset`` per
-    (domain, dataset)): P(method > baseline) with its 95% CI over the method's seeds x
-    (dataset, task) and the baseline's seeds x task (the baseline's scores stand for every
-    dataset of the domain), and whether it "beats" it (:func:`better`)."""
+    (domain, ``setting``)): P(method > baseline) with its 95% CI over the method's seeds x
+    (setting, task) and the baseline's seeds x task (the baseline's scores stand for every
+    setting of the domain: a dataset here, an observation view in Chapter 4), and whether
+    it "beats" it (:func:`better`). Pass one row per (seed, setting, task)."""
     rows = []
-    keys = ["domain", "dataset"] if per_dataset else ["domain"]
+    keys = ["domain", setting] if per_dataset else ["domain"]
     for key, sub in scores.groupby(keys):
         key = key if isinstance(key, tuple) else (key,)
         base = sanity[sanity["domain"] == key[0]]
         for m in methods:
-            x = sub[sub["method"] == m].pivot_table(index="seed", columns=["dataset", "task"], values="score")
+            x = sub[sub["method"] == m].pivot_table(index="seed", columns=[setting, "task"], values="score")
             if x.empty:
                 continue
             for b in sorted(set(base["method"])):
@@ -622,16 +631,18 @@ def sanity_table(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[s
 
 
 def sanity_failures(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str], *,
-                    by: Sequence[str] = ("domain", "dataset", "size"), label=None) -> list[str]:
+                    by: Sequence[str] = STRATA, label=None) -> list[str]:
     """The labels (``label(method)``; default :data:`METHOD_LABELS`) of ``methods`` that
-    fail the sanity check somewhere in ``scores``: in some ``by`` setting the 95% CI of
+    fail the sanity check somewhere in ``scores``: in some ``by`` setting (``by[1]`` names
+    the column of settings, :func:`sanity_table`'s ``setting``) the 95% CI of
     P(method > uniform-random actions) or of P(method > zero actions) does not lie above
     1/2 (a method with no rows fails too)."""
     label = label or (lambda m: METHOD_LABELS.get(m, m))
     out = []
     for m in methods:
         sub = scores[scores["method"] == m]
-        ok = not sub.empty and all(bool(sanity_table(part, sanity, [m])["beats"].all())
+        setting = by[1] if len(by) > 1 else "dataset"
+        ok = not sub.empty and all(bool(sanity_table(part, sanity, [m], setting=setting)["beats"].all())
                                    for _, part in sub.groupby(list(by), dropna=False))
         if not ok:
             out.append(label(m))

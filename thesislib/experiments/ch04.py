@@ -42,8 +42,7 @@ from ..results import RunStore
 from ..sweep import RunSpec, run_grid
 from ..training import domain_tasks
 from . import ch03 as X3
-from .ch03 import (DOMAIN_LABELS, MAX_SCORE, better, claim, compare, iqm_table, poi_text, similar,  # noqa: F401
-                   thesis_value)  # (re-exported)
+from .ch03 import DOMAIN_LABELS, MAX_SCORE, better, claim, poi_text, similar, thesis_value  # noqa: F401
 from .ch04_runs import DataPart, DynamicsCollection, POMDPRun, collect_dynamics, pomdp_run
 
 METHOD_LABELS = {"fb": "FB", "hilp": "HILP", "fb_stack": "FB-stack", "fbm": "FB-M", "oracle": "oracle",
@@ -55,8 +54,24 @@ ROUTE_REFERENCE = {"all": "memory_in_all", "f_pi_only": "memory_in_F_and_pi_only
 EXPERIMENTS = ("states", "failure", "dynamics", "memory", "context_f", "context_b", "pomdp")
 
 
+#: the strata of this chapter's scores frames (with the task): the domain, the *setting*
+#: (the observation view, or ``x<scale>`` for the changed dynamics) and the *variant* (the
+#: memory route, or the swept value of the appendix sweeps)
+STRATA: tuple[str, ...] = ("domain", "setting", "variant")
+
+
 def label(method: str) -> str:
     return METHOD_LABELS.get(method, method)
+
+
+def compare(scores: pd.DataFrame, x: str, y: str, **kw) -> tuple[float, float, float]:
+    """:func:`.ch03.compare` over this chapter's :data:`STRATA`."""
+    return X3.compare(scores, x, y, strata=STRATA, **kw)
+
+
+def iqm_table(scores: pd.DataFrame, methods: Sequence[str], **kw) -> pd.DataFrame:
+    """:func:`.ch03.iqm_table` over this chapter's :data:`STRATA`."""
+    return X3.iqm_table(scores, methods, strata=STRATA, **kw)
 
 
 def fb_config(preset):
@@ -279,9 +294,8 @@ def scores_frame(grid: Grid, results: dict[POMDPRun, dict], experiment: str) -> 
     """One row per (method, domain, observation, route, value, test scale, seed, task):
     the task's score at the run's best step for that test scale (the thesis's protocol).
 
-    For :mod:`.ch03`'s helpers, ``dataset`` names the setting (the observation view, or
-    ``x<scale>`` for the changed dynamics) and ``size`` the route or swept value: their
-    strata are (domain, dataset, size, task)."""
+    ``setting`` is the observation view (``x<scale>`` for the changed dynamics) and
+    ``variant`` the route or swept value: with the domain, the frame's :data:`STRATA`."""
     rows = []
     for row, run in grid.runs[experiment]:
         res = results[run]
@@ -292,17 +306,17 @@ def scores_frame(grid: Grid, results: dict[POMDPRun, dict], experiment: str) -> 
                 setting = f"x{scale:g}"
             else:  # standard dynamics: x1.0 in the dynamics study
                 setting = f"x{row.value:g}" if experiment == "dynamics" else row.observation
-            size = row.value if experiment in ("context_f", "context_b", "pomdp") else row.route
+            variant = row.value if experiment in ("context_f", "context_b", "pomdp") else row.route
             for i, seed in enumerate(res["seeds"]):
                 for j, task in enumerate(res["tasks"]):
                     rows.append({"method": row.method, "domain": row.domain, "observation": row.observation,
-                                 "route": row.route, "value": row.value, "scale": scale, "dataset": setting,
-                                 "size": size, "seed": seed, "task": task, "score": best[i, j]})
+                                 "route": row.route, "value": row.value, "scale": scale, "setting": setting,
+                                 "variant": variant, "seed": seed, "task": task, "score": best[i, j]})
     return pd.DataFrame(rows)
 
 
 def curves_frame(grid: Grid, results: dict[POMDPRun, dict], experiment: str) -> pd.DataFrame:
-    """Learning curves: one row per (method, domain, dataset, size, step, seed, task)."""
+    """Learning curves: one row per (method, domain, setting, variant = route, step, seed, task)."""
     rows = []
     for row, run in grid.runs[experiment]:
         res = results[run]
@@ -315,8 +329,8 @@ def curves_frame(grid: Grid, results: dict[POMDPRun, dict], experiment: str) -> 
             for k, step in enumerate(res["eval_steps"]):
                 for i, seed in enumerate(res["seeds"]):
                     for j, task in enumerate(res["tasks"]):
-                        rows.append({"method": row.method, "domain": row.domain, "dataset": setting,
-                                     "size": row.route, "step": step, "seed": seed, "task": task,
+                        rows.append({"method": row.method, "domain": row.domain, "setting": setting,
+                                     "variant": row.route, "step": step, "seed": seed, "task": task,
                                      "score": scores[k, i, j]})
     return pd.DataFrame(rows)
 
@@ -327,11 +341,11 @@ def states_table(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
     deviation over seeds of the all-task IQM (the thesis's table reports std)."""
     oracle = iqm_table(scores[scores["method"] == "oracle"], ["oracle"], by=["domain"]).set_index("domain")["IQM"]
     partial = scores[scores["method"] != "oracle"]
-    t = iqm_table(partial, [m for m in methods if m != "oracle"], by=["domain", "dataset"])
-    per_seed = (partial.groupby(["domain", "dataset", "method", "seed"])["score"]
+    t = iqm_table(partial, [m for m in methods if m != "oracle"], by=["domain", "setting"])
+    per_seed = (partial.groupby(["domain", "setting", "method", "seed"])["score"]
                 .agg(lambda s: float(scipy.stats.trim_mean(s, 0.25)))
-                .groupby(["domain", "dataset", "method"]).std(ddof=0))
-    t["std"] = [per_seed.get((d, o, m), np.nan) for d, o, m in zip(t["domain"], t["dataset"], t["method"])]
+                .groupby(["domain", "setting", "method"]).std(ddof=0))
+    t["std"] = [per_seed.get((d, o, m), np.nan) for d, o, m in zip(t["domain"], t["setting"], t["method"])]
     t["oracle IQM"] = t["domain"].map(oracle)
     for c in ("IQM", "low", "high"):
         t[f"{c} / oracle"] = np.where(t["oracle IQM"] > 0, t[c] / t["oracle IQM"], np.nan)
@@ -341,9 +355,9 @@ def states_table(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
 def dynamics_table(scores: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
     """Fig. chapter4/generalisation: per (domain, test scale) each method's IQM (95% CI)
     and its ratio to the oracle of that scale."""
-    t = iqm_table(scores, list(methods), by=["domain", "dataset"])
-    oracle = t[t["method"] == "oracle"].set_index(["domain", "dataset"])["IQM"]
-    t["oracle IQM"] = [oracle.get((d, s), np.nan) for d, s in zip(t["domain"], t["dataset"])]
+    t = iqm_table(scores, list(methods), by=["domain", "setting"])
+    oracle = t[t["method"] == "oracle"].set_index(["domain", "setting"])["IQM"]
+    t["oracle IQM"] = [oracle.get((d, s), np.nan) for d, s in zip(t["domain"], t["setting"])]
     t["IQM / oracle"] = np.where(t["oracle IQM"] > 0, t["IQM"] / t["oracle IQM"], np.nan)
     return t
 
@@ -366,19 +380,19 @@ def sanity_scores(preset, domains: Iterable[str], *, evaluations: int = 1, **swe
 
 
 def sanity_table(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
-    """:func:`.ch03.sanity_table` over one route / value per setting (``size`` dropped:
-    the baselines' tasks are matched on (dataset, task))."""
-    t = X3.sanity_table(scores.drop(columns=["size"]).assign(size=None), sanity, methods)
+    """:func:`.ch03.sanity_table` per domain over its settings (pass one variant per
+    setting: the baselines' tasks are matched on (setting, task))."""
+    t = X3.sanity_table(scores, sanity, methods, setting="setting")
     return t.rename(index=lambda m: label(m) if m in METHOD_LABELS else m, level="method")
 
 
 def with_oracle(scores: pd.DataFrame, oracle: pd.DataFrame) -> pd.DataFrame:
-    """``scores`` plus the oracle's rows copied into each of their (domain, dataset)
-    settings, so that P(method > oracle) compares the same tasks."""
+    """``scores`` plus the oracle's rows copied into each of their (domain, setting)
+    strata, so that P(method > oracle) compares the same tasks."""
     parts = [scores]
-    for (domain, dataset), _ in scores.groupby(["domain", "dataset"]):
+    for (domain, setting), _ in scores.groupby(["domain", "setting"]):
         o = oracle[oracle["domain"] == domain]
-        parts.append(o.assign(dataset=dataset, size=scores["size"].iloc[0]))
+        parts.append(o.assign(setting=setting, variant=scores["variant"].iloc[0]))
     return pd.concat(parts, ignore_index=True)
 
 
@@ -388,15 +402,15 @@ def with_oracle(scores: pd.DataFrame, oracle: pd.DataFrame) -> pd.DataFrame:
 def below_fraction_of(table: pd.DataFrame, method: str, fraction: float = 0.5) -> pd.Series:
     """Per (domain, observation) setting of :func:`states_table`: whether the upper end of
     ``method``'s 95% CI of IQM lies below ``fraction`` x the oracle's IQM."""
-    t = table[table["method"] == method].set_index(["domain", "dataset"])
+    t = table[table["method"] == method].set_index(["domain", "setting"])
     return t["high / oracle"] < fraction
 
 
 def collapsed(scores: pd.DataFrame, sanity: pd.DataFrame, method: str, domain: str = "walker") -> bool:
     """Training "collapses": ``method`` does not beat uniform-random actions, i.e. the 95%
     CI of P(method > random actions) does not lie above 1/2."""
-    t = X3.sanity_table(scores[scores["method"] == method].assign(size=None), sanity[sanity["domain"] == domain],
-                        [method])
+    t = X3.sanity_table(scores[scores["method"] == method], sanity[sanity["domain"] == domain], [method],
+                        setting="setting")
     return not bool(t.xs("random actions", level="baseline")["beats"].all())
 
 
@@ -406,7 +420,7 @@ def failure_modes(failure: pd.DataFrame, oracle: pd.DataFrame) -> tuple[bool, li
     and the evidence per routing (``oracle``: the oracle's rows on the failure domain)."""
     hold, parts = True, []
     for route in ("all", "f_pi_only", "b_only"):
-        poi = compare(with_oracle(failure[failure["size"] == route], oracle), "oracle", "fb")
+        poi = compare(with_oracle(failure[failure["variant"] == route], oracle), "oracle", "fb")
         hold &= better(poi)
         parts.append(f"{ROUTE_LABELS[route]}: P(oracle > FB) {poi_text(poi)}")
     return hold, parts
@@ -414,8 +428,8 @@ def failure_modes(failure: pd.DataFrame, oracle: pd.DataFrame) -> tuple[bool, li
 
 def sanity_failures(scores: pd.DataFrame, sanity: pd.DataFrame, methods: Sequence[str]) -> list[str]:
     """The labels of ``methods`` that fail the sanity check somewhere in ``scores``: in some
-    (domain, dataset) setting the 95% CI of P(method > uniform-random actions) or of
+    (domain, setting) stratum the 95% CI of P(method > uniform-random actions) or of
     P(method > zero actions) does not lie above 1/2 (the baselines are scored at standard
     dynamics, so pass the x1.0 rows of a changed-dynamics frame). Chapter 3's check per
-    (domain, dataset), with this chapter's labels."""
-    return X3.sanity_failures(scores, sanity, methods, by=("domain", "dataset"), label=label)
+    (domain, setting), with this chapter's labels."""
+    return X3.sanity_failures(scores, sanity, methods, by=("domain", "setting"), label=label)

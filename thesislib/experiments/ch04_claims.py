@@ -1,8 +1,8 @@
 """Chapter 4's claims, declared as data, and the rules that are not "A vs B".
 
 Strata are explicit columns of :func:`.ch04.scores_frame`: ``observation`` (the view),
-``route`` (which networks see it) and ``dataset`` (for the changed dynamics, the test
-scale ``x<scale>``). The baselines are scored at standard dynamics, so every
+``route`` (which networks see it) and ``setting`` (the view, or for the changed
+dynamics the test scale ``x<scale>``). The baselines are scored at standard dynamics, so every
 changed-dynamics claim is gated on the x1 rows.
 """
 
@@ -16,7 +16,7 @@ from ..analysis import Claim, Comparison, better, better_or_similar, evaluate_cl
 from . import ch04 as X
 
 L = X.METHOD_LABELS
-X1 = (("dataset", "x1"),)
+X1 = (("setting", "x1"),)
 
 
 def states_claims(observations: Sequence[str]) -> tuple[Claim, ...]:
@@ -44,7 +44,7 @@ def dynamics_claims(scales: Sequence[str], others: Sequence[str]) -> tuple[Claim
     """Fig. chapter4/generalisation: FB-M is not worse than any method at any test scale."""
     return (Claim("dynamics.fbm_not_worse",
                   "FB-M performs similarly to, or better than, every other method under changed dynamics",
-                  tuple(Comparison("fbm", m, "not_worse", where=(("dataset", s),), label="{where}: P({x} > {y})")
+                  tuple(Comparison("fbm", m, "not_worse", where=(("setting", s),), label="{where}: P({x} > {y})")
                         for s in scales for m in others),
                   "holds if, at every test scale and for every other method, the 95% CI of P(FB-M > method) "
                   "reaches 1/2 or above (no method is significantly better)",
@@ -101,7 +101,7 @@ def fb_below_half_oracle(report, table: pd.DataFrame, states: pd.DataFrame, sani
     record(report, "states.fb_below_half_oracle", bool(below.mean() > 0.5),
            "FB reaches less than 50% of the oracle's IQM in most noisy / flickering settings",
            ", ".join(f"{d} {o}: upper CI {h:.2f} of the oracle" for (d, o), h in
-                     table[table["method"] == "fb"].set_index(["domain", "dataset"])["high / oracle"].items())
+                     table[table["method"] == "fb"].set_index(["domain", "setting"])["high / oracle"].items())
            + f" ({int(below.sum())} of {len(below)} below 0.5)",
            rule="holds if in more than half of the (domain, view) settings the upper end of FB's 95% CI "
                 "of IQM is below half the oracle's IQM", single_seed=single_seed,
@@ -120,8 +120,8 @@ def fbm_near_oracle(report, quadruped: pd.DataFrame, sanity: pd.DataFrame, *, si
 
 def gain_in_extrapolation(report, dyn: pd.DataFrame, sanity: pd.DataFrame, *, single_seed: bool) -> None:
     """FB-M's advantage over FB is largest at the extrapolation scale x2.0."""
-    x1 = dyn[dyn["dataset"] == "x1"]
-    p1, p2 = X.compare(x1, "fbm", "fb"), X.compare(dyn[dyn["dataset"] == "x2"], "fbm", "fb")
+    x1 = dyn[dyn["setting"] == "x1"]
+    p1, p2 = X.compare(x1, "fbm", "fb"), X.compare(dyn[dyn["setting"] == "x2"], "fbm", "fb")
     record(report, "dynamics.fbm_gain_largest_in_extrapolation", better(p2) and p2[0] > p1[0],
            "FB-M's advantage over FB is largest in extrapolation (x2.0)", f"x1.0 {poi_text(p1)}; x2.0 {poi_text(p2)}",
            rule="holds if the 95% CI of P(FB-M > FB) at x2.0 lies above 1/2 and its point estimate exceeds "

@@ -49,11 +49,11 @@ def failure_mode_figure(table: pd.DataFrame, oracle: float | None = None) -> plt
 def states_figure(table: pd.DataFrame) -> plt.Figure:
     """Fig. chapter4/pomdp-states: per (observation view, domain) each method's IQM
     normalised to FB on the MDP (the oracle, dashed at 1)."""
-    settings = table[["dataset", "domain"]].drop_duplicates().to_numpy().tolist()
+    settings = table[["setting", "domain"]].drop_duplicates().to_numpy().tolist()
     fig, axes = plt.subplots(1, len(settings), figsize=(2.9 * len(settings), 3.3), layout="constrained",
                              squeeze=False)
     for ax, (obs, dom) in zip(axes[0], settings):
-        g = table[(table["dataset"] == obs) & (table["domain"] == dom)].reset_index(drop=True)
+        g = table[(table["setting"] == obs) & (table["domain"] == dom)].reset_index(drop=True)
         _bars(ax, g, "IQM / oracle", "low / oracle", "high / oracle")
         ax.axhline(1.0, color="k", ls="--", lw=1)
         ax.set(title=f"{DOMAIN_LABELS.get(dom, dom)} {obs}", ylim=(0, None))
@@ -64,11 +64,11 @@ def states_figure(table: pd.DataFrame) -> plt.Figure:
 def generalisation_figure(table: pd.DataFrame) -> plt.Figure:
     """Fig. chapter4/generalisation: per (domain, test dynamics scale) each method's IQM
     (95% CI); x1.0 interpolates between the training scales, x2.0 extrapolates."""
-    settings = table[["domain", "dataset"]].drop_duplicates().to_numpy().tolist()
+    settings = table[["domain", "setting"]].drop_duplicates().to_numpy().tolist()
     fig, axes = plt.subplots(1, len(settings), figsize=(3.2 * len(settings), 3.3), layout="constrained",
                              squeeze=False)
     for ax, (dom, scale) in zip(axes[0], settings):
-        g = table[(table["domain"] == dom) & (table["dataset"] == scale)].reset_index(drop=True)
+        g = table[(table["domain"] == dom) & (table["setting"] == scale)].reset_index(drop=True)
         _bars(ax, g)
         kind = "interpolation" if scale == "x1" else "extrapolation" if scale == "x2" else "test"
         ax.set(title=f"{DOMAIN_LABELS.get(dom, dom)}, dynamics {scale} ({kind})", ylim=(0, None))

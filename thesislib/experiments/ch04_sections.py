@@ -43,7 +43,7 @@ def failure_modes(grid, results, pc, report, thesis, sanity, one_seed: bool) -> 
         report.value(f"failure.iqm.{r}", row["IQM"], thesis=row["thesis"])
     report.value("failure.oracle_iqm", oracle_iqm,
                  thesis=X.thesis_value(thesis, "fig:chapter4/memory-models", "exorl-rnd/walker/MDP", "FB"))
-    routes_present = set(failure["size"])
+    routes_present = set(failure["variant"])
     if {"all", "f_pi_only", "b_only"} <= routes_present and oracle_iqm is not None:
         C.failure_modes(report, failure, oracle_rows[oracle_rows["domain"] == pc.failure_domain], sanity,
                         single_seed=one_seed)
@@ -56,10 +56,10 @@ def partial_states(grid, results, pc, report, thesis, sanity, one_seed: bool, un
     methods = [m for m in ("fb", "hilp", "fb_stack", "fbm") if m in set(states["method"])]
     st_table = X.states_table(states, methods)
     report.figure(FIG.states_figure(st_table), "pomdp_states")
-    shown = st_table.assign(method=st_table["method"].map(L)).set_index(["domain", "dataset", "method"])
+    shown = st_table.assign(method=st_table["method"].map(L)).set_index(["domain", "setting", "method"])
     shown["thesis (IQM / oracle)"] = [X.thesis_value(thesis, "fig:chapter4/pomdp-states", f"exorl-rnd/{d}_{o}/all-tasks",
                                                      L[m], "iqm_relative_to_FB_on_MDP")
-                                      for d, o, m in zip(st_table["domain"], st_table["dataset"], st_table["method"])]
+                                      for d, o, m in zip(st_table["domain"], st_table["setting"], st_table["method"])]
     display(shown)
     report.table(shown, "partially_observed_states", caption="IQM on noisy / flickering states, its ratio to the "
                  "oracle (FB on the MDP) and the std over seeds; the thesis's ratio beside (read from its chart)")
@@ -93,7 +93,7 @@ def changed_dynamics(grid, results, pc, report, thesis, sanity, one_seed: bool, 
     dyn_methods = [m for m in (*pc.methods, "oracle") if m in set(dyn["method"])]
     dyn_table = X.dynamics_table(dyn, dyn_methods)
     report.figure(FIG.generalisation_figure(dyn_table), "generalisation")
-    shown = dyn_table.assign(method=dyn_table["method"].map(L)).set_index(["domain", "dataset", "method"])
+    shown = dyn_table.assign(method=dyn_table["method"].map(L)).set_index(["domain", "setting", "method"])
     display(shown)
     report.table(shown, "full_changed_dynamics", caption=f"Trained at dynamics x{', x'.join(f'{s:g}' for s in pc.dynamics_train)}"
                  f", tested at each scale: IQM (95% CI) and its ratio to that scale's oracle (the thesis reports this "
@@ -103,14 +103,14 @@ def changed_dynamics(grid, results, pc, report, thesis, sanity, one_seed: bool, 
     others = [m for m in dyn_methods if m not in ("fbm", "oracle")]
     if "fbm" in dyn_methods and others:
         learnt = dyn[dyn["method"] != "oracle"]
-        claims = list(C.dynamics_claims(sorted(set(learnt["dataset"])), others))
+        claims = list(C.dynamics_claims(sorted(set(learnt["setting"])), others))
         if "hilp" in others:
             claims.append(C.lowest_claim("dynamics.hilp_lowest", "HILP is the lowest-scoring method under changed dynamics",
                                          [m for m in dyn_methods if m != "oracle"], "holds if, for every other method but "
                                          "the oracle, the 95% CI of P(method > HILP) over all test scales lies above 1/2",
                                          gate=("fbm", *others), gate_where=C.X1))
         C.decide(report, learnt, claims, sanity, single_seed=one_seed)
-        if {"x1", "x2"} <= set(dyn["dataset"]) and "fb" in others:
+        if {"x1", "x2"} <= set(dyn["setting"]) and "fb" in others:
             C.gain_in_extrapolation(report, dyn, sanity, single_seed=one_seed)
         else:
             print("the extrapolation scale (x2.0) is not part of this preset: that claim is left unchecked")
