@@ -58,7 +58,7 @@ from thesislib.utils import resolve_device
 t_start = time.perf_counter()
 preset = get_preset(PRESET)
 cc = preset.conservative
-fb_cfg = cc.fb or preset.fb
+fb_cfg = X.agent_config(preset)
 device = resolve_device(DEVICE, EXECUTOR)
 OUT_DIR, RESULTS_DIR = notebook_paths(3, PRESET, OUT_DIR, RESULTS_DIR)
 store = RunStore(RESULTS_DIR)

@@ -8,8 +8,7 @@ import pandas as pd
 import pytest
 
 from thesislib.experiments import ch05 as X
-from thesislib.presets import (BUILDING_CONTROLLERS, OFFICE_CLIMATES, BuildingsConfig, PEARLConfig, PPOConfig,
-                               SACConfig, get_preset)
+from thesislib.presets import BuildingsConfig, PEARLConfig, PPOConfig, SACConfig, get_preset
 
 
 def _main(values: dict[str, list[float]], building: str = "b", metric: str = "reward") -> pd.DataFrame:
@@ -230,12 +229,11 @@ def test_grid_covers_the_preset():
 
 
 # ---------------------------------------------------------------------------- configs
-def test_controller_and_climate_names_match_the_code():
-    from thesislib.envs.buildings.office import CLIMATES
-    from thesislib.experiments.ch05_runs import CONTROLLERS
-
-    assert set(BUILDING_CONTROLLERS) == set(CONTROLLERS)
-    assert set(OFFICE_CLIMATES) == set(CLIMATES)
+def test_buildings_config_refuses_a_controller_or_climate_the_code_lacks():
+    with pytest.raises(ValueError, match=r"BuildingsConfig.controllers must be one of .*'pearl'.*not 'dqn'"):
+        BuildingsConfig(controllers=("pearl", "dqn"))
+    with pytest.raises(ValueError, match=r"BuildingsConfig.climates must be one of .*'cold'.*not 'tropical'"):
+        BuildingsConfig(climates=("tropical",))
 
 
 @pytest.mark.parametrize("make, message", [
@@ -265,13 +263,12 @@ def test_every_chapter5_preset_config_is_valid_and_every_field_documented():
     import ast
     import inspect
 
-    import thesislib.presets as presets
-
     for name in ("smoke", "default", "full"):
         b = get_preset(name).buildings
         assert dataclasses.replace(b) == b  # __post_init__ passes
-    tree = ast.parse(inspect.getsource(presets))
-    for cls in ("PEARLConfig", "PPOConfig", "SACConfig", "BuildingsConfig"):
+    for config in (PEARLConfig, PPOConfig, SACConfig, BuildingsConfig):
+        cls = config.__name__
+        tree = ast.parse(inspect.getsource(inspect.getmodule(config)))  # declared beside its reader
         [node] = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls]
         body = node.body
         for i, stmt in enumerate(body):

@@ -83,3 +83,31 @@ def test_the_check_finds_an_unread_field(tmp_path):
 @pytest.mark.parametrize("name", sorted(KEY_ONLY))
 def test_key_only_fields_have_a_reason(name):
     assert len(KEY_ONLY[name]) > 20
+
+
+def test_presets_only_assemble_configs_declared_elsewhere():
+    """Each config lives beside the code that reads it; ``presets`` declares only the
+    :class:`~thesislib.presets.Preset` that bundles them."""
+    import thesislib.presets as presets
+
+    declared = [obj.__qualname__ for obj in vars(presets).values()
+                if isinstance(obj, type) and dataclasses.is_dataclass(obj) and obj.__module__ == presets.__name__]
+    assert declared == ["Preset"]
+    assert {"FBConfig", "ConservativeConfig", "BuildingsConfig"} <= set(presets.__all__)  # re-exported
+
+
+def test_fb_config_is_the_union_of_its_parts():
+    from thesislib.agents import FBConfig
+    from thesislib.agents.fb import FBConservatismConfig, FBModelConfig, FBTrainConfig
+    from thesislib.agents.memory import MemoryModelConfig
+    from thesislib.agents.sf import HILPConfig, USFConfig
+    from thesislib.training import EvalProtocolConfig
+
+    parts = (FBModelConfig, FBTrainConfig, FBConservatismConfig, MemoryModelConfig, USFConfig, HILPConfig,
+             EvalProtocolConfig)
+    names = [f.name for p in parts for f in dataclasses.fields(p)]
+    assert len(names) == len(set(names)), "two parts declare the same field"
+    assert set(names) == {f.name for f in dataclasses.fields(FBConfig)}
+    cfg = FBConfig()
+    assert all(isinstance(cfg, p) for p in parts)
+    assert dataclasses.replace(cfg, d=7, memory="s4d", eval_every=3).d == 7

@@ -5,14 +5,14 @@ import pytest
 from thesislib.presets import PRESET_NAMES, UnknownPresetError, get_preset
 
 
-def test_three_presets_exist():
-    assert PRESET_NAMES == ("smoke", "default", "full")
+def test_four_presets_exist():
+    assert PRESET_NAMES == ("smoke", "default", "long", "full")
     for name in PRESET_NAMES:
         assert get_preset(name).name == name
 
 
 def test_unknown_preset_lists_valid_names():
-    with pytest.raises(UnknownPresetError, match="valid presets are: smoke, default, full"):
+    with pytest.raises(UnknownPresetError, match="valid presets are: smoke, default, long, full"):
         get_preset("huge")
 
 
@@ -50,7 +50,39 @@ def test_full_carries_thesis_hyperparameters():
 
 
 def test_sizes_grow_from_smoke_to_full():
-    s, d, f = (get_preset(n) for n in PRESET_NAMES)
+    s, d, f = (get_preset(n) for n in ("smoke", "default", "full"))
     for field in ("control_steps", "td3_steps", "fb_steps", "offline_steps", "memory_updates"):
         assert getattr(s.background, field) < getattr(d.background, field) <= getattr(f.background, field)
     assert s.fb.learning_steps < d.fb.learning_steps < f.fb.learning_steps
+    from thesislib.experiments.ch04 import fb_config
+
+    steps = [fb_config(get_preset(n)).learning_steps for n in ("default", "long", "full")]
+    assert steps == sorted(steps) and len(set(steps)) == 3
+
+
+def test_long_is_default_with_walker_trained_longer():
+    """`long` changes only what it says: walker's updates in Chapters 3-4 and Chapter 5's
+    runs; every maze run is `default`'s own (the same runs, shared in the cache)."""
+    from thesislib.experiments import ch03, ch04
+
+    d, long = get_preset("default"), get_preset("long")
+    assert long.conservative.domain_budgets == (("walker", 30_000, 3_000),)
+    assert (long.partial.fb.learning_steps, long.partial.fb.eval_every) == (30_000, 3_000)
+    assert long.buildings.runs == 5 and d.buildings.runs == 2
+    assert dataclasses.replace(long.conservative, domain_budgets=()) == d.conservative
+    src = {dom: ch03.DataSource(dom, "rnd", "/nowhere", "tag", 100_000, True) for dom in ("walker", "point_mass_maze")}
+    maze_d = ch03.make_runs(d, "vcfb", src["point_mass_maze"], transitions=100_000, device="cpu")
+    maze_l = ch03.make_runs(long, "vcfb", src["point_mass_maze"], transitions=100_000, device="cpu")
+    assert maze_d == maze_l
+    [walker] = ch03.make_runs(long, "mcfb", src["walker"], transitions=100_000, device="cpu")
+    assert (walker.steps, walker.config.learning_steps, walker.eval_every) == (30_000, 30_000, 3_000)
+    cql = ch03.make_runs(long, "cql", src["walker"], transitions=100_000, device="cpu")
+    assert {(r.steps, r.config.learning_steps, r.eval_every) for r in cql} == {(30_000, 30_000, 3_000)}
+    assert ch04.fb_config(long).learning_steps == 30_000
+
+
+def test_a_domain_budget_must_evaluate_within_its_steps():
+    from thesislib.experiments.ch03 import ConservativeConfig
+
+    with pytest.raises(ValueError, match="walker needs 0 < eval_every <= learning steps, not 5000 and 100"):
+        ConservativeConfig(domain_budgets=(("walker", 100, 5_000),))

@@ -35,7 +35,7 @@ def _cli(*args):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["regenerate", "--preset", "huge"], "invalid choice: 'huge' (choose from 'smoke', 'default', 'full')"),
+    (["regenerate", "--preset", "huge"], "invalid choice: 'huge' (choose from 'smoke', 'default', 'long', 'full')"),
     (["regenerate", "--chapters", "7"], "invalid choice: 7 (choose from 2, 3, 4, 5)"),
     (["regenerate", "--executor", "k8s"], "invalid choice: 'k8s' (choose from 'serial', 'local', 'submitit', 'ray')"),
     (["regenerate", "--device", "tpu"], "invalid choice: 'tpu'"),

@@ -5,8 +5,14 @@ from __future__ import annotations
 import copy
 from collections.abc import Sequence
 
+from typing import Literal
+
 import torch
 from torch import nn
+
+Activation = Literal["tanh", "relu"]
+#: the torch.nn class of each activation name a config may give
+ACTIVATION_CLASSES: dict[str, str] = {"tanh": "Tanh", "relu": "ReLU"}
 
 
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, activation: type[nn.Module] = nn.ReLU,

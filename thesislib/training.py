@@ -31,6 +31,18 @@ import numpy as np
 from .results import RunContext, check_finite, depends_on
 
 
+@dataclass(frozen=True)
+class EvalProtocolConfig:
+    """The thesis's evaluation protocol of Chapters 3-4 (Chapter 3 "Experiments"): when and how a run is scored."""
+
+    eval_every: int = 20_000
+    """Gradient steps between evaluations."""
+    eval_episodes: int = 10
+    """Episodes per task, seed and evaluation."""
+    z_inference_labels: int = 10_000
+    """Reward-labelled states z is inferred from at evaluation (Eq. (z inference))."""
+
+
 def _batch_rngs(seeds: Sequence[int]) -> list[np.random.Generator]:
     return [np.random.default_rng([int(s), 0]) for s in seeds]
 

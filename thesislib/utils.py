@@ -79,3 +79,22 @@ def run_device(name: str):
         raise DeviceUnavailableError(f"this run was configured for device {name!r} but torch sees no CUDA GPU "
                                      "here; run it with --device cpu (a different run: the device is part of its key)")
     return torch.device(name)
+
+
+# ------------------------------------------------------------------ config checks
+def check_choice(owner: str, name: str, value, choices) -> None:
+    if value not in choices:
+        raise ValueError(f"{owner}.{name} must be one of {tuple(choices)}, not {value!r}")
+
+
+def check_positive(owner: str, **values) -> None:
+    for name, value in values.items():
+        if not value > 0:
+            raise ValueError(f"{owner}.{name} must be positive, not {value!r}")
+
+
+def check_unit_interval(owner: str, **values) -> None:
+    for name, value in values.items():
+        if not 0 < value <= 1:
+            raise ValueError(f"{owner}.{name} must lie in (0, 1], not {value!r}")
+

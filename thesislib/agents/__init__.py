@@ -35,8 +35,28 @@ import dataclasses
 import difflib
 import importlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from .base import AgentConfigError
+from .fb import FBConservatismConfig, FBModelConfig, FBTrainConfig
+from .memory import MemoryModelConfig
+from .offline import OfflineBaselineConfig
+from .sf import HILPConfig, USFConfig
+from ..training import EvalProtocolConfig
+
+
+@dataclass(frozen=True)
+class FBConfig(FBModelConfig, FBTrainConfig, FBConservatismConfig, MemoryModelConfig, USFConfig, HILPConfig,
+               EvalProtocolConfig):
+    """Everything one run of an FB-family or USF agent reads (Table "Hyperparameters for
+    FB and USF", Appendix C): the union of the parts, each declared beside the code that
+    reads it -- the networks (:class:`~.fb.FBModelConfig`), training
+    (:class:`~.fb.FBTrainConfig`), the conservative penalty
+    (:class:`~.fb.FBConservatismConfig`), memory (:class:`~.memory.MemoryModelConfig`),
+    the USF and HILP baselines (:class:`~.sf.USFConfig`, :class:`~.sf.HILPConfig`) and the
+    evaluation protocol (:class:`~thesislib.training.EvalProtocolConfig`). It is one flat
+    value, so a run's cache key hashes all of it and :func:`dataclasses.replace` changes
+    any field; an agent reads only its parts."""
 
 #: name -> (module, class, keyword arguments, config family)
 AGENTS: dict[str, tuple[str, str, dict, str]] = {
@@ -64,8 +84,8 @@ class UnknownAgentError(ValueError):
 
 
 def config_family(name: str) -> str:
-    """``"fb"`` (the preset's :class:`~thesislib.presets.FBConfig`) or ``"offline"``
-    (:class:`~thesislib.presets.OfflineBaselineConfig`)."""
+    """``"fb"`` (the preset's :class:`FBConfig`) or ``"offline"``
+    (:class:`~.offline.OfflineBaselineConfig`)."""
     return _entry(name)[3]
 
 
@@ -106,8 +126,6 @@ def make(name: str, obs_dim: int, action_dim: int, config, *, seeds: Sequence[in
     module, cls, kwargs, family = _entry(name)
     if hasattr(config, "fb") and hasattr(config, "offline"):  # a Preset
         config = getattr(config, family)
-    from ..presets import FBConfig, OfflineBaselineConfig
-
     expected = FBConfig if family == "fb" else OfflineBaselineConfig
     if not isinstance(config, expected):
         raise AgentConfigError(f"agent {name!r} takes a {expected.__name__} (or a Preset), "
@@ -116,5 +134,5 @@ def make(name: str, obs_dim: int, action_dim: int, config, *, seeds: Sequence[in
     return agent_cls(int(obs_dim), int(action_dim), config, seeds=tuple(seeds), device=device, **kwargs)
 
 
-__all__ = ["make", "for_domain", "config_family", "AGENTS", "AGENT_NAMES", "SINGLE_TASK",
+__all__ = ["make", "for_domain", "FBConfig", "OfflineBaselineConfig", "config_family", "AGENTS", "AGENT_NAMES", "SINGLE_TASK",
            "UnknownAgentError", "AgentConfigError"]

@@ -37,6 +37,87 @@ from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .memory import MEMORY_MODELS, State, encoder_for
 from .networks import StackedMLP, TwinHeads, normalise_rows
 
+
+@dataclass(frozen=True)
+class FBModelConfig:
+    """F, B and the actor of the FB family (Table "Hyperparameters for FB and USF", Appendix C)."""
+
+    d: int = 50
+    """Latent dimension d (100 for the point-mass maze)."""
+    d_maze: int = 100
+    """d on the point-mass maze (:func:`~thesislib.agents.for_domain`)."""
+    forward_hidden: tuple[int, ...] = (1024, 1024)
+    """Hidden layers of F after its two preprocessors."""
+    backward_hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden layers of B (its first block Linear -> LayerNorm -> Tanh)."""
+    preprocessor_hidden: tuple[int, ...] = (1024, 1024)
+    """Hidden layers of the (s, a) and (s, z) preprocessors of F and the actor."""
+    preprocessor_out: int = 512
+    """Output width of each preprocessor."""
+    actor_hidden: tuple[int, ...] = (1024, 1024)
+    """Hidden layers of the actor's head after its two preprocessors. The thesis gives no
+    depth ("a third feedforward MLP"); its code uses two hidden layers of 1024
+    (``actor_hidden_layers: 2``), which the defaults (and `full`) take. The `default`
+    grids' small configurations keep one (docs/thesis_settings.md)."""
+
+
+@dataclass(frozen=True)
+class FBTrainConfig:
+    """How FB-family agents train: the losses' coefficients, the optimiser and the engine (Appendix C)."""
+
+    learning_steps: int = 1_000_000
+    """Gradient steps per run (the thesis: 1M)."""
+    batch_size: int = 512
+    """Transitions per seed and step."""
+    lr: float = 1e-4
+    """Adam step size of F, B and the actor."""
+    discount: float = 0.98
+    """γ of the FB and USF losses."""
+    discount_maze: float = 0.99
+    """γ on the point-mass maze."""
+    polyak: float = 0.01
+    """Target network Polyak coefficient (target <- (1-polyak) target + polyak online)."""
+    policy_noise_std: float = 0.2
+    """σ of the Gaussian noise on the actor's action in the TD target and the actor loss."""
+    policy_noise_clip: float = 0.3
+    """That noise is clipped to ±this."""
+    orthonormality_coef: float = 1.0
+    """Weight of B's orthonormality regulariser (Eq. (FB orthonormality))."""
+    z_mix_ratio: float = 0.5
+    """Share of the batch whose z is B(s') of a shuffled state rather than a Gaussian draw."""
+    grad_clip: float | None = 1.0
+    """Element-wise clamp of F's, B's and the actor's gradients (Appendix G; the reference
+    clamps the actor's too); None disables it."""
+    amp: bool = False
+    """bf16 autocast of the matmuls (CPU and CUDA); the losses stay in fp32."""
+    engine: str = "eager"
+    """How the FB family trains: "compiled" (one ``torch.compile``d pure-function update,
+    :mod:`thesislib.agents.engine`; the `default` and `full` presets) or "eager" (autograd
+    and ``torch.optim``: the reference, the fallback, and `smoke`, whose 40-update runs
+    would spend more time compiling than training). FB-M and FB-stack train eagerly."""
+
+
+@dataclass(frozen=True)
+class FBConservatismConfig:
+    """The conservative penalty of VC-FB, MC-FB, DVC-FB and VC-SF (Chapter 3, Eqs. (VC-FB), (MC-FB); Appendix C)."""
+
+    conservative_budget: float = 50.0
+    """τ of the Lagrangian α (VC-FB, MC-FB, DVC-FB, VC-SF; Appendix C: 50)."""
+    conservative_budget_d4rl: float = 45.0
+    """τ on the D4RL data (Appendix C: 45)."""
+    ood_action_samples: int = 2
+    """N of the penalty's action samples (Eq. logsumexp); see ``penalty_samples``."""
+    penalty_samples: str = "reference"
+    """"reference" (every preset): the thesis's own code listing (Appendix G) and the
+    zero-shot-rl code, on which τ = 50 was calibrated: 3N uniform actions at s, N policy
+    actions at s, N at s' scored at s', and N copies of the dataset action; with N = 2,
+    12 samples per state (SPEC). "thesis": the equation's N uniform, N at s and N at s',
+    all scored at s (9 with N = 3), an option."""
+    alpha_lr: float = 1e-4
+    """Adam learning rate of log α (Lagrangian dual descent, Appendix C; SPEC)."""
+    actor_lr_conservative: float = 3e-5
+    """Actor learning rate of the conservative variants in the reference code (SPEC)."""
+
 Conservative = Literal["none", "value", "measure", "directed"]
 CONSERVATIVE = ("none", "value", "measure", "directed")
 #: FB-M's memory models (Chapter 4); "none" is memory-free FB, "stack" is FB-stack
@@ -226,7 +307,7 @@ class FB(StackedAgent):
     """FB, VC-FB, MC-FB or DVC-FB (``conservative``), for ``len(seeds)`` seeds at once;
     with ``memory`` FB with memory (FB-M, Chapter 4) or FB-stack.
 
-    ``cfg`` is a :class:`thesislib.presets.FBConfig` already resolved for the domain
+    ``cfg`` is a :class:`thesislib.agents.FBConfig` already resolved for the domain
     (``cfg.d``, ``cfg.discount``; see :func:`thesislib.agents.for_domain`).
 
     ``memory``: ``"none"`` (memory-free), one of :data:`~.memory.MEMORY_MODELS` or

@@ -39,11 +39,53 @@ stacked first and the MLP reads the stack).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as nnf
 from torch import nn
 
 from .networks import Generators, StackedLayerNorm, StackedLinear, StackedMLP
+
+
+@dataclass(frozen=True)
+class MemoryModelConfig:
+    """FB-M's memory models and FB-stack (Chapter 4; Appendix C "FB With Memory", "Context Lengths")."""
+
+    memory: str = "gru"
+    """FB-M's memory model: "gru", "transformer" or "s4d". Only agent ``fbm`` reads it:
+    ``fb`` is always memory-free and ``fb_stack`` always stacks frames."""
+    memory_route: str = "all"
+    """Which networks get memory: "all", "b_only" or "f_pi_only" (Fig. chapter4/memory-models)."""
+    memory_embed: int = 512
+    """Width of the linear embedding through which every memory model (GRU, transformer,
+    S4d) reads its (observation, action) inputs."""
+    gru_hidden: int = 512
+    """Hidden units of FB-M's GRU (the thesis: 512); ``memory_state_size`` overrides it in
+    the memory-model comparison."""
+    memory_layers: int = 1
+    """Layers of the GRU / transformer / S4d memory core."""
+    context_length: int = 32
+    """L of F and π (the thesis: 32, Chapter 4 "Implementation" and Table "Hyperparameters")."""
+    context_length_backward: int = 32
+    """L of B: the thesis's L = 32 for every memory model (its text and table; the
+    reference's README suggests 8 for B). Smaller presets shrink both, with the reason stated."""
+    transformer_heads: int = 4
+    """Attention heads of the transformer memory."""
+    transformer_dim: int = 32
+    """Model width of the transformer memory."""
+    s4d_dim: int = 32
+    """S4d model dimension (Table "Hyperparameters for FB and USF": 32)."""
+    s4d_state: int = 32
+    """S4d states per channel (32 x 32 = 1024 numbers of hidden state)."""
+    memory_state_size: int | None = None
+    """Equal hidden-state size for the memory-model comparison (the thesis: 32**2 = 1024):
+    the GRU's width and S4d's dim x states; None: ``gru_hidden`` and ``s4d_state``."""
+    stack_frames: int = 4
+    """FB-stack: the most recent (observation, action) pairs stacked (Mnih et al. 2015)."""
+    eval_window: int | None = None
+    """None: the actor's hidden state is carried through the episode from zeros (the
+    thesis); an int w: the last w steps are re-encoded from zeros at every step."""
 
 MEMORY_MODELS = ("gru", "transformer", "s4d", "stack")
 
@@ -364,7 +406,7 @@ class MemoryEncoder(nn.Module):
 
 
 def encoder_for(kind: str, in_dim: int, cfg, gens: Generators, device, *, context: int) -> MemoryEncoder:
-    """The :class:`MemoryEncoder` an FB network gets from an :class:`~thesislib.presets.FBConfig`.
+    """The :class:`MemoryEncoder` an FB network gets from an :class:`~thesislib.agents.FBConfig`.
 
     ``cfg.memory_state_size`` (e.g. 32**2 = 1024) gives every model the same hidden-state
     size, as the thesis's memory-model comparison does: the GRU's hidden width, and

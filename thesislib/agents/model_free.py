@@ -28,11 +28,88 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..envs.buildings.interface import stack_history
-from ..presets import ACTIVATION_CLASSES, PPOConfig, SACConfig
+from ..nets import ACTIVATION_CLASSES, Activation
+from ..utils import check_choice, check_positive, check_unit_interval
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Table "PPO hyperparameters" (Appendix C), through stable-baselines3's PPO."""
+
+    batch_size: int = 32
+    """Minibatch size of the policy updates."""
+    history: int = 2
+    """Previous observations stacked beside the current one."""
+    lr: float = 3e-4
+    """Adam step size."""
+    epochs: int = 50
+    """Passes over each day's rollout per update."""
+    discount: float = 0.99
+    """gamma."""
+    gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation."""
+    clip: float = 0.2
+    """PPO's ratio clipping range."""
+    layers: int = 5
+    """Fully connected layers of the actor and the critic (hidden layers: one fewer)."""
+    width: int = 200
+    """Width of each hidden layer."""
+    activation: Activation = "tanh"
+    """Activation of the actor's and critic's hidden layers (Appendix C: Tanh)."""
+
+    def __post_init__(self) -> None:
+        owner = "PPOConfig"
+        check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
+        check_positive(owner, batch_size=self.batch_size, lr=self.lr, epochs=self.epochs, clip=self.clip,
+                        layers=self.layers, width=self.width)
+        check_unit_interval(owner, discount=self.discount, gae_lambda=self.gae_lambda)
+        if self.history < 0:
+            raise ValueError(f"{owner}.history must be >= 0, not {self.history}")
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Table "SAC hyperparameters" (Appendix C), through stable-baselines3's SAC.
+
+    The table's "reward emissions parameter 1" is not a field: SAC is scored and trained on
+    the same reward as PEARL (phi = :data:`thesislib.envs.buildings.reward.PHI`); in this
+    package's units (kWh x gCO2/kWh) phi = 1 would weight emissions 1000 times more than
+    the scored reward does (:mod:`thesislib.agents.model_free`)."""
+
+    batch_size: int = 256
+    """Minibatch size of the gradient steps."""
+    history: int = 2
+    """Previous observations stacked beside the current one."""
+    lr: float = 3e-4
+    """Adam step size."""
+    epochs: int = 20
+    """Passes over the replay buffer after each simulated day."""
+    discount: float = 0.99
+    """gamma."""
+    polyak: float = 0.005
+    """tau of the target networks' Polyak averaging."""
+    layers: int = 2
+    """Hidden layers of the actor and the critics."""
+    width: int = 256
+    """Width of each hidden layer."""
+    activation: Activation = "relu"
+    """Activation of the hidden layers (Appendix C: ReLU)."""
+    reward_scale: float = 2.0
+    """Factor on the reward SAC learns from (the scored reward is unscaled)."""
+
+    def __post_init__(self) -> None:
+        owner = "SACConfig"
+        check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
+        check_positive(owner, batch_size=self.batch_size, lr=self.lr, epochs=self.epochs, layers=self.layers,
+                        width=self.width, reward_scale=self.reward_scale)
+        check_unit_interval(owner, discount=self.discount, polyak=self.polyak)
+        if self.history < 0:
+            raise ValueError(f"{owner}.history must be >= 0, not {self.history}")
 
 
 def gym_env(building, *, history: int, reward_scale: float = 1.0, log: list | None = None):

@@ -49,8 +49,8 @@ hyperparameters as is used on the ExORL benchmark" for CQL and TD3):
 from __future__ import annotations
 
 import math
-
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -59,6 +59,95 @@ from ..nets import soft_update
 from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .networks import StackedMLP, TwinHeads
+
+
+@dataclass(frozen=True)
+class OfflineModelConfig:
+    """The critics and actor of CQL, offline TD3 and GC-IQL (Table "Hyperparameters for CQL, Offline TD3, and GC-IQL")."""
+
+    critic_hidden: tuple[int, ...] = (1024, 1024)
+    """Hidden layers of each critic."""
+    actor_hidden: tuple[int, ...] = (1024, 1024)
+    """Hidden layers of the actor."""
+
+
+@dataclass(frozen=True)
+class OfflineTrainConfig:
+    """How the offline baselines train (same table)."""
+
+    learning_steps: int = 1_000_000
+    """Gradient steps per run (the thesis: 1M)."""
+    batch_size: int = 1024
+    """Transitions per seed and step."""
+    lr: float = 1e-4
+    """Adam step size of the critics and the actor."""
+    discount: float = 0.98
+    """γ."""
+    discount_maze: float = 0.99
+    """γ on the point-mass maze."""
+    polyak: float = 0.01
+    """Target-critic Polyak coefficient of TD3 and GC-IQL."""
+
+
+@dataclass(frozen=True)
+class CQLConfig:
+    """CQL (Kumar et al. 2020) as the reference's ``agents/cql``: SAC with a conservative term."""
+
+    cql_action_samples: int = 3
+    """Actions sampled per source in CQL's logsumexp."""
+    cql_alpha: float = 0.01
+    """Weight of CQL's conservative term."""
+    cql_lagrange: bool = False
+    """The thesis's table: "CQL Lagrange: False" (the reference's command line defaults to
+    a Lagrangian CQL with τ = 50; ``True`` gives that form)."""
+    cql_lagrange_budget: float = 50.0
+    """Budget τ of CQL's Lagrangian α, the reference code's command-line default (only used
+    when ``cql_lagrange``: the thesis's table says "CQL Lagrange: False", which every preset follows)."""
+    cql_polyak: float = 0.005
+    """CQL's target-critic Polyak coefficient (the reference's ``agents/cql``: 0.005)."""
+    cql_init_temperature: float = 0.1
+    """SAC's entropy temperature at the start (the reference's ``agents/cql``: 0.1)."""
+    cql_entropy_backup: bool = True
+    """SAC's soft backup ``r + γ (min Q'(s', a') - T log π(a'|s'))``, as the reference's
+    ``agents/cql``; False: the plain clipped double-Q backup."""
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """Offline TD3 (ExORL's, which the thesis adopts)."""
+
+    td3_policy_noise_std: float = 0.2
+    """σ of TD3's target-policy smoothing noise."""
+    td3_policy_noise_clip: float = 0.3
+    """That noise is clipped to ±this."""
+    td3_actor_delay: int = 1
+    """Actor (and target-actor) update every k critic steps: 1 as in ExORL's TD3, which the
+    thesis adopts (Appendix C); Fujimoto et al.'s TD3 uses 2."""
+    td3_target_actor: bool = False
+    """False: the target action comes from the online actor (ExORL); True: from a Polyak
+    target actor (Fujimoto et al. 2018)."""
+
+
+@dataclass(frozen=True)
+class GCIQLConfig:
+    """Goal-conditioned IQL (HIQL's, Park et al. 2023; SPEC)."""
+
+    iql_temperature: float = 1.0
+    """β of GC-IQL's advantage weight exp(β A) (HIQL multiplies by it; 1 in the thesis)."""
+    iql_expectile: float = 0.7
+    """Expectile of GC-IQL's value regression."""
+    iql_weight_clip: float = 100.0
+    """GC-IQL's advantage weights are clipped at 100 (SPEC)."""
+    gciql_goal_probs: tuple[float, float, float] = (0.2, 0.5, 0.3)
+    """GC-IQL goal prior (Appendix C): P(current state), P(future state), P(random state)."""
+    gciql_goal_future: float = 0.99
+    """Future goals are Geometric(1 - 0.99) steps ahead in the same episode (HIQL, SPEC)."""
+
+
+@dataclass(frozen=True)
+class OfflineBaselineConfig(OfflineModelConfig, OfflineTrainConfig, CQLConfig, TD3Config, GCIQLConfig):
+    """Everything one offline-baseline run reads: the union of its parts, one flat value
+    (a run's cache key hashes it; :func:`dataclasses.replace` changes any field)."""
 
 CQL_LOG_STD = (-10.0, 2.0)  # ExORL's CQL actor
 GCIQL_LOG_STD = (-5.0, 2.0)  # HIQL's policy (log_std_min = -5)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -37,8 +38,95 @@ from torch import nn
 
 from ..envs.buildings.interface import stack_history
 from ..planning import MPPISettings, mppi
-from ..presets import ACTIVATION_CLASSES, PEARLConfig
+from ..nets import ACTIVATION_CLASSES, Activation
+from ..utils import check_choice, check_positive, check_unit_interval
 from .baselines import random_walk
+
+Planner = Literal["mppi", "random_shooting"]
+SystemID = Literal["max_variance", "random_walk"]
+
+
+@dataclass(frozen=True)
+class PEARLConfig:
+    """PEARL and MPC-DNN, Table "PEARL and MPC-DNN hyperparameters" (Appendix C).
+
+    The reward's emissions weight phi is not a field: it belongs to the reward the building
+    scores, :data:`thesislib.envs.buildings.reward.PHI`, which the agent plans with too."""
+
+    horizon_minutes: int = 300
+    """Planning horizon H in minutes (Appendix C: 300, i.e. 30 control steps)."""
+    history: int = 2
+    """h: previous observations the model sees beside the current one."""
+    lr: float = 3e-4
+    """Adam step size of the model."""
+    epochs: int = 25
+    """Passes over the collected transitions per model update."""
+    minibatch: int = 32
+    """Minibatch size of the model updates."""
+    candidates: int = 25
+    """U: action sequences per planning iteration (random shooting draws this many once)."""
+    particles: int = 10
+    """M: trajectory-sampling particles per sequence (a multiple of ``ensemble``)."""
+    mppi_iterations: int = 5
+    """N: MPPI iterations per control step."""
+    temperature: float = 2.0
+    """tau of the elite weights exp(tau z), z an elite's return standardised over the elites
+    (Eq. "mppi update"; the thesis gives no value and cites Hansen et al. 2022, whose
+    temperature is 0.5 on unscaled returns). Why 2: docs/ch05.md (the planner's deviations)."""
+    warm_start: bool = False
+    """Whether each control step's MPPI search starts from the last plan shifted by one step
+    (True, Hansen et al. 2022) or from the thesis's initial Gaussian, mean mu^0 = 0 (the
+    mid-range setpoints) and spread 0.25, every step (False; Chapter 5: "sampled from an
+    initially arbitrary multivariate Gaussian"; the thesis's code starts every call at its
+    zero ``cem_init_mean``). Warm-starting makes PEARL execute search noise where the model
+    is indifferent to a setpoint (``tests/test_pearl.py``; the measurements: docs/ch05.md)."""
+    layers: int = 5
+    """Fully connected layers of each network."""
+    width: int = 200
+    """Width of each hidden layer."""
+    activation: Activation = "tanh"
+    """Activation of the hidden layers (Appendix C: Tanh)."""
+    ensemble: int = 5
+    """K: members of the probabilistic ensemble (a deterministic network is one)."""
+    system_id_minutes: int = 180
+    """C: length of the commissioning period (max-variance or random-walk exploration)."""
+    predict_delta: bool = False
+    """False (the thesis's code, SPEC): networks predict the next normalised observation
+    o_{t+1}, with a bounded mean. True: its change o_{t+1} - o_t (Chua et al. 2018), bounded
+    to half the observation's range per step. The change model follows EnergyPlus's
+    response better but held fewer of the chapter's checks at `default`, so the thesis's
+    target is kept (docs/ch05.md, "Targets are the next state")."""
+    probabilistic: bool = True
+    """Gaussian-NLL ensemble (PEARL); False: one deterministic MSE network (MPC-DNN)."""
+    planner: Planner = "mppi"
+    """"mppi" (PEARL) or "random_shooting" (MPC-DNN: ``candidates`` uniform sequences,
+    the best one's first action; the thesis's agents plan with the same number of
+    candidates)."""
+    system_id: SystemID = "max_variance"
+    """Commissioning policy: "max_variance" (PEARL) or "random_walk" (Appendix C)."""
+    random_walk_delta: float = 0.1
+    """Largest step of the random walk per control step, in the [-1, 1] action scale."""
+    discount: float = 1.0
+    """gamma of the planned return sum_t gamma^t r_t over the horizon (Appendix C: 1)."""
+
+    def __post_init__(self) -> None:
+        owner = "PEARLConfig"
+        check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
+        check_choice(owner, "planner", self.planner, ("mppi", "random_shooting"))
+        check_choice(owner, "system_id", self.system_id, ("max_variance", "random_walk"))
+        check_positive(owner, horizon_minutes=self.horizon_minutes, lr=self.lr, epochs=self.epochs,
+                        minibatch=self.minibatch, candidates=self.candidates, particles=self.particles,
+                        mppi_iterations=self.mppi_iterations, layers=self.layers, width=self.width,
+                        ensemble=self.ensemble, random_walk_delta=self.random_walk_delta)
+        check_unit_interval(owner, discount=self.discount)
+        if self.history < 0 or self.system_id_minutes < 0:
+            raise ValueError(f"{owner}.history and system_id_minutes must be >= 0, not {self.history}, "
+                             f"{self.system_id_minutes}")
+        if not self.temperature >= 0:
+            raise ValueError(f"{owner}.temperature must be >= 0 (0 weights the elites equally), not {self.temperature}")
+        if self.system_id == "max_variance" and not self.probabilistic:
+            raise ValueError("max-variance system identification needs the probabilistic ensemble's variance; "
+                             "use system_id='random_walk' with a deterministic network (probabilistic=False)")
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (states, actions) -> rewards
 
@@ -197,11 +285,11 @@ class PlannerConfig:
     """Share of the candidates kept as elites (at least 2)."""
     temperature: float = 2.0
     """Weights exp(temperature * z) of the elites, z their return standardised over the elites
-    (:attr:`thesislib.presets.PEARLConfig.temperature`)."""
+    (:attr:`PEARLConfig.temperature`)."""
     momentum: float = 0.1
     """Weight of the previous mean in each update."""
     warm_start: bool = False
-    """Where each control step's search starts (:attr:`thesislib.presets.PEARLConfig.warm_start`):
+    """Where each control step's search starts (:attr:`PEARLConfig.warm_start`):
     False, at the thesis's initial mean mu^0 = 0 every step; True, at the last plan shifted by
     one step (Hansen et al. 2022)."""
     init_std: float = 0.25
@@ -213,7 +301,7 @@ class PlannerConfig:
 
 
 def planner_config(cfg: PEARLConfig, step_minutes: int) -> PlannerConfig:
-    """The :class:`PlannerConfig` of a :class:`~thesislib.presets.PEARLConfig` at control
+    """The :class:`PlannerConfig` of a :class:`PEARLConfig` at control
     steps of ``step_minutes`` (one particle for a deterministic network)."""
     return PlannerConfig(horizon=max(1, cfg.horizon_minutes // step_minutes), candidates=cfg.candidates,
                          particles=cfg.particles if cfg.probabilistic else 1, iterations=cfg.mppi_iterations,
@@ -340,7 +428,7 @@ def planner_flops(cfg: PlannerConfig, d_in: int, d_out: int, layers: int, width:
 # ============================================================================== agent
 class PEARL:
     """The agent of Algorithm "PEARL" for any system with a known reward; ``cfg`` is the
-    preset's :class:`~thesislib.presets.PEARLConfig` (Appendix C table).
+    preset's :class:`PEARLConfig` (Appendix C table).
 
     The model input is the current observation, the previous ``history`` observations and
     the action. It predicts the next observation (or, with ``predict_delta``, its change)

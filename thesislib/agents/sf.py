@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
@@ -64,6 +65,53 @@ from . import losses
 from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
 from .fb import Actor, BackwardNet, ForwardNet, _q, action_samples
 from .networks import TwinHeads, normalise_rows
+
+
+@dataclass(frozen=True)
+class USFConfig:
+    """The universal-successor-feature baselines SF-LAP and VC-SF (Appendix C "Universal Successor Features")."""
+
+    laplacian_reduction: str = "mean"
+    """SF-LAP's smoothness term averaged over the d features ("mean", the reference code's)
+    or summed ("sum", the norm as the thesis writes it); see :func:`~thesislib.agents.losses.laplacian_loss`."""
+    sf_feature_lr: float = 5e-4
+    """Adam learning rate of the feature map φ (SF-LAP and HILP): 5 x lr in the reference code (SPEC)."""
+    sf_z_whiten: bool = False
+    """False: z of the task-sampling mixture is √d-normalised φ(s') of a shuffled batch
+    state, as FB's B(s) (the thesis: "identical to FB's"); True: φ(s')Σ⁻¹ with Σ the
+    batch covariance of φ, as the reference SF code does."""
+    sf_goal_z: str = "relative"
+    """How SF-LAP and HILP are told a goal (the maze): "relative", z = √d normalise(φ(g) -
+    φ(s)) recomputed at every step (the reference code, which made the thesis's numbers), or
+    "goal", z = √d normalise(φ(g)) once per episode, as FB's z = B(g)."""
+
+
+@dataclass(frozen=True)
+class HILPConfig:
+    """HILP's features and value (Park et al. 2024; Appendix C, SPEC)."""
+
+    hilp_hidden: tuple[int, ...] = (512, 512)
+    """HILP's φ networks: obs -> 512 (LayerNorm + Tanh) -> 512 ReLU -> d (SPEC)."""
+    hilp_discount: float = 0.98
+    """Discount of HILP's goal-conditioned value V(s, g) = -||φ(s) - φ(g)|| (reference: 0.98)."""
+    hilp_sf_loss: str = "scalar"
+    """HILP's successor-feature TD loss: "scalar" (ψ^T z, the thesis's Eq. (USF loss)) or
+    "vector" (ψ itself, :func:`~thesislib.agents.losses.sf_vector_loss`)."""
+    hilp_reference_domains: tuple[str, ...] = ("walker", "cheetah")
+    """Domains where HILP takes the reference code's settings, which made the thesis's HILP
+    numbers there: value discount ``hilp_discount_reference`` and the "vector" loss."""
+    hilp_discount_reference: float = 0.96
+    """HILP's value discount on ``hilp_reference_domains``."""
+    hilp_expectile: float = 0.5
+    """Expectile of HILP's value regression."""
+    hilp_polyak: float = 0.005
+    """EMA coefficient of HILP's target φ networks (SPEC)."""
+    hilp_goal_future: float = 0.99
+    """HILP's goals: a Geometric(1 - 0.99) future state of the same episode ..."""
+    hilp_random_goal: float = 0.375
+    """... replaced by a random dataset state with this probability (SPEC)."""
+    hilp_mean_momentum: float = 0.005
+    """Momentum of the running mean subtracted from φ ("centred" features, SPEC)."""
 
 Features = Literal["laplacian", "hilp"]
 FEATURES = ("laplacian", "hilp")
@@ -90,7 +138,7 @@ def _gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 class SF(StackedAgent):
     """SF-LAP, HILP or VC-SF (``features``, ``conservative``) for ``len(seeds)`` seeds.
 
-    ``cfg`` is a :class:`thesislib.presets.FBConfig` resolved for the domain
+    ``cfg`` is a :class:`thesislib.agents.FBConfig` resolved for the domain
     (:func:`thesislib.agents.for_domain`). With HILP features the training batches must
     carry ``future_obs`` drawn with ``future_gamma``.
     """

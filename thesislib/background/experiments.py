@@ -1,7 +1,7 @@
 """The Chapter 2 experiments at a preset's size, as tidy DataFrames.
 
 Each function builds the grid of runs for one demo from a
-:class:`~thesislib.presets.BackgroundConfig`, asks :func:`thesislib.sweep.run_grid` for
+:class:`BackgroundConfig`, asks :func:`thesislib.sweep.run_grid` for
 the results (cached; computed on the chosen executor) and returns a DataFrame that the
 notebook plots and tabulates. The experiments with neural networks take ``device`` (a
 resolved torch device name, "cpu" or "cuda": it becomes part of each run's config and key).
@@ -9,10 +9,11 @@ resolved torch device name, "cpu" or "cuda": it becomes part of each run's confi
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
-from ..presets import BackgroundConfig
 from ..stats import interval_estimate
 from ..sweep import RunSpec, grid, run_grid
 from . import mdp as M
@@ -21,6 +22,52 @@ from . import successor as SU
 from .memory import MemoryConfig, run_memory
 from .overestimation import OverestimationConfig, run_overestimation
 from .planning import PLANNERS, PlanningConfig, run_planning
+
+
+@dataclass(frozen=True)
+class BackgroundConfig:
+    """Sizes of the Chapter 2 demos (``notebooks/ch02_background.py``)."""
+
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Independent runs per stochastic experiment."""
+    gamma: float = 0.95
+    """Discount of the tabular gridworld demos."""
+    # (a) model-free control in the gridworld
+    control_steps: int = 20_000
+    """Environment steps given to Q-learning and to REINFORCE."""
+    # (b) overestimation: single critic vs TD3's clipped double-Q
+    td3_steps: int = 6_000
+    """Online environment steps (= critic updates) per overestimation run."""
+    td3_hidden: int = 64
+    """Width of the two hidden layers of the TD3 actor and critics in the demo."""
+    # (c) successor representations, successor features and FB from data
+    sr_transitions: int = 20_000
+    """Reward-free transitions collected by a uniform policy for learned SFs/FB."""
+    fb_steps: int = 3_000
+    """Gradient steps of the discrete-action FB model."""
+    fb_dim: int = 32
+    """Representation dimension d of the demo FB model."""
+    fb_hidden: int = 128
+    """Width of the demo F and B networks."""
+    # (d) offline RL: the behaviour-cloning <-> RL continuum
+    offline_transitions: int = 5_000
+    """Size of the offline dataset of the continuum demo."""
+    offline_steps: int = 3_000
+    """Gradient steps per offline method."""
+    td3bc_lambdas: tuple[float, ...] = (0.0, 0.1, 1.0, 10.0, 100.0)
+    """TD3-BC lambda sweep (0 is pure behaviour cloning)."""
+    # (e) one-step model-based control
+    planner_budgets: tuple[int, ...] = (16, 64, 256)
+    """Action sequences evaluated per planning step (summed over iterations)."""
+    planner_episodes: int = 4
+    """Evaluation episodes per planner and budget."""
+    model_transitions: int = 4_000
+    """Random transitions used to fit the dynamics model."""
+    # (f) memory
+    memory_updates: int = 400
+    """Policy-gradient updates of the memory demo."""
+    memory_delay: int = 8
+    """Steps between the cue and the decision in the recall task."""
 
 
 def seed_mean_ci(values, seed: int = 0) -> tuple[float, float, float]:

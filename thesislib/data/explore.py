@@ -30,6 +30,35 @@ from torch import nn
 
 from ..nets import mlp, soft_update, target_copy
 
+
+@dataclass(frozen=True)
+class DatasetsConfig:
+    """Datasets collected here when no ExORL download is available (Appendix B)."""
+
+    episodes: int = 100
+    """Episodes per domain and agent (1,000 steps each; jaco 250): 100 = the thesis's 100k sets."""
+    agents: tuple[str, ...] = ("random", "diayn", "rnd")
+    domains: tuple[str, ...] = ("walker", "quadruped", "point_mass_maze", "jaco", "cheetah")
+    explore_hidden: int = 256
+    """Width of the RND/DIAYN actor-critic (URLB: 1024)."""
+    explore_batch: int = 256
+    """RND/DIAYN batch size (URLB: 1024)."""
+    explore_lr: float = 1e-4
+    """Adam step size of the RND/DIAYN networks (URLB: 1e-4)."""
+    explore_envs: int = 8
+    """Environments the RND/DIAYN collector steps in lock-step (one batched actor call per step)."""
+    explore_update_every: int = 8
+    """One RND/DIAYN update every this many environment steps, all environments counted
+    (URLB: 2 with one environment; 8 with 8 environments = one update per lock-step)."""
+
+    def explore_fields(self) -> dict:
+        """The explorer's ``explore_*`` fields, as a cached collection's config
+        (:class:`~thesislib.data.base_collection.BaseCollection`, Chapter 4's
+        ``DynamicsCollection``) takes them."""
+        return {"explore_hidden": self.explore_hidden, "explore_batch": self.explore_batch,
+                "explore_lr": self.explore_lr, "explore_envs": self.explore_envs,
+                "explore_update_every": self.explore_update_every}
+
 AGENTS = ("rnd", "diayn")
 
 
@@ -62,7 +91,7 @@ class ExploreConfig:
 
 def explore_config(agent: str, source) -> ExploreConfig | None:
     """The collector's :class:`ExploreConfig` for ``agent`` from ``source``'s ``explore_*``
-    fields (a preset's :class:`~thesislib.presets.DatasetsConfig` or a cached collection's
+    fields (a preset's :class:`DatasetsConfig` or a cached collection's
     config); None for ``random``, which needs none."""
     if agent == "random":
         return None

@@ -1,6 +1,6 @@
 """Chapter 3, "From Low Quality Data": the run grid, its tidy results, tables and verdicts.
 
-What is trained is fixed by the preset's :class:`~thesislib.presets.ConservativeConfig`:
+What is trained is fixed by the preset's :class:`ConservativeConfig`:
 
 * the main results -- every (domain, dataset, methods) of ``settings`` on the
   ``transitions``-sized uniform sub-sample of the dataset (the thesis's 100k sets);
@@ -38,6 +38,115 @@ from ..sweep import RunSpec, run_grid
 from ..training import TrainRun, domain_tasks, train_run
 from ..data.base_collection import BaseCollection, collect_base, count_transitions
 from .ch03_runs import SanityRun, didactic_run, sanity_run
+
+
+@dataclass(frozen=True)
+class ConservativeConfig:
+    """What the Chapter 3 notebook trains, on which data, at a preset's size.
+
+    The thesis's protocol (Chapter 3, "Experiments"): 4 domains x 3 ExORL datasets, each
+    sub-sampled to 100k transitions and in full, 5 seeds, 1M learning steps, every method.
+    Without an ExORL download the package collects one *base* collection per (domain,
+    dataset) and sub-samples the 100k sets from it, as the thesis's 100k sets are uniform
+    sub-samples of ExORL's long collections.
+    """
+
+    settings: tuple[tuple[str, str, tuple[str, ...]], ...] = tuple(
+        (d, a, ("fb", "vcfb", "mcfb", "dvcfb", "vcsf", "sf_lap", "gciql", "cql", "td3"))
+        for d in ("walker", "quadruped", "point_mass_maze", "jaco") for a in ("rnd", "diayn", "random"))
+    """(domain, dataset, methods) trained on the ``transitions``-sized sub-samples: the main results."""
+    transitions: int = 100_000
+    """Size of the sub-sampled sets (the thesis's 100k; seed 42, SPEC)."""
+    base_episodes: tuple[tuple[str, str, int], ...] = ()
+    """(domain, dataset, episodes) of the base collections the package collects when no
+    ExORL download is found; unlisted pairs get ``default_base_episodes``."""
+    default_base_episodes: int = 10_000
+    full_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb")
+    """Methods trained on the whole base collections (Table chapter3/full-dataset-summary)."""
+    full_settings: tuple[tuple[str, str], ...] | None = None
+    """(domain, dataset) pairs trained in full; None: every pair of ``settings``."""
+    sizes: tuple[int, ...] = (100_000, 1_000_000, 10_000_000)
+    """RND sizes of Fig. "dataset size performance" (sub-samples of the same base set; a size
+    at or above the base collection's means the whole collection)."""
+    size_domains: tuple[str, ...] = ("walker", "quadruped", "point_mass_maze", "jaco")
+    size_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb")
+    overestimate_sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000, 10_000_000)
+    """Dataset sizes of Fig. chapter3/overestimate (FB on the maze, RND and RANDOM)."""
+    tau_sweep: tuple[float, ...] = (1.0, 5.0, 10.0, 50.0, 100.0)
+    """Conservative budgets τ of the appendix sensitivity figure (VC-FB, MC-FB; maze RND, 100k);
+    empty: not run."""
+    samples_sweep: tuple[int, ...] = (1, 3, 10)
+    """Action samples N per source of the penalty (appendix sensitivity figure); empty: not run."""
+    sweep_methods: tuple[str, ...] = ("vcfb", "mcfb")
+    sweep_settings: tuple[tuple[str, str], ...] = (("walker", "rnd"), ("walker", "random"),
+                                                   ("point_mass_maze", "rnd"), ("point_mass_maze", "random"))
+    """(domain, dataset) pairs of the τ and N sweeps, one panel each (the thesis's appendix
+    figures: walker and the maze x RND and RANDOM, 3 seeds), on ``transitions``-sized sets."""
+    didactic_methods: tuple[str, ...] = ("fb", "vcfb")
+    didactic_tasks: tuple[str, ...] = ("point_mass_maze_reach_top_left", "point_mass_maze_reach_top_right")
+    """The didactic example's two goals, the thesis's figure's (SPEC): the top-left room's
+    goal (-0.15, 0.15), near the start and reachable without a left action, and the
+    top-right room's (0.15, 0.15). The start is in the top-left room; no action moves left."""
+    d4rl: tuple[tuple[str, str], ...] = tuple((e, k) for e in ("walker2d", "halfcheetah")
+                                              for k in ("medium", "medium-replay", "medium-expert"))
+    """(environment, dataset kind) pairs of the D4RL experiment (Q4, Fig. chapter3/d4rl-performance);
+    empty: not run."""
+    d4rl_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb", "sf_lap", "cql")
+    d4rl_seeds: tuple[int, ...] = (0, 1, 2)
+    """Seeds of the D4RL runs (the thesis's D4RL table: 3; ExORL: 5)."""
+    d4rl_source: str = "minari"
+    """``minari``: the local Minari store (nothing is downloaded); ``generated``: datasets
+    made here by stable-baselines3 SAC (:func:`thesislib.data.d4rl.generate`) at ``d4rl_generate``."""
+    d4rl_generate: tuple[int, ...] = ()
+    """(medium_train_steps, expert_train_steps, transitions) of the generated D4RL sets."""
+    d4rl_tau_sweep: tuple[float, ...] = (1.0, 5.0, 10.0, 45.0, 100.0)
+    """Budgets τ of the appendix's D4RL sensitivity figure (VC-FB on ``d4rl_sweep_data``); empty: not run."""
+    d4rl_sweep_data: tuple[str, str] = ("walker2d", "medium-expert")
+    finetune_methods: tuple[str, ...] = ("fb", "vcfb", "mcfb")
+    """Methods of the offline-finetuning experiment (pre-trained on RANDOM-``transitions``,
+    finetuned on RND-``transitions`` and full RND; Appendix "Downstream Finetuning"); empty: not run."""
+    finetune_domain: str = "walker"
+    finetune_steps: int | None = 250_000
+    """Finetuning steps (the thesis: 250k); None: the config's learning steps."""
+    online_steps: int = 500_000
+    """Environment steps of online finetuning (the thesis's text: 500k; its figure's caption
+    says 250k); 0: not run. One update per environment step."""
+    online_eval_every: int = 20_000
+    online_task: str = "walker_run"
+    """The task the deployed agent acts for (the thesis does not name it)."""
+    fb: FBConfig | None = None
+    """FB-family config of every Chapter 3 run; None: the preset's ``fb``."""
+    offline: OfflineBaselineConfig | None = None
+    """CQL / TD3 / GC-IQL config; None: the preset's ``offline``."""
+    domain_budgets: tuple[tuple[str, int, int], ...] = ()
+    """(domain, learning steps, evaluate every) overriding the configs' ``learning_steps``
+    and ``eval_every`` for every run on that domain's data: the `long` preset gives walker
+    the updates at which the learning-budget study saw FB pass the sanity check
+    (docs/learning_budget.md)."""
+    max_episode_steps: int | None = None
+    """Cut evaluation episodes short (smoke only: the tasks' own time limits otherwise)."""
+    workers: int = 2
+    """Runs trained at once by the local executor (one thread each)."""
+
+    def __post_init__(self):
+        for domain, steps, every in self.domain_budgets:
+            if not 0 < every <= steps:
+                raise ValueError(f"domain_budgets: {domain} needs 0 < eval_every <= learning steps, "
+                                 f"not {every} and {steps}")
+        for domain, algo, methods in self.settings:
+            if not methods:
+                raise ValueError(f"setting ({domain}, {algo}) lists no methods")
+        if self.transitions <= 0 or any(n <= 0 for n in (*self.sizes, *self.overestimate_sizes)):
+            raise ValueError("dataset sizes must be positive")
+        if self.finetune_methods and self.online_steps and not self.online_task.startswith(f"{self.finetune_domain}_"):
+            raise ValueError(f"online_task {self.online_task!r} is not a task of the finetuning domain "
+                             f"{self.finetune_domain!r}")
+        if self.d4rl_source not in ("minari", "generated"):
+            raise ValueError(f"unknown d4rl_source {self.d4rl_source!r}; use 'minari' or 'generated'")
+        if self.d4rl and self.d4rl_source == "generated" and (len(self.d4rl_generate) != 3
+                                                              or min(self.d4rl_generate) <= 0):
+            raise ValueError("generated D4RL data need d4rl_generate = (medium_train_steps, "
+                             "expert_train_steps, transitions), all positive")
 
 METHOD_LABELS = {"fb": "FB", "vcfb": "VC-FB", "mcfb": "MC-FB", "dvcfb": "DVC-FB", "vcsf": "VC-SF",
                  "sf_lap": "SF-LAP", "hilp": "HILP", "gciql": "GC-IQL", "cql": "CQL", "td3": "TD3"}
@@ -148,7 +257,9 @@ def sources_frame(sources: dict[tuple[str, str], DataSource], store: RunStore | 
 # --------------------------------------------------------------------------------------
 # The run grid
 # --------------------------------------------------------------------------------------
-def agent_config(preset, method: str):
+def agent_config(preset, method: str = "fb"):
+    """The config Chapter 3 trains ``method`` with: the grid's own (``conservative.fb`` /
+    ``.offline``) where it sets one, else the preset's. The one place this is resolved."""
     from ..agents import config_family
 
     cc = preset.conservative
@@ -164,12 +275,16 @@ def make_runs(preset, method: str, src: DataSource, *, transitions: int | None, 
     from ..agents import SINGLE_TASK
 
     cfg = agent_config(preset, method)
-    fb = preset.conservative.fb or preset.fb
+    fb = agent_config(preset)
+    eval_every = getattr(cfg, "eval_every", fb.eval_every)
+    budget = {d: (steps, every) for d, steps, every in preset.conservative.domain_budgets}.get(src.domain)
+    if budget is not None:
+        cfg = dataclasses.replace(cfg, learning_steps=int(budget[0]))
+        eval_every = int(budget[1])
     n = None if transitions is None or transitions >= src.transitions else int(transitions)
     tasks = tuple(tasks or domain_tasks(src.domain))
     base = TrainRun(method=method, domain=src.domain, algo=src.algo, config=cfg, seeds=tuple(preset.seeds),
-                    tasks=tasks, transitions=n, steps=cfg.learning_steps,
-                    eval_every=getattr(cfg, "eval_every", fb.eval_every),
+                    tasks=tasks, transitions=n, steps=cfg.learning_steps, eval_every=eval_every,
                     eval_episodes=getattr(cfg, "eval_episodes", fb.eval_episodes),
                     labels=fb.z_inference_labels, dataset_tag=src.tag, root=src.root, keep=keep,
                     max_episode_steps=preset.conservative.max_episode_steps, device=device)
@@ -584,7 +699,7 @@ def sanity_scores(preset, domains: Iterable[str], *, evaluations: int = 1, **swe
     (``dataset`` = "none", rounded to :data:`SCORE_RESOLUTION`), for every domain of the grid.
     A learnt run is scored at the best of its evaluation steps, so a baseline is scored at
     the best of ``evaluations`` rounds of rollouts (pass the runs' number of evaluations)."""
-    fb = preset.conservative.fb or preset.fb
+    fb = agent_config(preset)
     return baseline_scores(domains, preset.seeds, fb.eval_episodes, preset.conservative.max_episode_steps,
                            evaluations=evaluations, **sweep_kw)
 
@@ -711,7 +826,7 @@ def d4rl_runs(preset, device: str = "cpu") -> list:
     from .ch03_d4rl import D4RLData, D4RLRun, d4rl_config, minari_tag
 
     cc = preset.conservative
-    fb = cc.fb or preset.fb
+    fb = agent_config(preset)
     gen = dict(zip(("medium_train_steps", "expert_train_steps", "transitions"), cc.d4rl_generate))
     runs = []
     for env, kind in cc.d4rl:
@@ -759,7 +874,7 @@ def d4rl_sanity_scores(preset, runs: Sequence, *, evaluations: int = 1, **sweep_
     from .ch03_d4rl import D4RLSanity, d4rl_sanity_run
 
     cc = preset.conservative
-    episodes = (cc.fb or preset.fb).eval_episodes
+    episodes = agent_config(preset).eval_episodes
     envs = sorted({r.data.env for r in runs})
     specs = [RunSpec(d4rl_sanity_run, D4RLSanity(env, p, tuple(cc.d4rl_seeds), episodes, evaluations,
                                                  cc.max_episode_steps))

@@ -45,6 +45,75 @@ from . import ch03 as X3
 from .ch03 import DOMAIN_LABELS, MAX_SCORE, better, claim, poi_text, similar, thesis_value  # noqa: F401
 from .ch04_runs import DataPart, DynamicsCollection, POMDPRun, collect_dynamics, pomdp_run
 
+
+@dataclass(frozen=True)
+class PartialObservabilityConfig:
+    """What the Chapter 4 notebook trains, at a preset's size (Chapter 4 "Experiments";
+    Appendix A "POMDPs"; Appendix C "FB with memory", "Context Lengths").
+
+    The thesis's protocol: RND datasets of walker, cheetah and quadruped; noisy (σ = 0.2)
+    and flickering (p = 0.2) observations; FB, HILP, FB-stack, FB-M (GRU) and the oracle
+    (FB on the fully observed MDP); changed dynamics trained at mass/damping x{0.5, 1.5}
+    and tested at x{1.0, 2.0}; 5 seeds, 1M learning steps, evaluation every 20k steps.
+    """
+
+    domains: tuple[str, ...] = ("walker", "cheetah", "quadruped")
+    """Domains of Fig. chapter4/pomdp-states."""
+    observations: tuple[str, ...] = ("noisy", "flickering")
+    methods: tuple[str, ...] = ("fb", "hilp", "fb_stack", "fbm")
+    """Trained on the partially observed data; ``oracle`` is added on the fully observed MDP."""
+    algo: str = "rnd"
+    transitions: int | None = None
+    """None: the whole RND dataset (the thesis takes ExORL's); an int sub-samples it (seed 42)."""
+    noise_std: float = 0.2
+    """σ of the noisy observations (a standard deviation, SPEC)."""
+    flicker_prob: float = 0.2
+    dynamics_domains: tuple[str, ...] = ("walker", "cheetah", "quadruped")
+    """Domains of Fig. chapter4/generalisation (changed dynamics)."""
+    dynamics_train: tuple[float, ...] = (0.5, 1.5)
+    """Mass and damping scales the RND datasets are collected at (by the package)."""
+    dynamics_test: tuple[float, ...] = (1.0, 2.0)
+    """Test scales: 1.0 interpolates, 2.0 extrapolates."""
+    dynamics_episodes: int = 2_500
+    """RND episodes collected per training scale (counted in the chapter's time budget): the
+    reference code's 5,000 in all, 2,500 per scale, the data the thesis's numbers came from."""
+    failure_domain: str = "walker"
+    failure_observation: str = "noisy"
+    """Fig. chapter4/bfm-failure-mode: the thesis's caption, "observations are created by
+    adding Gaussian noise"; its memory-model section calls the same three views
+    "flickering", which ``memory_observation`` keeps."""
+    memory_models: tuple[str, ...] = ("gru", "transformer", "s4d")
+    memory_routes: tuple[str, ...] = ("b_only", "f_pi_only", "all")
+    memory_observation: str = "flickering"
+    """Fig. chapter4/memory-models: walker flickering, memory in B only / F and π only / all."""
+    memory_state_size: int | None = 32 ** 2
+    """Equal hidden-state size of the memory-model comparison (the thesis: 32² = 1024)."""
+    memory_gru_state_size: bool = False
+    """False: the comparison's GRU is the main FB-M's (``gru_hidden``, 512 in the
+    thesis's table and the reference code, which made the figure), so those runs are shared;
+    True: the GRU too is ``memory_state_size`` wide (the thesis's text, 32² = 1024)."""
+    context_sweep: tuple[int, ...] = (2, 4, 8, 16, 32)
+    """Appendix Fig. context sweep: L for F/π (B memory-free on states) and for B (F/π on
+    states); empty: not run."""
+    context_observations: tuple[str, ...] = ("noisy", "flickering")
+    """Walker views of the context sweep (the thesis's figure: noisy (a, c), flickering (b, d))."""
+    pomdp_sweep: tuple[float, ...] = (0.05, 0.1, 0.2)
+    """Appendix Fig. POMDP hyperparameters: σ and p swept for FB on walker; empty: not run."""
+    fb: FBConfig | None = None
+    """FB-family config of every Chapter 4 run; None: the preset's ``fb``."""
+    max_episode_steps: int | None = None
+    """Cut evaluation episodes short (smoke only)."""
+    workers: int = 2
+    """Training runs computed at once by the notebook's local executor."""
+
+    def __post_init__(self):
+        if not self.domains or not self.observations or not self.methods:
+            raise ValueError("Chapter 4 needs at least one domain, observation kind and method")
+        if self.noise_std < 0 or not 0 <= self.flicker_prob <= 1:
+            raise ValueError("noise_std must be >= 0 and flicker_prob in [0, 1]")
+        if any(L < 1 for L in self.context_sweep):
+            raise ValueError("context lengths must be >= 1")
+
 METHOD_LABELS = {"fb": "FB", "hilp": "HILP", "fb_stack": "FB-stack", "fbm": "FB-M", "oracle": "oracle",
                  "fbm_gru": "FB-M (GRU)", "fbm_transformer": "FB-M (transformer)", "fbm_s4d": "FB-M (S4d)",
                  "random actions": "random actions", "zero actions": "zero actions"}
@@ -75,8 +144,8 @@ def iqm_table(scores: pd.DataFrame, methods: Sequence[str], **kw) -> pd.DataFram
 
 
 def fb_config(preset):
-    pc = preset.partial
-    return pc.fb or preset.fb
+    """The FB-family config of every Chapter 4 run: the grid's own where it sets one, else the preset's."""
+    return preset.partial.fb or preset.fb
 
 
 # --------------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Chapter 5, "Zero-shot building control with no prior data": the run grid, its tidy
 results, tables and verdicts.
 
-What is run is fixed by the preset's :class:`~thesislib.presets.BuildingsConfig`:
+What is run is fixed by the preset's :class:`BuildingsConfig`:
 
 * the main results (Table chapter5/results and the emissions, load-shifting and
   daily-reward figures) -- every controller of ``controllers`` in every building, ``runs``
@@ -24,14 +24,84 @@ with :meth:`thesislib.report.Report.claim`.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+import calendar
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from ..agents.model_free import PPOConfig, SACConfig
+from ..agents.pearl import PEARLConfig
+from ..envs.buildings.office import CLIMATES
 from ..stats import spearman_interval, t_interval
+from ..utils import check_choice, check_positive
 from ..sweep import RunSpec, grid, run_grid
-from .ch05_runs import BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
+from .ch05_runs import CONTROLLERS, BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
+
+
+@dataclass(frozen=True)
+class BuildingsConfig:
+    """Size of the Chapter 5 experiments. The control step (10 minutes) is not a field: it
+    is :data:`thesislib.envs.buildings.interface.CONTROL_STEP_MINUTES`, which every
+    building's EnergyPlus time step follows."""
+
+    simulated_days: int = 365
+    """Length of each run's simulated period (thesis: a year)."""
+    runs: int = 3
+    """Seeds of every controller in ``controllers`` in every building."""
+    buildings: tuple[str, ...] = ("mixed_use", "offices", "seminar_centre")
+    """The thesis's Energym buildings (their files ship with the package; the notebook's
+    ``BUILDINGS`` parameter overrides this list with its own)."""
+    climates: tuple[str, ...] = ("mediterranean", "cold")
+    """Climates of the default building (Sinergym's OfficeMedium), always run."""
+    controllers: tuple[str, ...] = ("constant", "random", "blind_planner", "rbc", "ppo", "sac", "mpc_dnn", "pearl")
+    """Run ``runs`` times in every building (the Oracle is run ``oracle_runs`` times);
+    ``constant`` (every action at mid-range), ``random`` (uniform actions) and
+    ``blind_planner`` (PEARL's MPPI search with scores that ignore the candidates: its
+    search noise around mid-range) are the sanity baselines every learner must beat."""
+    oracle_runs: int = 1
+    """The thesis's Oracle "has converged on a policy prior to deployment with multiple
+    runs showing the same performance"."""
+    oracle_periods: int = 10
+    """Passes over the simulated period the Oracle is pre-trained for (thesis: 10 years)."""
+    decomposition_building: str = "mixed_use"
+    """Where the agent-decomposition table and the system-ID curve are measured (when a
+    notebook's ``BUILDINGS`` leaves it out, its first building is used)."""
+    decomposition_runs: int = 3
+    """Seeds of each agent-decomposition variant (PEARL[Deterministic,MPPI], PEARL[Probabilistic,RS])."""
+    system_id_hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
+    """Commissioning durations (hours) at which the system-ID curve evaluates the model."""
+    system_id_runs: int = 3
+    """Seeds of each system-ID strategy (max variance, random walk)."""
+    system_id_refit_every: int = 1
+    """Model updates every this many commissioning steps in the system-ID runs (1: after
+    every step, as PEARL)."""
+    start: tuple[int, int] = (1, 1)
+    """(day, month) the simulated period starts."""
+    pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    """PEARL's hyperparameters (MPC-DNN and the decomposition variants override a few)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO's hyperparameters."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SAC's hyperparameters (the Oracle uses its own tuned ones, Appendix C)."""
+
+    def __post_init__(self) -> None:
+        owner = "BuildingsConfig"
+        check_positive(owner, simulated_days=self.simulated_days, runs=self.runs, oracle_periods=self.oracle_periods,
+                        decomposition_runs=self.decomposition_runs, system_id_runs=self.system_id_runs,
+                        system_id_refit_every=self.system_id_refit_every)
+        if self.oracle_runs < 0:
+            raise ValueError(f"{owner}.oracle_runs must be >= 0, not {self.oracle_runs}")
+        for c in self.controllers:
+            check_choice(owner, "controllers", c, CONTROLLERS)
+        for c in self.climates:
+            check_choice(owner, "climates", c, CLIMATES)
+        if not self.system_id_hours or min(self.system_id_hours) < 0 or max(self.system_id_hours) <= 0:
+            raise ValueError(f"{owner}.system_id_hours must be hours >= 0 with at least one above 0, "
+                             f"not {self.system_id_hours}")
+        day, month = self.start
+        if not (1 <= month <= 12 and 1 <= day <= calendar.monthrange(2017, month)[1]):
+            raise ValueError(f"{owner}.start must be a (day, month) of 2017, not {self.start}")
 
 #: display names of the controllers (and the decomposition variants)
 NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind planner", "rbc": "RBC", "ppo": "PPO",
@@ -66,7 +136,7 @@ class Grid:
 
 
 def build_grid(bcfg, buildings: Sequence[str], decomposition_building: str, device: str = "cpu") -> Grid:
-    """The runs of ``bcfg`` (a :class:`~thesislib.presets.BuildingsConfig`) in ``buildings``."""
+    """The runs of ``bcfg`` (a :class:`BuildingsConfig`) in ``buildings``."""
     base = BuildingRunConfig(days=bcfg.simulated_days, start=bcfg.start, pearl=bcfg.pearl, ppo=bcfg.ppo,
                              sac=bcfg.sac, oracle_periods=bcfg.oracle_periods, device=device)
     buildings = list(buildings)

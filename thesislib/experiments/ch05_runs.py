@@ -34,7 +34,8 @@ import numpy as np
 
 from ..agents.baselines import rbc_action
 from ..envs.buildings.interface import CONTROL_STEP_MINUTES, STEPS_PER_DAY, STEPS_PER_HOUR
-from ..presets import PEARLConfig, PPOConfig, SACConfig
+from ..agents.model_free import PPOConfig, SACConfig
+from ..agents.pearl import PEARLConfig
 from ..results import RunContext
 from ..utils import seed_everything
 

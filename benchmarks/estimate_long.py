@@ -1,0 +1,104 @@
+"""Estimate the `long` preset's wall time from the measured runs of `default`.
+
+`long` is `default` with every walker run of Chapters 3 and 4 trained 30k updates
+instead of 8k (evaluated every 3k instead of every 2k) and 5 building runs instead of 2
+(``thesislib/presets.py``). This script reads the wall times that the cached `default`
+runs recorded (``result.json``'s ``wall_time_s``), scales each walker training run by the
+ratio of updates, and scales a chapter's measured regeneration time by the ratio of its
+summed run times, long over default::
+
+    .venv/bin/python benchmarks/estimate_long.py --results results \\
+        --wall-min 2=8.1 3=96 4=<Chapter 4's minutes> 5=37.4 --out benchmarks/results/long-estimate.json
+
+The ratio of updates bounds the training cost from above (evaluations grow by 10/4, not
+30/8), and the runs that `long` shares with `default` (the maze, the collections) count
+once in both, so the estimate is an upper bound of the compute, not a measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+from thesislib.presets import WALKER_STEPS_LONG, get_preset  # noqa: E402
+
+#: run folders of the training runs whose walker members `long` trains longer
+TRAINING_RUNS = {3: "thesislib.training.train_run", 4: "thesislib.experiments.ch04_runs.pomdp_run"}
+_DEFAULT, _LONG = get_preset("default"), get_preset("long")
+DEFAULT_STEPS, LONG_STEPS = _DEFAULT.partial.fb.learning_steps, WALKER_STEPS_LONG[0]
+DEFAULT_BUILDING_RUNS, LONG_BUILDING_RUNS = _DEFAULT.buildings.runs, _LONG.buildings.runs
+
+
+def _find(config, key):
+    if isinstance(config, dict):
+        if key in config:
+            return config[key]
+        for value in config.values():
+            found = _find(value, key)
+            if found is not None:
+                return found
+    return None
+
+
+def latest_runs(folder: Path) -> list[dict]:
+    """The finished runs of ``folder`` made by its most recent code (the fingerprint of the
+    newest ``result.json``): older fingerprints are cache entries no request reads."""
+    by_code: dict[str, list[dict]] = defaultdict(list)
+    newest: dict[str, float] = {}
+    for result in folder.glob("*/result.json"):
+        r = json.loads(result.read_text())
+        config = json.loads((result.parent / "config.json").read_text())["config"]
+        by_code[r["code"]].append({"domain": _find(config, "domain"), "steps": _find(config, "steps"),
+                                   "wall_time_s": float(r["wall_time_s"])})
+        newest[r["code"]] = max(newest.get(r["code"], 0.0), result.stat().st_mtime)
+    if not by_code:
+        raise SystemExit(f"no finished runs under {folder}: regenerate the chapter at `default` first")
+    return by_code[max(newest, key=newest.get)]
+
+
+def compute_ratio(runs: list[dict], domain: str = "walker", steps_from: int = DEFAULT_STEPS,
+                  steps_to: int = LONG_STEPS) -> tuple[float, float, float]:
+    """(default's summed run time, long's, their ratio): each ``domain`` run trained
+    ``steps_from`` updates costs ``steps_to / steps_from`` times as much at `long`."""
+    scale = steps_to / steps_from
+    before = sum(r["wall_time_s"] for r in runs)
+    after = sum(r["wall_time_s"] * (scale if r["domain"] == domain and r["steps"] == steps_from else 1.0)
+                for r in runs)
+    return before, after, after / before
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", type=Path, default=Path("results"))
+    ap.add_argument("--wall-min", nargs="+", required=True, metavar="CHAPTER=MINUTES",
+                    help="each chapter's measured `default` regeneration time")
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args(argv)
+    walls = {int(k): float(v) for k, v in (item.split("=") for item in args.wall_min)}
+    out = {"default_minutes": walls, "chapters": {}}
+    for chapter, minutes in sorted(walls.items()):
+        if chapter in TRAINING_RUNS:
+            runs = latest_runs(args.results / TRAINING_RUNS[chapter])
+            before, after, ratio = compute_ratio(runs)
+            basis = f"{len(runs)} runs, summed {before / 3600:.2f} h at default, {after / 3600:.2f} h at long"
+        elif chapter == 5:
+            ratio = LONG_BUILDING_RUNS / DEFAULT_BUILDING_RUNS
+            basis = f"controller runs {DEFAULT_BUILDING_RUNS} -> {LONG_BUILDING_RUNS} (linear)"
+        else:
+            ratio, basis = 1.0, "unchanged"
+        out["chapters"][chapter] = {"default_min": minutes, "ratio": round(ratio, 3),
+                                    "long_min": round(minutes * ratio, 1), "basis": basis}
+    out["long_hours"] = round(sum(c["long_min"] for c in out["chapters"].values()) / 60, 2)
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
