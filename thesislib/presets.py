@@ -19,22 +19,44 @@ field always means a new run).
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from dataclasses import dataclass, field
 
-# Every config is declared beside the code that reads it; this module only assembles the
-# three sizes from them (and re-exports the classes, so ``thesislib.presets.FBConfig`` works).
-from .agents import FBConfig, OfflineBaselineConfig
-from .agents.model_free import PPOConfig, SACConfig
-from .agents.pearl import PEARLConfig
-from .background.experiments import BackgroundConfig
-from .data.explore import DatasetsConfig
-from .experiments.ch03 import ConservativeConfig
-from .experiments.ch04 import PartialObservabilityConfig
-from .experiments.ch05 import BuildingsConfig
+#: Every config is declared beside the code that reads it; this module only assembles the
+#: sizes from them. It re-exports them (``thesislib.presets.FBConfig`` works), importing
+#: their modules on first use, so that ``import thesislib.presets`` (and the CLI's
+#: ``--help``) stays light: those modules import torch.
+CONFIG_HOMES = {
+    "FBConfig": "thesislib.agents", "OfflineBaselineConfig": "thesislib.agents",
+    "PPOConfig": "thesislib.agents.model_free", "SACConfig": "thesislib.agents.model_free",
+    "PEARLConfig": "thesislib.agents.pearl", "BackgroundConfig": "thesislib.background.experiments",
+    "DatasetsConfig": "thesislib.data.explore", "ConservativeConfig": "thesislib.experiments.ch03",
+    "PartialObservabilityConfig": "thesislib.experiments.ch04", "BuildingsConfig": "thesislib.experiments.ch05",
+}
 
-__all__ = ["Preset", "get_preset", "as_dict", "PRESET_NAMES", "UnknownPresetError", "BackgroundConfig", "FBConfig",
-           "OfflineBaselineConfig", "DatasetsConfig", "ConservativeConfig", "PartialObservabilityConfig",
-           "PEARLConfig", "PPOConfig", "SACConfig", "BuildingsConfig"]
+__all__ = ["Preset", "get_preset", "as_dict", "PRESET_NAMES", "UnknownPresetError", *CONFIG_HOMES]
+
+
+def _load_configs() -> None:
+    """Import the config classes into this module's namespace (once)."""
+    names = globals()
+    for name, module in CONFIG_HOMES.items():
+        if name not in names:
+            names[name] = getattr(importlib.import_module(module), name)
+
+
+def __getattr__(name: str):
+    if name in CONFIG_HOMES:
+        _load_configs()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _default_of(name: str):
+    def make():
+        _load_configs()
+        return globals()[name]()
+    return make
 
 
 class UnknownPresetError(ValueError):
@@ -52,10 +74,10 @@ class Preset:
     fb: FBConfig
     offline: OfflineBaselineConfig
     buildings: BuildingsConfig
-    datasets: DatasetsConfig = field(default_factory=DatasetsConfig)
-    conservative: ConservativeConfig = field(default_factory=ConservativeConfig)
+    datasets: DatasetsConfig = field(default_factory=_default_of("DatasetsConfig"))
+    conservative: ConservativeConfig = field(default_factory=_default_of("ConservativeConfig"))
     """Chapter 3's experiment grid."""
-    partial: PartialObservabilityConfig = field(default_factory=PartialObservabilityConfig)
+    partial: PartialObservabilityConfig = field(default_factory=_default_of("PartialObservabilityConfig"))
     """Chapter 4's experiment grid."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Training seeds of the Chapter 3-4 experiments (the thesis uses 5)."""
@@ -331,6 +353,7 @@ def get_preset(name: str) -> Preset:
     """Return the preset called ``name`` (one of :data:`PRESET_NAMES`)."""
     if isinstance(name, Preset):
         return name
+    _load_configs()
     try:
         return _FACTORIES[name]()
     except KeyError:
