@@ -56,7 +56,8 @@ class FBConfig(FBModelConfig, FBTrainConfig, FBConservatismConfig, MemoryModelCo
     the USF and HILP baselines (:class:`~.sf.USFConfig`, :class:`~.sf.HILPConfig`) and the
     evaluation protocol (:class:`~thesislib.training.EvalProtocolConfig`). It is one flat
     value, so a run's cache key hashes all of it and :func:`dataclasses.replace` changes
-    any field; an agent reads only its parts."""
+    any field; each agent reads the parts it needs."""
+
 
 #: name -> (module, class, keyword arguments, config family)
 AGENTS: dict[str, tuple[str, str, dict, str]] = {
