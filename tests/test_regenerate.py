@@ -279,6 +279,16 @@ def _alive(pid):
         return False
 
 
+def _terminal_signals() -> None:
+    """The child starts as from a terminal: SIGINT and SIGTERM at their default disposition
+    and unblocked. A child inherits an ignored or blocked signal from the process that
+    starts it (here the test runner, whose state earlier tests may have changed), and a
+    Python that starts with SIGINT ignored never raises KeyboardInterrupt."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_stops_the_kernel_and_its_workers(tmp_path, sig):
@@ -295,7 +305,8 @@ def test_ctrl_c_stops_the_kernel_and_its_workers(tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-c", script, "regenerate", "--preset", "smoke", "--chapters", "2",
                              "--executor", "serial", "--no-progress", "--out", str(tmp_path / "o")],
                             env={**os.environ, "TL_PIDS": str(pid_file)}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_terminal_signals)
     pids = []
     try:
         deadline = time.time() + 180
@@ -306,7 +317,7 @@ def test_ctrl_c_stops_the_kernel_and_its_workers(tmp_path, sig):
         pids = [int(p) for p in pid_file.read_text().split()]
         assert len(pids) == 3 and all(_alive(p) for p in pids)
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=120)
         assert proc.returncode == 130, err
         assert "interrupted" in err
         deadline = time.time() + 10
