@@ -34,7 +34,7 @@ CONFIG_HOMES = {
     "PartialObservabilityConfig": "thesislib.experiments.ch04", "BuildingsConfig": "thesislib.experiments.ch05",
 }
 
-__all__ = ["Preset", "get_preset", "as_dict", "PRESET_NAMES", "UnknownPresetError", *CONFIG_HOMES]
+__all__ = ["Preset", "get_preset", "check_preset", "as_dict", "PRESET_NAMES", "UnknownPresetError", *CONFIG_HOMES]
 
 
 def _load_configs() -> None:
@@ -349,17 +349,20 @@ _FACTORIES = {"smoke": _smoke, "default": _default, "long": _long, "full": _full
 PRESET_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 
 
+def check_preset(name) -> None:
+    """Raise :class:`UnknownPresetError`, listing the valid names, unless ``name`` is a
+    preset or the name of one; builds nothing (so imports none of the configs' modules)."""
+    if not isinstance(name, Preset) and name not in _FACTORIES:
+        raise UnknownPresetError(f"unknown preset {name!r}; valid presets are: {', '.join(PRESET_NAMES)}")
+
+
 def get_preset(name: str) -> Preset:
     """Return the preset called ``name`` (one of :data:`PRESET_NAMES`)."""
+    check_preset(name)
     if isinstance(name, Preset):
         return name
     _load_configs()
-    try:
-        return _FACTORIES[name]()
-    except KeyError:
-        raise UnknownPresetError(
-            f"unknown preset {name!r}; valid presets are: {', '.join(PRESET_NAMES)}"
-        ) from None
+    return _FACTORIES[name]()
 
 
 def as_dict(config) -> dict:

@@ -46,7 +46,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .presets import get_preset
+from .presets import check_preset
 from .sweep import EXECUTORS, PROGRESS_ENV, check_slurm, check_submitit_options, format_progress
 from .utils import DEVICES
 
@@ -113,7 +113,7 @@ def notebook_paths(chapter: int, preset: str, out_dir: str | os.PathLike | None 
     """
     if not isinstance(chapter, int) or isinstance(chapter, bool) or chapter not in NOTEBOOKS:
         raise UnknownChapterError(f"unknown chapter {chapter!r}; chapters are {sorted(NOTEBOOKS)}")
-    get_preset(preset)  # raises with the valid names
+    check_preset(preset)  # raises with the valid names
     base = _base()
 
     def resolve(path: str | os.PathLike) -> Path:
@@ -423,7 +423,7 @@ def regenerate(*, preset: str = "default", chapters: Sequence[int] | None = None
     :data:`thesislib.sweep.SUBMITIT_OPTIONS`), for ``executor="submitit"`` only.
     """
     stream = stream or sys.stdout
-    get_preset(preset)  # raises with the list of valid presets
+    check_preset(preset)  # raises with the list of valid presets
     if device not in DEVICES:
         raise ValueError(f"unknown device {device!r}; valid devices are: {', '.join(DEVICES)}")
     if executor not in EXECUTORS:
