@@ -1,7 +1,8 @@
 """Speed of FB with memory (Chapter 4): the update step and the per-step evaluation latency.
 
     .venv/bin/python benchmarks/bench_fb_memory.py [--sizes default thesis] [--memories gru transformer s4d]
-        [--device cpu|cuda] [--threads 2] [--reps 3] [--out benchmarks/results/fb-memory-<device>.json]
+        [--engines eager compiled] [--context 32] [--device cpu|cuda] [--threads 2] [--reps 3]
+        [--out benchmarks/results/fb-memory-<device>.json]
 
 For every (size, memory model) it times ``agent.update`` of ``make("fbm", ...)`` on a fixed
 walker-shaped window batch (obs 24, action 6, batch 512, context L = 32 for F/π and for
@@ -11,7 +12,10 @@ is asked about (F for the data action and again for the actor's action, π at t 
 t+1, B once more for the task-sampling mixture), ``nn.GRU`` / ``nn.TransformerEncoderLayer``
 with a causal mask / an S4d recurrence stepped in a Python loop, per-parameter Adam, a Python
 loop for the gradient clamp and ``.item()`` on every metric. The ratio of the two is the
-speed-up the README's target (3x at ``default`` sizes) is stated against.
+speed-up the README's target (3x at ``default`` sizes) is stated against. With
+``--engines eager compiled`` the package's update is timed under both training engines
+(:mod:`thesislib.agents.engine`) in the same alternation; ``--context`` sets L for F/π and
+B alike (Chapter 4's ``default`` trains at 4 / 2).
 
 FLOPs of one update (``torch.utils.flop_counter``) over the machine's measured fp32 matmul
 rate give ``floor_ms``, the time the update would take at that rate.
@@ -57,6 +61,12 @@ def sizes(name: str) -> FBConfig:
     """The FB-M networks Chapter 4 trains at preset ``name`` (``thesis``: Appendix C's)."""
     base = FBConfig() if name == "thesis" else fb_config(get_preset(name))
     return dataclasses.replace(base, context_length=L, context_length_backward=L, batch_size=512)
+
+
+def set_context(length: int) -> None:
+    """L for every network, in the package's agents and the straightforward FB-M."""
+    global L
+    L = int(length)
 
 
 def sync(device) -> None:
@@ -323,10 +333,14 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--thesis-reps", type=int, default=1, help="repetitions at thesis sizes (slow on a CPU)")
     ap.add_argument("--no-plain", action="store_true", help="skip the straightforward FB-M")
+    ap.add_argument("--engines", nargs="+", default=["eager"], choices=["eager", "compiled"],
+                    help="the package's training engines to time side by side (thesislib.agents.engine)")
+    ap.add_argument("--context", type=int, default=L, help="context length L of F/π and of B")
     ap.add_argument("--note", default="", help="free text stored in the JSON (e.g. that the machine was shared)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    set_context(args.context)
     device = torch.device(args.device)
     rate = matmul_rate(device)
     print(f"matmul rate on {device}: {rate:.0f} GFLOP/s (fp32)", flush=True)
@@ -336,15 +350,30 @@ def main() -> None:
         reps = args.thesis_reps if size == "thesis" and device.type == "cpu" else args.reps
         for memory in args.memories:
             cfg = dataclasses.replace(base, memory=memory)
-            agent = make("fbm", OBS, ACT, cfg, seeds=(0,), device=device)
+            agents = {e: make("fbm", OBS, ACT, dataclasses.replace(cfg, engine=e), seeds=(0,), device=device)
+                      for e in args.engines}
+            agent = next(iter(agents.values()))
             b = window_batch(cfg.batch_size, agent.sequence_length, device)
-            step = [0]
+            first_s = {}
 
-            def upd():
-                step[0] += 1
-                agent.update(b, step[0])
+            def updater(a):
+                step = [0]
 
-            fns = {"thesislib": upd}
+                def upd():
+                    step[0] += 1
+                    a.update(b, step[0])
+
+                return upd
+
+            fns = {}
+            for e, a in agents.items():
+                fns[f"thesislib-{e}"] = updater(a)
+                t = time.perf_counter()
+                fns[f"thesislib-{e}"]()  # the compiled engine compiles here
+                first_s[e] = time.perf_counter() - t
+                if a.engine != e:
+                    raise SystemExit(f"{memory}: the {e} engine fell back to {a.engine} (see the warning)")
+            upd = fns[f"thesislib-{args.engines[0]}"]
             if not args.no_plain:
                 torch.manual_seed(0)
                 plain = PlainFBM(memory, cfg, device)
@@ -354,14 +383,24 @@ def main() -> None:
             load = os.getloadavg()[0]
             sec = time_pair(fns, device, 1, reps)
             row = dict(size=size, memory=memory, context_forward=L, context_backward=L, batch=cfg.batch_size,
-                       ms=sec["thesislib"] * 1e3, reps=reps, memory_embed=cfg.memory_embed, gru_hidden=cfg.gru_hidden,
+                       engine=args.engines[0], ms=sec[f"thesislib-{args.engines[0]}"] * 1e3, reps=reps, memory_embed=cfg.memory_embed, gru_hidden=cfg.gru_hidden,
                        transformer_dim=cfg.transformer_dim, s4d=[cfg.s4d_dim, cfg.s4d_state],
                        forward_hidden=list(cfg.forward_hidden), preprocessor_hidden=list(cfg.preprocessor_hidden),
                        load_average_1min=[round(load, 2), round(os.getloadavg()[0], 2)])
+            if "compiled" in agents:
+                row["compiled_ms"] = sec["thesislib-compiled"] * 1e3
+                row["first_compiled_update_s"] = first_s["compiled"]
+                if "eager" in agents:
+                    row["eager_ms"] = sec["thesislib-eager"] * 1e3
+                    row["compiled_speedup"] = row["eager_ms"] / row["compiled_ms"]
             if not args.no_plain:
                 row["straightforward_ms"] = sec["straightforward"] * 1e3
                 row["speedup"] = row["straightforward_ms"] / row["ms"]
-            row["gflop"] = flops_of(upd) / 1e9
+                if "compiled" in agents:
+                    row["compiled_speedup_vs_straightforward"] = row["straightforward_ms"] / row["compiled_ms"]
+            eager_agent = agents.get("eager") or make("fbm", OBS, ACT, dataclasses.replace(cfg, engine="eager"),
+                                                      seeds=(0,), device=device)
+            row["gflop"] = flops_of(updater(eager_agent)) / 1e9  # counted on the eager update
             row["floor_ms"] = row["gflop"] / rate * 1e3
             row["eval"] = eval_latency(agent, device)
             rows.append(row)

@@ -29,6 +29,8 @@ from thesislib.presets import WALKER_STEPS_LONG, get_preset  # noqa: E402
 TRAINING_RUNS = {3: "thesislib.training.train_run", 4: "thesislib.experiments.ch04_runs.pomdp_run"}
 _DEFAULT, _LONG = get_preset("default"), get_preset("long")
 DEFAULT_STEPS, LONG_STEPS = _DEFAULT.partial.fb.learning_steps, WALKER_STEPS_LONG[0]
+#: the domain whose runs `long` trains longer (its Chapter 3 budget's domain)
+(LONG_DOMAIN,) = {domain for domain, _, _ in _LONG.conservative.domain_budgets}
 DEFAULT_BUILDING_RUNS, LONG_BUILDING_RUNS = _DEFAULT.buildings.runs, _LONG.buildings.runs
 
 
@@ -59,7 +61,7 @@ def latest_runs(folder: Path) -> list[dict]:
     return by_code[max(newest, key=newest.get)]
 
 
-def compute_ratio(runs: list[dict], domain: str = "walker", steps_from: int = DEFAULT_STEPS,
+def compute_ratio(runs: list[dict], domain: str = LONG_DOMAIN, steps_from: int = DEFAULT_STEPS,
                   steps_to: int = LONG_STEPS) -> tuple[float, float, float]:
     """(default's summed run time, long's, their ratio): each ``domain`` run trained
     ``steps_from`` updates costs ``steps_to / steps_from`` times as much at `long`."""

@@ -5,7 +5,9 @@ each agent kind compiles in seconds; the compiled steps are shared across the te
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import math
 import warnings
 
 import numpy as np
@@ -176,11 +178,157 @@ def test_cuda_compiles_with_cuda_graphs(monkeypatch):
 
 
 def test_presets_train_the_fb_family_compiled_except_smoke():
-    for name in ("default", "full"):
+    for name in ("default", "long", "full"):
         p = get_preset(name)
         assert p.fb.engine == "compiled"
         assert (p.conservative.fb or p.fb).engine == "compiled"
         assert (p.partial.fb or p.fb).engine == "compiled"
+        assert (p.conservative.offline or p.offline).engine == "compiled"  # CQL
     assert get_preset("smoke").conservative.fb.engine == "eager"
+    assert get_preset("smoke").conservative.offline.engine == "eager"
     with pytest.raises(ValueError, match="engine must be one of"):
         make("fb", OBS, ACT, dataclasses.replace(TINY, engine="jit"))
+
+
+# --------------------------------------------------------------------------------------
+# FB-M and FB-stack (Chapter 4): window batches through the same pure step
+# --------------------------------------------------------------------------------------
+def _memory_pair(memory, route="all"):
+    from test_fb_memory import cfg_for
+
+    name = "fb_stack" if memory == "stack" else "fbm"
+    cfg = cfg_for("gru" if memory == "stack" else memory, route=route, engine="eager")
+    return (make(name, OBS_M, ACT_M, cfg, seeds=(0, 1)),
+            make(name, OBS_M, ACT_M, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1)))
+
+
+def _window_batches(agent, k):
+    from test_fb_memory import toy_dataset, window_batch
+
+    data = toy_dataset()
+    return [window_batch(agent, data, seed=i) for i in range(k)]
+
+
+OBS_M, ACT_M = 5, 2  # test_fb_memory's toy shapes
+
+
+def _assert_memory_agents_agree(eager, other, me, mo, memory):
+    for k in me:
+        assert mo[k] == pytest.approx(me[k], rel=RTOL_LOSS, abs=1e-4), k
+    for (name, pe), po in zip(eager.nets.named_parameters(), other.nets.parameters()):
+        if memory == "transformer" and name.endswith("qkv.bias"):
+            # the key bias adds q.b_k to every score of a query alike, so softmax makes its
+            # gradient zero in exact arithmetic: Adam turns each engine's rounding noise into
+            # +-lr steps, and only the query and value biases can be compared
+            pe, po = (p.reshape(*p.shape[:-1], 3, -1)[..., [0, 2], :] for p in (pe, po))
+        torch.testing.assert_close(po, pe, atol=ATOL_PARAMS, rtol=0, msg=lambda m: f"{memory} {name}: {m}")
+
+
+def test_the_unrolled_gru_is_nn_gru():
+    from thesislib.agents.memory import StackedGRU
+    from thesislib.agents.networks import make_generators
+
+    for layers in (1, 2):
+        gru = StackedGRU(5, 7, make_generators([0, 1, 2]), layers=layers)
+        x = torch.randn(3, 4, 6, 5)
+        for state in (None, (torch.randn(3, 4, layers, 7),)):
+            y, (h,) = gru(x, state)
+            yu, (hu,) = gru.unrolled(x, state)
+            torch.testing.assert_close(yu, y, atol=1e-6, rtol=1e-5)
+            torch.testing.assert_close(hu, h, atol=1e-6, rtol=1e-5)
+
+
+@pytest.mark.parametrize("memory,route", [("gru", "all"), ("gru", "b_only"), ("gru", "f_pi_only"),
+                                          ("transformer", "all"), ("s4d", "all"), ("stack", "all")])
+def test_the_pure_step_uncompiled_matches_eager_updates_with_memory(memory, route):
+    """FB-M's memory models and FB-stack: window batches through the engine's pure step
+    (the GRU unrolled, as the compiler sees it) against autograd + torch.optim, the actor's
+    gradient reaching its own memory encoder."""
+    torch.set_num_threads(1)
+    eager, pure = _memory_pair(memory, route)
+    step = engine.uncompiled_fb_step(pure)
+    pi_memory = next(pure.actor.s.parameters()).detach().clone()
+    for b in _window_batches(eager, 10):
+        me = eager.update(b)
+        t, seq = pure.batch_tensors(b), pure._sequence_tensors(b)
+        mp = {k: float(v) for k, v in step(t["obs"], t["action"], t["next_obs"], t["discount"],
+                                           pure.draw(t["obs"].shape[1]), seq).items()}
+    assert mp.keys() == me.keys()
+    _assert_memory_agents_agree(eager, pure, me, mp, memory)
+    if route != "b_only":  # π's memory encoder trained
+        assert not torch.equal(next(pure.actor.s.parameters()), pi_memory)
+
+
+def test_compiled_fbm_matches_eager_updates():
+    """The compiled GRU FB-M (one compilation, about 80 s on 2 cores)."""
+    torch.set_num_threads(1)
+    eager, compiled = _memory_pair("gru")
+    for b in _window_batches(eager, 10):
+        me, mc = eager.update(b), compiled.update(b)
+    assert compiled.engine == "compiled" and compiled._compiled is not None
+    _assert_memory_agents_agree(eager, compiled, me, mc, "gru")
+
+
+# --------------------------------------------------------------------------------------
+# CQL (Chapter 3's offline baseline)
+# --------------------------------------------------------------------------------------
+def _cql_pair(**changes):
+    from thesislib.presets import OfflineBaselineConfig
+
+    cfg = OfflineBaselineConfig(critic_hidden=(16, 16), actor_hidden=(16, 16), batch_size=N, lr=3e-4, **changes)
+    return (make("cql", OBS, ACT, cfg, seeds=(0, 1)),
+            make("cql", OBS, ACT, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1)))
+
+
+def _labelled(k=20, seed=0):
+    g = torch.Generator().manual_seed(seed + 100)
+    return [b | {"reward": torch.rand(S, N, generator=g)} for b in batches(k, seed)]
+
+
+def _assert_cql_agree(eager, other, me, mo):
+    for k in me:
+        assert float(mo[k]) == pytest.approx(me[k], rel=RTOL_LOSS, abs=1e-4), k
+    for (name, pe), po in zip(eager.nets.named_parameters(), other.nets.parameters()):
+        torch.testing.assert_close(po, pe, atol=ATOL_PARAMS, rtol=0, msg=lambda m: f"cql {name}: {m}")
+    assert not torch.equal(eager.log_temperature, torch.full((S,), math.log(0.1)))  # T moved, and moved alike
+    torch.testing.assert_close(other.log_temperature, eager.log_temperature, atol=1e-5, rtol=0)
+
+
+def test_the_cql_pure_step_uncompiled_matches_eager_updates():
+    torch.set_num_threads(1)
+    eager, pure = _cql_pair()
+    step = engine.uncompiled_cql_step(pure)
+    for b in _labelled():
+        me = eager.update(b)
+        t = pure._batch(b)
+        mp = step(t["obs"], t["action"], t["next_obs"], t["reward"], t["gamma"], pure.draw(N))
+    assert mp.keys() == me.keys()
+    _assert_cql_agree(eager, pure, me, mp)
+
+
+def test_compiled_cql_matches_eager_updates_and_resumes_from_a_checkpoint():
+    torch.set_num_threads(1)
+    eager, compiled = _cql_pair()
+    data = _labelled()
+    for b in data[:10]:
+        me, mc = eager.update(b), compiled.update(b)
+    assert compiled.engine == "compiled" and compiled._compiled is not None
+    _assert_cql_agree(eager, compiled, me, mc)
+    resumed = _cql_pair()[1]
+    # as from a checkpoint file (a state_dict shares the optimisers' tensors); the step rebinds to the new ones
+    resumed.load_state_dict(copy.deepcopy(compiled.state_dict()))
+    for b in data[10:]:
+        mc, mr = compiled.update(b), resumed.update(b)
+    assert mr == mc
+    for pc, pr in zip(compiled.nets.parameters(), resumed.nets.parameters()):
+        assert torch.equal(pc, pr)
+
+
+def test_lagrangian_cql_is_not_compiled_and_says_so(monkeypatch):
+    monkeypatch.setattr(engine, "_STEPS", {})
+    eager, compiled = _cql_pair(cql_lagrange=True)
+    b = _labelled(1)[0]
+    with pytest.warns(RuntimeWarning, match="compiled training engine is unavailable .*fixed α"):
+        mc = compiled.update(b)
+    assert compiled.engine == "eager"
+    assert mc == eager.update(b)

@@ -53,10 +53,8 @@ def __getattr__(name: str):
 
 
 def _default_of(name: str):
-    def make():
-        _load_configs()
-        return globals()[name]()
-    return make
+    """A ``default_factory`` building config class ``name`` once it is first needed."""
+    return lambda: __getattr__(name)()
 
 
 class UnknownPresetError(ValueError):
@@ -225,7 +223,8 @@ def _default() -> Preset:
             hilp_hidden=(256, 256),
         ),
         offline=OfflineBaselineConfig(
-            critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512
+            critic_hidden=(256, 256), actor_hidden=(256, 256), learning_steps=20_000, batch_size=512,
+            engine="compiled",
         ),
         conservative=ConservativeConfig(
             settings=(("point_mass_maze", "rnd", ("fb", "vcfb", "mcfb", "dvcfb", "cql")),
@@ -260,7 +259,7 @@ def _default() -> Preset:
                         # far as the thesis's 1e-4 x 1M updates allow (docs/ch03.md)
                         alpha_lr=1e-4 * 1_000_000 / ch3_steps),
             offline=OfflineBaselineConfig(critic_hidden=(64, 64), actor_hidden=(64, 64), learning_steps=ch3_steps,
-                                          batch_size=128, lr=3e-4),
+                                          batch_size=128, lr=3e-4, engine="compiled"),
         ),
         partial=PartialObservabilityConfig(
             # noisy and flickering walker, the failure modes, one changed-dynamics setting,
@@ -295,6 +294,10 @@ def _default() -> Preset:
     )
 
 
+#: (learning steps, evaluate every) of every walker run at `long` (docs/learning_budget.md)
+WALKER_STEPS_LONG = (30_000, 3_000)
+
+
 def _long() -> Preset:
     """`default`'s grids with the updates walker needs to learn: overnight on 2 cores.
 
@@ -315,10 +318,6 @@ def _long() -> Preset:
                                buildings=buildings)
 
 
-#: (learning steps, evaluate every) of every walker run at `long` (docs/learning_budget.md)
-WALKER_STEPS_LONG = (30_000, 3_000)
-
-
 def _full() -> Preset:
     return Preset(
         name="full",
@@ -336,7 +335,7 @@ def _full() -> Preset:
             memory_updates=1_000,
         ),
         fb=FBConfig(engine="compiled"),
-        offline=OfflineBaselineConfig(),
+        offline=OfflineBaselineConfig(engine="compiled"),
         partial=PartialObservabilityConfig(),
         buildings=BuildingsConfig(),
         # URLB's explorer: 1024 wide, batch 1024, one update every 2 environment steps

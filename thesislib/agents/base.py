@@ -41,6 +41,24 @@ def noisy_action(mu: torch.Tensor, noise: torch.Tensor, std: float, clip: float)
     return a - a.detach() + clamped.detach()
 
 
+#: training engines: one compiled pure-function step, or the eager reference (:mod:`.engine`)
+ENGINES = ("compiled", "eager")
+
+
+class Nets(nn.Module):
+    """An agent's networks under one module, so that :func:`torch.func.functional_call`
+    can run any of the agent's methods with every parameter swapped at once (the compiled
+    engine, :mod:`.engine`): ``nets(fn, *args)`` is ``fn(nets, *args)``."""
+
+    def __init__(self, **modules: nn.Module):
+        super().__init__()
+        for name, module in modules.items():
+            self.add_module(name, module)
+
+    def forward(self, fn, *args):
+        return fn(self, *args)
+
+
 class StackedAgent:
     """Seeds, device, per-seed random draws and checkpointing for an agent."""
 

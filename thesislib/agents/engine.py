@@ -39,6 +39,8 @@ from collections.abc import Callable
 import torch
 
 from . import losses
+from .fb import Prefix
+from .memory import unroll_gru
 
 #: compiled steps shared across agents: (kind, shapes, config, device) -> (template agent, step)
 _STEPS: dict[tuple, tuple[object, Callable]] = {}
@@ -107,18 +109,23 @@ def _build(agent) -> Callable:
     actor_names = [n for n in names if n.startswith("actor.")]
     target_names = [n for n in names if n.startswith(("F_target.", "B_target."))]
     source_of = {n: n.replace("_target.", ".", 1) for n in target_names}
+    buffers = dict(nets.named_buffers())  # constants (FB-stack's device anchor), read as they are
     h_fb, h_actor = _hyper(agent.fb_opt), _hyper(agent.actor_opt)
     conservative = agent.conservative != "none"
     h_alpha = _hyper(agent.alpha_opt) if conservative else None
     clip, polyak, budget = cfg.grad_clip, float(cfg.polyak), float(getattr(cfg, "conservative_budget", 0.0))
 
     def fb_fn(n, *args):
-        return agent.fb_objective(n, *args)
+        loss, (context, out) = agent.fb_objective(n, *args)
+        return loss, (_flat_context(context), out)
 
-    def actor_fn(n, context, noise):
+    def actor_fn(n, context, noise, seq):
+        context = _full_context(context)
+        if "pi_now" in context:  # π's memory embedding, taken again so that the actor's gradient reaches it
+            context["pi_now"] = agent._pi_embeddings(n, seq)[:, :, -2]
         return agent.actor_objective(n, context, noise)
 
-    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, r: dict) -> dict:
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, r: dict, seq: dict | None) -> dict:
         actor_p = {k: P[k] for k in actor_names}
 
         def objective(fb_p):
@@ -136,7 +143,7 @@ def _build(agent) -> Callable:
                 return losses.alpha(la_new).detach()
 
             loss, (context, out) = torch.func.functional_call(
-                nets, {**fb_p, **actor_p, **T}, (fb_fn, obs, action, next_obs, discount, None, r, alpha_of),
+                nets, {**fb_p, **actor_p, **T, **buffers}, (fb_fn, obs, action, next_obs, discount, seq, r, alpha_of),
                 strict=True)
             return loss, (context, out, dual)
 
@@ -150,8 +157,8 @@ def _build(agent) -> Callable:
             opt[k].copy_(v)
 
         def actor_objective(a_p):
-            pi = torch.func.functional_call(nets, {**{k: P[k] for k in fb_names}, **a_p, **T},
-                                            (actor_fn, context, r["noise"]), strict=True)
+            pi = torch.func.functional_call(nets, {**{k: P[k] for k in fb_names}, **a_p, **T, **buffers},
+                                            (actor_fn, context, r["noise"], seq), strict=True)
             return pi.sum(), pi.detach()
 
         a_grads, (_, pi_loss) = torch.func.grad_and_value(actor_objective, has_aux=True)(actor_p)
@@ -167,6 +174,23 @@ def _build(agent) -> Callable:
     return step
 
 
+def _flat_context(context: dict) -> dict:
+    """The actor's context with F's memory :class:`~.fb.Prefix` as plain tensors (what
+    :func:`torch.func.grad_and_value` lets a step return beside its loss)."""
+    f_pi = context["f_pi"]
+    if isinstance(f_pi, Prefix):
+        context = {**context, "f_pi": f_pi.obs, "f_pi_state": tuple(f_pi.state)}
+    return context
+
+
+def _full_context(context: dict) -> dict:
+    """:func:`_flat_context` undone."""
+    context = dict(context)
+    if "f_pi_state" in context:
+        context["f_pi"] = Prefix(tuple(context.pop("f_pi_state")), context["f_pi"])
+    return context
+
+
 def _compile(fn: Callable, device: torch.device) -> Callable:
     import torch._dynamo
 
@@ -174,6 +198,8 @@ def _compile(fn: Callable, device: torch.device) -> Callable:
     for name in ("recompile_limit", "cache_size_limit"):  # a sweep meets many batch shapes
         if hasattr(cfg, name):
             setattr(cfg, name, max(getattr(cfg, name), 64))
+    if hasattr(cfg, "allow_rnn"):  # let Dynamo trace nn.GRU modules (FB-M runs their unrolled form)
+        cfg.allow_rnn = True
     if device.type == "cuda":  # CUDA graphs: one launch per update
         return torch.compile(fn, mode="reduce-overhead", fullgraph=True, dynamic=False)
     # the C++ wrapper calls the kernels without Python in between (measured: 9.6 against
@@ -207,16 +233,16 @@ class FBStep:
             opt |= {"log_alpha": a.log_alpha.detach(), "alpha_m": m, "alpha_v": v, "alpha_t": t}
         self.opt = opt
 
-    def __call__(self, obs, action, next_obs, discount, r) -> dict[str, torch.Tensor]:
+    def __call__(self, obs, action, next_obs, discount, r, seq=None) -> dict[str, torch.Tensor]:
         if self.checked:
-            return self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r)
+            return self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r, seq)
         try:  # compilation happens at the first call; the draws are reused if it fails
-            out = self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r)
+            out = self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r, seq)
         except Exception as e:  # noqa: BLE001 - any compiler failure falls back, loudly
             _warn(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
             self.agent.engine = "eager"
             self.agent._compiled = None
-            metrics = self.agent._update(obs, action, next_obs, discount, None, r)
+            metrics = self.agent._update(obs, action, next_obs, discount, seq, r)
             return {k: v.detach().float().mean() for k, v in metrics.items()}
         self.checked = True
         return out
@@ -228,7 +254,7 @@ def _warn(why: str) -> None:
 
 
 def compiled_fb_step(agent) -> FBStep | None:
-    """The compiled update for ``agent`` (an :class:`~.fb.FB` without memory), shared with
+    """The compiled update for ``agent`` (an :class:`~.fb.FB`, FB-M or FB-stack), shared with
     every agent of the same kind, shapes and config in this process; None (with a
     one-line warning) where it cannot be built. ``THESISLIB_ENGINE=eager`` forces the
     eager engine without a warning (a user's explicit choice)."""
@@ -244,9 +270,153 @@ def compiled_fb_step(agent) -> FBStep | None:
         return None
 
 
+# --------------------------------------------------------------------------------------
+# CQL (the offline baseline of Chapter 3)
+# --------------------------------------------------------------------------------------
+def _adam_scalar(x, g, m, v, t, h: dict):
+    """Adam's step on one small tensor, out of place: ``(x, m, v, t)`` after it."""
+    b1, b2 = h["betas"]
+    m = torch.lerp(m, g, 1 - b1)
+    v = v * b2 + (1 - b2) * g * g
+    t = t + 1
+    x = x - h["lr"] / (1 - b1 ** t) * m / (v.sqrt() / torch.sqrt(1 - b2 ** t) + h["eps"])
+    return x, m, v, t
+
+
+def _build_cql(agent) -> Callable:
+    """The pure update of :class:`~.offline.CQL` (fixed α, the thesis's table): the critics'
+    step of :meth:`~.offline.CQL.critic_objective`, the temperature's step (its gradient
+    in closed form, ``-mean(log π + H_target)``), the actor's step of
+    :meth:`~.offline.CQL.actor_objective` at the updated critics, then the Polyak target."""
+    nets, cfg = agent.nets, agent.cfg
+    if cfg.cql_lagrange:
+        raise EngineUnavailable("the compiled CQL step implements the thesis's fixed α (cql_lagrange=False)")
+    names = [n for n, _ in nets.named_parameters()]
+    critic_names = [n for n in names if n.startswith("critic.")]
+    actor_names = [n for n in names if n.startswith("actor.")]
+    target_names = [n for n in names if n.startswith("critic_target.")]
+    h_c, h_a, h_t = _hyper(agent.critic_opt), _hyper(agent.actor_opt), _hyper(agent.temperature_opt)
+    polyak, H = float(cfg.cql_polyak), float(agent.target_entropy)
+
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, reward, gamma, r: dict) -> dict:
+        S = obs.shape[0]
+        fixed = torch.full((S,), float(cfg.cql_alpha), device=obs.device)
+
+        def critic_loss(c_p):
+            loss, out = torch.func.functional_call(
+                nets, {**c_p, **{k: P[k] for k in actor_names}, **T},
+                (lambda n: agent.critic_objective(obs, action, next_obs, reward, gamma, r, lambda _: fixed,
+                                                  opt["log_temperature"]),),
+                strict=True)
+            return loss.sum(), out
+
+        c_p = {k: P[k] for k in critic_names}
+        grads, (_, out) = torch.func.grad_and_value(critic_loss, has_aux=True)(c_p)
+        adam_([P[k] for k in critic_names], [grads[k] for k in critic_names], opt["critic_m"], opt["critic_v"],
+              opt["critic_t"], **h_c)
+
+        def actor_loss(a_p):
+            new = {}
+
+            def temperature_of(log_pi):  # the temperature's step first, as the eager engine
+                lt = opt["log_temperature"]
+                g = -(log_pi + H).mean(-1)  # d/d log T of losses.temperature_loss
+                x, m, v, t = _adam_scalar(lt, g, opt["temp_m"], opt["temp_v"], opt["temp_t"], h_t)
+                new.update(log_temperature=x, temp_m=m, temp_v=v, temp_t=t)
+                return x.exp().detach()
+
+            loss, a_out = torch.func.functional_call(
+                nets, {**{k: P[k] for k in critic_names}, **a_p, **T},
+                (lambda n: agent.actor_objective(obs, r, temperature_of),), strict=True)
+            return loss.sum(), (a_out, new)
+
+        a_grads, (_, (a_out, new)) = torch.func.grad_and_value(actor_loss, has_aux=True)(
+            {k: P[k] for k in actor_names})
+        adam_([P[k] for k in actor_names], [a_grads[k] for k in actor_names], opt["actor_m"], opt["actor_v"],
+              opt["actor_t"], **h_a)
+        for k, v in new.items():
+            opt[k].copy_(v)
+        for k in target_names:
+            T[k].lerp_(P[k.replace("critic_target.", "critic.", 1)], polyak)
+        return {k: v.float().mean() for k, v in {**out, **a_out}.items()}
+
+    return step
+
+
+class CQLStep:
+    """The compiled CQL update bound to one agent's tensors (:meth:`rebind` after loading a checkpoint)."""
+
+    def __init__(self, agent, step: Callable):
+        self.agent, self.fn = agent, step
+        self.checked = False
+        self.rebind()
+
+    def rebind(self) -> None:
+        a = self.agent
+        named = dict(a.nets.named_parameters())
+        self.P = {k: p.detach() for k, p in named.items() if not k.startswith("critic_target.")}
+        self.T = {k: p.detach() for k, p in named.items() if k.startswith("critic_target.")}
+        opt = {}
+        for prefix, o in (("critic", a.critic_opt), ("actor", a.actor_opt)):
+            params, m, v, t = _adam_state(o)
+            order = [k for k in named if k.startswith(f"{prefix}.")]
+            if [self.P[k].data_ptr() for k in order] != [p.data_ptr() for p in params]:
+                raise EngineUnavailable(f"the {prefix} optimiser's parameters are not the networks' in order")
+            opt |= {f"{prefix}_m": m, f"{prefix}_v": v, f"{prefix}_t": t}
+        _, (m,), (v,), (t,) = _adam_state(a.temperature_opt)
+        self.opt = opt | {"log_temperature": a.log_temperature.detach(), "temp_m": m, "temp_v": v, "temp_t": t}
+
+    def __call__(self, obs, action, next_obs, reward, gamma, r) -> dict[str, torch.Tensor]:
+        if self.checked:
+            return self.fn(self.P, self.T, self.opt, obs, action, next_obs, reward, gamma, r)
+        try:  # compilation happens at the first call; the draws are reused if it fails
+            out = self.fn(self.P, self.T, self.opt, obs, action, next_obs, reward, gamma, r)
+        except Exception as e:  # noqa: BLE001 - any compiler failure falls back, loudly
+            _warn(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            self.agent.engine = "eager"
+            self.agent._compiled = None
+            metrics = self.agent._update(obs, action, next_obs, reward, gamma, r)
+            return {k: v.detach().float().mean() for k, v in metrics.items()}
+        self.checked = True
+        return out
+
+
+def _cql_key(agent) -> tuple:
+    return ("CQL", agent.obs_dim, agent.action_dim, agent.S, repr(agent.cfg), str(agent.device))
+
+
+def compiled_cql_step(agent) -> CQLStep | None:
+    """The compiled update for a :class:`~.offline.CQL` agent, shared with every CQL agent
+    of the same shapes and config in this process; None (with a one-line warning) where it
+    cannot be built. ``THESISLIB_ENGINE=eager`` forces the eager engine without a warning."""
+    if os.environ.get("THESISLIB_ENGINE", "").lower() == "eager":
+        return None
+    try:
+        key = _cql_key(agent)
+        if key not in _STEPS:
+            _STEPS[key] = (agent, _compile(_build_cql(agent), agent.device))
+        return CQLStep(agent, _STEPS[key][1])
+    except Exception as e:  # noqa: BLE001
+        _warn(f"{type(e).__name__}: {e}")
+        return None
+
+
+def uncompiled_cql_step(agent) -> CQLStep:
+    """CQL's pure step run without compilation (tests)."""
+    return CQLStep(agent, _build_cql(agent))
+
+
 def uncompiled_fb_step(agent) -> FBStep:
-    """The engine's pure step run without compilation (tests: it isolates the compiler)."""
-    return FBStep(agent, _build(agent))
+    """The engine's pure step run without compilation (tests: it isolates the compiler),
+    with the GRU in the unrolled form the compiler sees."""
+    pure = _build(agent)
+
+    def step(*args):
+        with unroll_gru():
+            return pure(*args)
+
+    return FBStep(agent, step)
 
 
-__all__ = ["EngineUnavailable", "FBStep", "adam_", "compiled_fb_step", "uncompiled_fb_step"]
+__all__ = ["EngineUnavailable", "FBStep", "CQLStep", "adam_", "compiled_fb_step", "uncompiled_fb_step",
+           "compiled_cql_step", "uncompiled_cql_step"]

@@ -33,7 +33,7 @@ from torch import nn
 
 from ..nets import soft_update
 from . import losses
-from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
+from .base import ENGINES, AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
 from .memory import MEMORY_MODELS, State, encoder_for
 from .networks import StackedMLP, TwinHeads, normalise_rows
 
@@ -94,7 +94,8 @@ class FBTrainConfig:
     """How the FB family trains: "compiled" (one ``torch.compile``d pure-function update,
     :mod:`thesislib.agents.engine`; the `default` and `full` presets) or "eager" (autograd
     and ``torch.optim``: the reference, the fallback, and `smoke`, whose 40-update runs
-    would spend more time compiling than training). FB-M and FB-stack train eagerly."""
+    would spend more time compiling than training). FB-M and FB-stack compile too: their
+    GRU is traced in its unrolled form (:meth:`~.memory.StackedGRU.unrolled`)."""
 
 
 @dataclass(frozen=True)
@@ -124,8 +125,6 @@ CONSERVATIVE = ("none", "value", "measure", "directed")
 MEMORY = ("none", *MEMORY_MODELS)
 #: which networks get a memory model (Chapter 4 failure-mode / memory-model figures)
 MEMORY_ROUTES = ("all", "b_only", "f_pi_only")
-#: training engines: one compiled pure-function step, or the eager reference (:mod:`.engine`)
-ENGINES = ("compiled", "eager")
 
 
 @dataclass
@@ -289,20 +288,6 @@ def penalty_draws(agent, n: int) -> dict[str, torch.Tensor]:
     return {"unif": agent.rand(n_unif, n, agent.action_dim), "policy_noise": agent.randn(2 * N, n, agent.action_dim)}
 
 
-class Nets(nn.Module):
-    """An agent's networks under one module, so that :func:`torch.func.functional_call`
-    can run any of the agent's methods with every parameter swapped at once (the compiled
-    engine, :mod:`.engine`): ``nets(fn, *args)`` is ``fn(nets, *args)``."""
-
-    def __init__(self, **modules: nn.Module):
-        super().__init__()
-        for name, module in modules.items():
-            self.add_module(name, module)
-
-    def forward(self, fn, *args):
-        return fn(self, *args)
-
-
 class FB(StackedAgent):
     """FB, VC-FB, MC-FB or DVC-FB (``conservative``), for ``len(seeds)`` seeds at once;
     with ``memory`` FB with memory (FB-M, Chapter 4) or FB-stack.
@@ -361,7 +346,7 @@ class FB(StackedAgent):
         engine = getattr(cfg, "engine", "eager")
         if engine not in ENGINES:
             raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
-        #: "compiled" (:mod:`.engine`, memory-free FB family) or "eager" (autograd + torch.optim)
+        #: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)
         self.engine = engine
         self._compiled = None
 
@@ -454,14 +439,14 @@ class FB(StackedAgent):
             raise AgentConfigError(f"FB with memory {self.memory!r} trains on windows of {self.sequence_length} "
                                    "steps: sample them with thesislib.data.sequences.sample_stacked_sequences")
         r = self.draw(b["obs"].shape[1])
-        if seq is None and self._engine() is not None:
-            return self._compiled(b["obs"], b["action"], b["next_obs"], b["discount"], r)
+        if self._engine() is not None:
+            return self._compiled(b["obs"], b["action"], b["next_obs"], b["discount"], r, seq)
         metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"], seq, r)
         return {k: v.detach().float().mean() for k, v in metrics.items()}
 
     def _engine(self):
         """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
-        if self.engine != "compiled" or self.memory != "none":
+        if self.engine != "compiled":
             return None
         if self._compiled is None:
             from .engine import compiled_fb_step
@@ -518,10 +503,17 @@ class FB(StackedAgent):
         f_now = nets.F.prefix(tok_f[:, :, t - Lf + 1:t], obs)  # first L-1 tokens, from zeros
         with torch.no_grad():  # target window: t-L+2 .. t, then (o_{t+1}, a') at the end
             f_next = nets.F_target.prefix(tok_f[:, :, t - Lf + 2:t + 1], next_obs)
-        # π reads (o_tau, a_{tau-1}) from t-L+1: one pass gives its embeddings at t and t+1
-        h_pi, _ = nets.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - Lf + 1:], need_state=False,
-                               last=2)
+        h_pi = self._pi_embeddings(nets, seq)
         return obs, next_obs, f_now, f_next, h_pi[:, :, -2], h_pi[:, :, -1].detach(), b_in
+
+    def _pi_embeddings(self, nets, seq: dict[str, torch.Tensor]) -> torch.Tensor:
+        """π's memory embeddings at t and t+1 (``S x n x 2 x h``): π reads (o_tau, a_{tau-1})
+        tokens from t-L+1, and one pass gives both."""
+        o_f = seq["seq_obs"]
+        t = o_f.shape[2] - 2
+        h_pi, _ = nets.actor.s(torch.cat([o_f, seq["seq_prev_action"]], -1)[:, :, t - self.context_forward + 1:],
+                               need_state=False, last=2)
+        return h_pi
 
     def _pi(self, nets, h_s, obs, z):
         return nets.actor(obs, z) if h_s is None else nets.actor.from_embedding(h_s, obs, z)

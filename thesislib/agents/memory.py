@@ -38,6 +38,7 @@ stacked first and the MLP reads the stack).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -131,6 +132,8 @@ class StackedGRU(nn.Module):
         S, n, T, _ = x.shape
         if T == 0:
             return x.new_zeros(S, n, 0, self.hidden), state if state is not None else self.zero_state(S, n)
+        if unrolled_gru():
+            return self.unrolled(x, state)
         ys, hs = [], []
         for k, gru in enumerate(self.grus):
             h0 = None if state is None else state[0][k].transpose(0, 1).contiguous()
@@ -138,6 +141,64 @@ class StackedGRU(nn.Module):
             ys.append(y)
             hs.append(h.transpose(0, 1))
         return torch.stack(ys), (torch.stack(hs),)
+
+    def unrolled(self, x: torch.Tensor, state: State | None = None) -> tuple[torch.Tensor, State]:
+        """:meth:`forward` written out step by step, the seeds' weights stacked, as
+        :class:`torch.nn.GRU` defines its update (with ``*`` element-wise)::
+
+            r = sigmoid(W_ir x + b_ir + W_hr h + b_hr)
+            u = sigmoid(W_iz x + b_iz + W_hz h + b_hz)
+            c = tanh(W_in x + b_in + r * (W_hn h + b_hn))
+            h = (1 - u) * c + u * h
+
+        The compiled engine (:mod:`.engine`) runs this form, which a compiler can fuse
+        across the (short) window; the eager engine runs ``nn.GRU``'s own kernel. The two
+        agree to rounding (tested)."""
+        S, n, T, _ = x.shape
+        H = self.hidden
+        h_all = self.zero_state(S, n)[0].to(x.dtype) if state is None else state[0]  # S x n x layers x H
+        seq, last = x, []
+        for layer in range(self.layers):
+            w_ih = torch.stack([getattr(g, f"weight_ih_l{layer}") for g in self.grus])  # S x 3H x in
+            w_hh = torch.stack([getattr(g, f"weight_hh_l{layer}") for g in self.grus])  # S x 3H x H
+            b_ih = torch.stack([getattr(g, f"bias_ih_l{layer}") for g in self.grus]).unsqueeze(1)  # S x 1 x 3H
+            b_hh = torch.stack([getattr(g, f"bias_hh_l{layer}") for g in self.grus]).unsqueeze(1)
+            gi = torch.baddbmm(b_ih, seq.reshape(S, n * T, -1), w_ih.transpose(1, 2)).reshape(S, n, T, 3 * H)
+            h = h_all[:, :, layer]
+            ys = []
+            for t in range(T):
+                gh = torch.baddbmm(b_hh, h, w_hh.transpose(1, 2))  # S x n x 3H
+                i_r, i_u, i_c = gi[:, :, t].chunk(3, -1)
+                h_r, h_u, h_c = gh.chunk(3, -1)
+                r = torch.sigmoid(i_r + h_r)
+                u = torch.sigmoid(i_u + h_u)
+                c = torch.tanh(i_c + r * h_c)
+                h = torch.lerp(c, h, u)  # (1 - u) c + u h
+                ys.append(h)
+            seq = torch.stack(ys, 2)
+            last.append(h)
+        return seq, (torch.stack(last, 2),)
+
+
+#: set inside :func:`unroll_gru`
+_UNROLL = {"on": False}
+
+
+def unrolled_gru() -> bool:
+    """Whether :class:`StackedGRU` runs :meth:`~StackedGRU.unrolled`: while a compiler
+    traces (``nn.GRU``'s fused CPU kernel is opaque to it) or inside :func:`unroll_gru`
+    (the engine's pure step run uncompiled), never in the eager engine."""
+    return _UNROLL["on"] or torch.compiler.is_compiling()
+
+
+@contextlib.contextmanager
+def unroll_gru():
+    """Run every :class:`StackedGRU` in its unrolled form within the block."""
+    before, _UNROLL["on"] = _UNROLL["on"], True
+    try:
+        yield
+    finally:
+        _UNROLL["on"] = before
 
 
 # --------------------------------------------------------------------------------------

@@ -57,7 +57,7 @@ from torch import nn
 
 from ..nets import soft_update
 from . import losses
-from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
+from .base import ENGINES, AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
 from .networks import StackedMLP, TwinHeads
 
 
@@ -87,6 +87,10 @@ class OfflineTrainConfig:
     """γ on the point-mass maze."""
     polyak: float = 0.01
     """Target-critic Polyak coefficient of TD3 and GC-IQL."""
+    engine: str = "eager"
+    """How CQL trains: "compiled" (one ``torch.compile``d pure-function update,
+    :mod:`thesislib.agents.engine`) or "eager" (autograd and ``torch.optim``: the reference
+    and the fallback). TD3 and GC-IQL train eagerly."""
 
 
 @dataclass(frozen=True)
@@ -312,6 +316,13 @@ class CQL(_SingleTask):
             tensors.append("log_alpha")
         self._modules = ("critic", "critic_target", "actor")
         self._optimisers, self._tensors = tuple(optimisers), tuple(tensors)
+        engine = getattr(cfg, "engine", "eager")
+        if engine not in ENGINES:
+            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
+        #: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)
+        self.engine = engine
+        self._compiled = None
+        self.nets = Nets(critic=self.critic, critic_target=self.critic_target, actor=self.actor)
 
     def policy(self, obs: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised tanh-Gaussian action for standard-normal ``eps`` and its log-probability."""
@@ -320,57 +331,116 @@ class CQL(_SingleTask):
         u = mean + torch.exp(log_std) * eps
         return torch.tanh(u), losses.tanh_gaussian_log_prob(u, mean, log_std)
 
-    def update(self, batch, step: int = 0) -> dict[str, float]:
-        """One critic step (TD + α x CQL penalty), one temperature step and one actor step."""
-        cfg, b = self.cfg, self._batch(batch)
-        obs, action, next_obs = b["obs"], b["action"], b["next_obs"]
+    def draw(self, n: int) -> dict[str, torch.Tensor]:
+        """Every random number of one update on a batch of ``n``, per seed: the policy's
+        standard normals (``eps``: the target action, the actor's action, N at s, N at s')
+        and the N uniform actions. Both engines take them as inputs."""
+        N, A = int(self.cfg.cql_action_samples), self.action_dim
+        eps = self.randn(2 + 2 * N, n, A)
+        return {"eps": eps, "uniform": self.rand(N, n, A) * 2 - 1}
+
+    def critic_objective(self, obs, action, next_obs, reward, gamma, r, alpha_of, log_temperature):
+        """The critics' loss, TD + α x Eq. (CQL logsumexp) penalty, per seed, with
+        ``alpha_of(penalty)`` the α to weigh the penalty with (fixed, or after its dual step
+        when ``cql_lagrange``) and ``log_temperature`` SAC's (the soft backup's). Returns
+        ``(loss, metrics)``."""
+        cfg = self.cfg
         S, n, _ = obs.shape
         N, A = int(cfg.cql_action_samples), self.action_dim
-        eps = self.randn(2 + 2 * N, n, A)  # target action, actor action, N at s, N at s'
-        uniform = self.rand(N, n, A) * 2 - 1
+        eps = r["eps"]
         with torch.no_grad():
             next_a, next_logp = self.policy(next_obs, eps[:, 0])
             tq = self.q(next_obs, next_a, target=True)
             if cfg.cql_entropy_backup:  # SAC's soft value of s' (the reference's agents/cql)
-                tq = tq - self.log_temperature.exp()[:, None, None] * next_logp.unsqueeze(1)
-            target = losses.clipped_double_q_target(b["reward"], b["gamma"], tq[:, 0], tq[:, 1])
+                tq = tq - log_temperature.detach().exp()[:, None, None] * next_logp.unsqueeze(1)
+            target = losses.clipped_double_q_target(reward, gamma, tq[:, 0], tq[:, 1])
             a_s, _ = self.policy(_rep(obs, N), eps[:, 2:2 + N])
             a_next, _ = self.policy(_rep(next_obs, N), eps[:, 2 + N:])
         # one critic pass over [dataset action, N uniform, N π(.|s), N π(.|s')], all at s
-        actions = torch.cat([action.unsqueeze(1), uniform, a_s, a_next], 1)  # S x (1+3N) x n x A
+        actions = torch.cat([action.unsqueeze(1), r["uniform"], a_s, a_next], 1)  # S x (1+3N) x n x A
         K = actions.shape[1]
         Qall = self.q(_rep(obs, K).reshape(S, K * n, -1), actions.reshape(S, K * n, A)).reshape(S, 2, K, n)
         Q = Qall[:, :, 0]  # S x 2 x n
         td = losses.td_loss(Q, target.unsqueeze(1)).sum(1)
         penalty = losses.conservative_penalty(Qall, Q).sum(1)  # the data action is in the logsumexp (ExORL)
-        if cfg.cql_lagrange:
+        alpha = alpha_of(penalty)
+        loss = td + alpha * penalty
+        return loss, {"critic_loss": loss.detach(), "td_loss": td.detach(), "penalty": penalty.detach(),
+                      "alpha": alpha, "q": Q.detach().min(1).values.mean(-1)}
+
+    def actor_objective(self, obs, r, temperature_of):
+        """SAC's actor loss at reparameterised actions, per seed, with
+        ``temperature_of(log_pi)`` the entropy temperature after its own step. Returns
+        ``(loss, metrics)``."""
+        a, log_pi = self.policy(obs, r["eps"][:, 1])
+        temperature = temperature_of(log_pi.detach())
+        Qa = self.q(obs, a).min(1).values
+        pi_loss = losses.sac_actor_loss(Qa, log_pi, temperature)
+        return pi_loss, {"actor_loss": pi_loss.detach(), "temperature": temperature,
+                         "entropy": -log_pi.detach().mean(-1)}
+
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One critic step (TD + α x CQL penalty), one temperature step and one actor step."""
+        return mean_metrics(self.update_tensors(batch, step))
+
+    def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
+        """:meth:`update` with its metrics left on the device (0-d means over seeds)."""
+        b = self._batch(batch)
+        r = self.draw(b["obs"].shape[1])
+        if self._engine() is not None:
+            return self._compiled(b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], r)
+        out = self._update(b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], r)
+        return {k: v.detach().float().mean() for k, v in out.items()}
+
+    def _engine(self):
+        """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
+        if self.engine != "compiled":
+            return None
+        if self._compiled is None:
+            from .engine import compiled_cql_step
+
+            self._compiled = compiled_cql_step(self)
+            if self._compiled is None:  # compilation unavailable: warned once, run eagerly
+                self.engine = "eager"
+        return self._compiled
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if self._compiled is not None:  # the optimisers now hold new state tensors
+            self._compiled.rebind()
+
+    def _update(self, obs, action, next_obs, reward, gamma, r) -> dict[str, torch.Tensor]:
+        """The eager engine: the objectives through autograd and ``torch.optim``."""
+        cfg = self.cfg
+        S = obs.shape[0]
+
+        def alpha_of(penalty):
+            if not cfg.cql_lagrange:
+                return torch.full((S,), float(cfg.cql_alpha), device=self.device)
             a_loss = losses.alpha_loss(self.log_alpha, penalty, cfg.cql_lagrange_budget).sum()
             self.alpha_opt.zero_grad(set_to_none=True)
             a_loss.backward(inputs=[self.log_alpha])
             self.alpha_opt.step()
-            alpha = losses.alpha(self.log_alpha).detach()
-        else:
-            alpha = torch.full((S,), float(cfg.cql_alpha), device=self.device)
-        critic_loss = td + alpha * penalty
+            return losses.alpha(self.log_alpha).detach()
+
+        critic_loss, out = self.critic_objective(obs, action, next_obs, reward, gamma, r, alpha_of,
+                                                 self.log_temperature)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
         self.critic_opt.step()
 
         # ---- SAC actor and entropy temperature
-        a, log_pi = self.policy(obs, eps[:, 1])
-        t_loss = losses.temperature_loss(self.log_temperature, log_pi, self.target_entropy)
-        self.temperature_opt.zero_grad(set_to_none=True)
-        t_loss.sum().backward(inputs=[self.log_temperature])
-        self.temperature_opt.step()
-        temperature = self.log_temperature.detach().exp()
-        Qa = self.q(obs, a).min(1).values
-        pi_loss = losses.sac_actor_loss(Qa, log_pi, temperature)
+        def temperature_of(log_pi):
+            t_loss = losses.temperature_loss(self.log_temperature, log_pi, self.target_entropy)
+            self.temperature_opt.zero_grad(set_to_none=True)
+            t_loss.sum().backward(inputs=[self.log_temperature])
+            self.temperature_opt.step()
+            return self.log_temperature.detach().exp()
+
+        pi_loss, actor_out = self.actor_objective(obs, r, temperature_of)
         _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
         soft_update(self.critic_target, self.critic, cfg.cql_polyak)
-        return mean_metrics({"critic_loss": critic_loss.detach(), "td_loss": td.detach(),
-                             "penalty": penalty.detach(), "alpha": alpha, "actor_loss": pi_loss.detach(),
-                             "temperature": temperature, "entropy": -log_pi.detach().mean(-1),
-                             "q": Q.detach().min(1).values.mean(-1)})
+        return out | actor_out
 
     @torch.no_grad()
     def act(self, obs, task=None, eval: bool = True) -> torch.Tensor:
