@@ -249,7 +249,7 @@ def bench_size(args, size, fb_cfg, off_cfg, rates, device) -> list[dict]:
             print(rows[-1], flush=True)
     for method in args.methods:
         family = "offline" if method in ("cql", "td3", "gciql") else "fb"
-        engines = args.engines if method in ("fb", "vcfb", "mcfb", "dvcfb") else ["eager"]
+        engines = args.engines if method in ("fb", "vcfb", "mcfb", "dvcfb", "cql") else ["eager"]
         for precision in args.precisions:
             for S in args.seeds:
                 for engine in engines:
@@ -293,7 +293,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--engines", nargs="+", default=["eager"], choices=["eager", "compiled"],
-                    help="the FB family's training engines to time side by side (thesislib.agents.engine)")
+                    help="the training engines of the FB family and CQL to time side by side "
+                         "(thesislib.agents.engine)")
     ap.add_argument("--batches", nargs="+", type=int, default=None, help="batch sizes (default: the size's own)")
     ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
     ap.add_argument("--no-plain", action="store_true", help="skip the straightforward reference FB")

@@ -5,8 +5,8 @@
         [--out benchmarks/results/fb-memory-<device>.json]
 
 For every (size, memory model) it times ``agent.update`` of ``make("fbm", ...)`` on a fixed
-walker-shaped window batch (obs 24, action 6, batch 512, context L = 32 for F/π and for
-B), and a *straightforward* FB-M update at the same sizes in the same run: ``nn.Linear``
+walker-shaped window batch (obs 24, action 6, batch 512 unless ``--batch``, context L = 32
+for F/π and for B unless ``--context``), and a *straightforward* FB-M update at the same sizes in the same run: ``nn.Linear``
 layers, separate twin heads, each network re-encoding its whole window for every input it
 is asked about (F for the data action and again for the actor's action, π at t and again at
 t+1, B once more for the task-sampling mixture), ``nn.GRU`` / ``nn.TransformerEncoderLayer``
@@ -54,19 +54,19 @@ from thesislib.experiments.ch04 import fb_config
 from thesislib.presets import FBConfig, get_preset
 
 OBS, ACT = 24, 6  # walker
-L = 32
+L, BATCH = 32, 512
 
 
 def sizes(name: str) -> FBConfig:
     """The FB-M networks Chapter 4 trains at preset ``name`` (``thesis``: Appendix C's)."""
     base = FBConfig() if name == "thesis" else fb_config(get_preset(name))
-    return dataclasses.replace(base, context_length=L, context_length_backward=L, batch_size=512)
+    return dataclasses.replace(base, context_length=L, context_length_backward=L, batch_size=BATCH)
 
 
-def set_context(length: int) -> None:
-    """L for every network, in the package's agents and the straightforward FB-M."""
-    global L
-    L = int(length)
+def set_context(length: int, batch: int = 512) -> None:
+    """L for every network, in the package's agents and the straightforward FB-M, and the batch."""
+    global L, BATCH
+    L, BATCH = int(length), int(batch)
 
 
 def sync(device) -> None:
@@ -336,11 +336,12 @@ def main() -> None:
     ap.add_argument("--engines", nargs="+", default=["eager"], choices=["eager", "compiled"],
                     help="the package's training engines to time side by side (thesislib.agents.engine)")
     ap.add_argument("--context", type=int, default=L, help="context length L of F/π and of B")
+    ap.add_argument("--batch", type=int, default=BATCH, help="windows per update")
     ap.add_argument("--note", default="", help="free text stored in the JSON (e.g. that the machine was shared)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    set_context(args.context)
+    set_context(args.context, args.batch)
     device = torch.device(args.device)
     rate = matmul_rate(device)
     print(f"matmul rate on {device}: {rate:.0f} GFLOP/s (fp32)", flush=True)

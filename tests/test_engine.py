@@ -332,3 +332,64 @@ def test_lagrangian_cql_is_not_compiled_and_says_so(monkeypatch):
         mc = compiled.update(b)
     assert compiled.engine == "eager"
     assert mc == eager.update(b)
+
+
+# --------------------------------------------------------------------------------------
+# Successor features: SF-LAP, VC-SF, HILP
+# --------------------------------------------------------------------------------------
+def _sf_batches(k=20, seed=0):
+    g = torch.Generator().manual_seed(seed + 200)
+    return [b | {"future_obs": torch.randn(S, N, OBS, generator=g)} for b in batches(k, seed)]
+
+
+def _assert_sf_agree(eager, other, me, mo, method):
+    for k in me:
+        assert float(mo[k]) == pytest.approx(me[k], rel=RTOL_LOSS, abs=1e-4), k
+    for (name, pe), po in zip(eager.nets.named_parameters(), other.nets.parameters()):
+        if method == "hilp" and name.endswith(f"layers.{len(TINY.hilp_hidden)}.bias") and name.startswith("phi"):
+            # V(s, g) = -||φ(s) - φ(g)|| cannot see φ's output bias, so its gradient is zero in
+            # exact arithmetic and Adam turns rounding noise into +-lr steps (the running mean
+            # that centres φ follows that bias, so it is compared loosely below)
+            continue
+        torch.testing.assert_close(po, pe, atol=ATOL_PARAMS, rtol=0, msg=lambda m: f"{method} {name}: {m}")
+    for k in eager._tensors:
+        torch.testing.assert_close(getattr(other, k), getattr(eager, k), atol=2e-4, rtol=0, msg=k)
+
+
+@pytest.mark.parametrize("method,changes", [("sf_lap", {}), ("vcsf", {}), ("hilp", {}),
+                                            ("hilp", {"hilp_sf_loss": "vector"})])
+def test_the_sf_pure_step_uncompiled_matches_eager_updates(method, changes):
+    torch.set_num_threads(1)
+    cfg = dataclasses.replace(TINY, hilp_hidden=(16, 16), **changes)
+    eager = make(method, OBS, ACT, cfg, seeds=(0, 1))
+    pure = make(method, OBS, ACT, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1))
+    step = engine.uncompiled_sf_step(pure)
+    # HILP: 10 updates, before the drift of φ's unseen output bias (below) reaches ψ through the centring
+    for b in _sf_batches(10 if method == "hilp" else 20):
+        me = eager.update(b)
+        t = pure.batch_tensors(b)
+        mp = step(t["obs"], t["action"], t["next_obs"], t["discount"], t["future_obs"], pure.draw(N))
+    assert mp.keys() == me.keys()
+    _assert_sf_agree(eager, pure, me, mp, method)
+    if method == "hilp":
+        assert not torch.equal(pure.phi_mean, torch.zeros_like(pure.phi_mean))  # the running mean moved
+
+
+def test_the_first_compiled_hilp_update_equals_the_eager_one_closely():
+    """HILP, Chapter 4's USF baseline (one compilation). One update only: φ's output bias,
+    which V cannot see, takes Adam's first step of +-lr on the sign of each engine's
+    rounding noise, and the centred features pass that on to ψ from the second update on
+    (measured: 0.1% in ψ's loss after two updates)."""
+    torch.set_num_threads(1)
+    cfg = dataclasses.replace(TINY, hilp_hidden=(16, 16))
+    eager = make("hilp", OBS, ACT, cfg, seeds=(0, 1))
+    compiled = make("hilp", OBS, ACT, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1))
+    b = _sf_batches(1)[0]
+    me, mc = eager.update(b), compiled.update(b)
+    assert compiled.engine == "compiled" and compiled._compiled is not None
+    for k in me:
+        assert mc[k] == pytest.approx(me[k], rel=1e-5, abs=1e-6), k
+    for (name, pe), pc in zip(eager.nets.named_parameters(), compiled.nets.parameters()):
+        if not name.endswith(f"layers.{len(cfg.hilp_hidden)}.bias") or not name.startswith("phi"):
+            torch.testing.assert_close(pc, pe, atol=1e-6, rtol=1e-5, msg=lambda m: f"{name}: {m}")
+    torch.testing.assert_close(compiled.phi_mean, eager.phi_mean, atol=1e-8, rtol=0)

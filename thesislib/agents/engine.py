@@ -35,6 +35,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import torch
 
@@ -63,6 +64,16 @@ def adam_(params: list[torch.Tensor], grads: list[torch.Tensor], exp_avg: list[t
         step_size = lr / (1 - b1 ** t)
         denom = v.sqrt() / torch.sqrt(1 - b2 ** t) + eps
         p.sub_(step_size * m / denom)
+
+
+def _adam_scalar(x, g, m, v, t, h: dict):
+    """Adam's step on one small tensor, out of place: ``(x, m, v, t)`` after it."""
+    b1, b2 = h["betas"]
+    m = torch.lerp(m, g, 1 - b1)
+    v = v * b2 + (1 - b2) * g * g
+    t = t + 1
+    x = x - h["lr"] / (1 - b1 ** t) * m / (v.sqrt() / torch.sqrt(1 - b2 ** t) + h["eps"])
+    return x, m, v, t
 
 
 def _adam_state(opt: torch.optim.Optimizer) -> tuple[list, list, list, list]:
@@ -125,22 +136,17 @@ def _build(agent) -> Callable:
             context["pi_now"] = agent._pi_embeddings(n, seq)[:, :, -2]
         return agent.actor_objective(n, context, noise)
 
-    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, r: dict, seq: dict | None) -> dict:
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, r: dict, seq: dict | None = None) -> dict:
         actor_p = {k: P[k] for k in actor_names}
 
         def objective(fb_p):
             dual = {}
 
             def alpha_of(penalty):  # α's dual step first, as the eager engine's tune_alpha
-                la = opt["log_alpha"]
-                g = losses.alpha_loss_grad(la, penalty, budget)
-                m = torch.lerp(opt["alpha_m"], g, 1 - h_alpha["betas"][0])
-                v = opt["alpha_v"] * h_alpha["betas"][1] + (1 - h_alpha["betas"][1]) * g * g
-                t = opt["alpha_t"] + 1
-                step_size = h_alpha["lr"] / (1 - h_alpha["betas"][0] ** t)
-                la_new = la - step_size * m / (v.sqrt() / torch.sqrt(1 - h_alpha["betas"][1] ** t) + h_alpha["eps"])
-                dual.update(log_alpha=la_new, alpha_m=m, alpha_v=v, alpha_t=t)
-                return losses.alpha(la_new).detach()
+                g = losses.alpha_loss_grad(opt["log_alpha"], penalty, budget)
+                la, m, v, t = _adam_scalar(opt["log_alpha"], g, opt["alpha_m"], opt["alpha_v"], opt["alpha_t"], h_alpha)
+                dual.update(log_alpha=la, alpha_m=m, alpha_v=v, alpha_t=t)
+                return losses.alpha(la).detach()
 
             loss, (context, out) = torch.func.functional_call(
                 nets, {**fb_p, **actor_p, **T, **buffers}, (fb_fn, obs, action, next_obs, discount, seq, r, alpha_of),
@@ -207,45 +213,75 @@ def _compile(fn: Callable, device: torch.device) -> Callable:
     return torch.compile(fn, fullgraph=True, dynamic=False, options={"cpp_wrapper": True})
 
 
-class FBStep:
-    """The compiled update bound to one agent's tensors (:meth:`rebind` after loading a checkpoint)."""
+@dataclass(frozen=True)
+class Layout:
+    """How an agent's tensors enter its pure step: ``groups`` maps a name to (the
+    parameter-name prefixes one optimiser trains, that optimiser's attribute); ``targets``
+    are the prefixes of the Polyak targets; ``scalars`` maps a name to (a small trained
+    tensor's attribute, its optimiser's attribute: α, SAC's temperature); ``carried``
+    are tensors the step updates in place (HILP's running feature mean)."""
 
-    def __init__(self, agent, step: Callable):
-        self.agent, self.fn = agent, step
+    groups: dict[str, tuple[tuple[str, ...], str]]
+    targets: tuple[str, ...]
+    scalars: dict[str, tuple[str, str]] = field(default_factory=dict)
+    carried: tuple[str, ...] = ()
+
+
+class Step:
+    """A pure step bound to one agent's tensors, as ``step(P, T, opt, *inputs)`` reads them:
+    ``P`` the trained parameters by name, ``T`` the targets, ``opt`` every optimiser's Adam
+    state (``<group>_m``, ``_v``, ``_t``; a scalar's own value beside its ``<name>_m`` ...)
+    and the carried tensors. :meth:`rebind` after loading a checkpoint. ``eager(*inputs)``
+    trains the update eagerly instead, from the same draws, if compilation fails."""
+
+    def __init__(self, agent, step: Callable, layout: Layout, eager: Callable):
+        self.agent, self.fn, self.layout, self.eager = agent, step, layout, eager
         self.checked = False
         self.rebind()
 
     def rebind(self) -> None:
-        a = self.agent
+        a, lay = self.agent, self.layout
         named = dict(a.nets.named_parameters())
-        self.P = {k: p.detach() for k, p in named.items() if not k.startswith(("F_target.", "B_target."))}
-        self.T = {k: p.detach() for k, p in named.items() if k.startswith(("F_target.", "B_target."))}
+        self.P = {k: p.detach() for k, p in named.items() if not k.startswith(lay.targets)}
+        self.T = {k: p.detach() for k, p in named.items() if k.startswith(lay.targets)}
         opt = {}
-        for prefix, o in (("fb", a.fb_opt), ("actor", a.actor_opt)):
-            params, m, v, t = _adam_state(o)
+        for group, (prefixes, attr) in lay.groups.items():
+            params, m, v, t = _adam_state(getattr(a, attr))
             # the engine indexes parameters by name: the optimiser must hold them in the nets' order
-            order = [k for k in named if k.startswith(("F.", "B.") if prefix == "fb" else ("actor.",))]
+            order = [k for k in named if k.startswith(prefixes)]
             if [self.P[k].data_ptr() for k in order] != [p.data_ptr() for p in params]:
-                raise EngineUnavailable(f"the {prefix} optimiser's parameters are not the networks' in order")
-            opt |= {f"{prefix}_m": m, f"{prefix}_v": v, f"{prefix}_t": t}
-        if a.conservative != "none":
-            _, (m,), (v,), (t,) = _adam_state(a.alpha_opt)
-            opt |= {"log_alpha": a.log_alpha.detach(), "alpha_m": m, "alpha_v": v, "alpha_t": t}
+                raise EngineUnavailable(f"the {group} optimiser's parameters are not the networks' in order")
+            opt |= {f"{group}_m": m, f"{group}_v": v, f"{group}_t": t}
+        for name, (attr, opt_attr) in lay.scalars.items():
+            _, (m,), (v,), (t,) = _adam_state(getattr(a, opt_attr))
+            opt |= {attr: getattr(a, attr).detach(), f"{name}_m": m, f"{name}_v": v, f"{name}_t": t}
+        for attr in lay.carried:
+            opt[attr] = getattr(a, attr)
         self.opt = opt
 
-    def __call__(self, obs, action, next_obs, discount, r, seq=None) -> dict[str, torch.Tensor]:
+    def __call__(self, *inputs) -> dict[str, torch.Tensor]:
         if self.checked:
-            return self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r, seq)
+            return self.fn(self.P, self.T, self.opt, *inputs)
         try:  # compilation happens at the first call; the draws are reused if it fails
-            out = self.fn(self.P, self.T, self.opt, obs, action, next_obs, discount, r, seq)
+            out = self.fn(self.P, self.T, self.opt, *inputs)
         except Exception as e:  # noqa: BLE001 - any compiler failure falls back, loudly
             _warn(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
             self.agent.engine = "eager"
             self.agent._compiled = None
-            metrics = self.agent._update(obs, action, next_obs, discount, seq, r)
+            metrics = self.eager(*inputs)
             return {k: v.detach().float().mean() for k, v in metrics.items()}
         self.checked = True
         return out
+
+
+def _fb_layout(agent) -> Layout:
+    scalars = {"alpha": ("log_alpha", "alpha_opt")} if agent.conservative != "none" else {}
+    return Layout(groups={"fb": (("F.", "B."), "fb_opt"), "actor": (("actor.",), "actor_opt")},
+                  targets=("F_target.", "B_target."), scalars=scalars)
+
+
+def _fb_eager(agent) -> Callable:
+    return lambda obs, action, next_obs, discount, r, seq=None: agent._update(obs, action, next_obs, discount, seq, r)
 
 
 def _warn(why: str) -> None:
@@ -253,36 +289,17 @@ def _warn(why: str) -> None:
                   RuntimeWarning, stacklevel=3)
 
 
-def compiled_fb_step(agent) -> FBStep | None:
+def compiled_fb_step(agent) -> Step | None:
     """The compiled update for ``agent`` (an :class:`~.fb.FB`, FB-M or FB-stack), shared with
     every agent of the same kind, shapes and config in this process; None (with a
     one-line warning) where it cannot be built. ``THESISLIB_ENGINE=eager`` forces the
     eager engine without a warning (a user's explicit choice)."""
-    if os.environ.get("THESISLIB_ENGINE", "").lower() == "eager":
-        return None
-    try:
-        key = _key(agent)
-        if key not in _STEPS:
-            _STEPS[key] = (agent, _compile(_build(agent), agent.device))
-        return FBStep(agent, _STEPS[key][1])
-    except Exception as e:  # noqa: BLE001
-        _warn(f"{type(e).__name__}: {e}")
-        return None
+    return _shared_step(agent, _key(agent), _build, _fb_layout, _fb_eager(agent))
 
 
 # --------------------------------------------------------------------------------------
 # CQL (the offline baseline of Chapter 3)
 # --------------------------------------------------------------------------------------
-def _adam_scalar(x, g, m, v, t, h: dict):
-    """Adam's step on one small tensor, out of place: ``(x, m, v, t)`` after it."""
-    b1, b2 = h["betas"]
-    m = torch.lerp(m, g, 1 - b1)
-    v = v * b2 + (1 - b2) * g * g
-    t = t + 1
-    x = x - h["lr"] / (1 - b1 ** t) * m / (v.sqrt() / torch.sqrt(1 - b2 ** t) + h["eps"])
-    return x, m, v, t
-
-
 def _build_cql(agent) -> Callable:
     """The pure update of :class:`~.offline.CQL` (fixed α, the thesis's table): the critics'
     step of :meth:`~.offline.CQL.critic_objective`, the temperature's step (its gradient
@@ -343,70 +360,128 @@ def _build_cql(agent) -> Callable:
     return step
 
 
-class CQLStep:
-    """The compiled CQL update bound to one agent's tensors (:meth:`rebind` after loading a checkpoint)."""
-
-    def __init__(self, agent, step: Callable):
-        self.agent, self.fn = agent, step
-        self.checked = False
-        self.rebind()
-
-    def rebind(self) -> None:
-        a = self.agent
-        named = dict(a.nets.named_parameters())
-        self.P = {k: p.detach() for k, p in named.items() if not k.startswith("critic_target.")}
-        self.T = {k: p.detach() for k, p in named.items() if k.startswith("critic_target.")}
-        opt = {}
-        for prefix, o in (("critic", a.critic_opt), ("actor", a.actor_opt)):
-            params, m, v, t = _adam_state(o)
-            order = [k for k in named if k.startswith(f"{prefix}.")]
-            if [self.P[k].data_ptr() for k in order] != [p.data_ptr() for p in params]:
-                raise EngineUnavailable(f"the {prefix} optimiser's parameters are not the networks' in order")
-            opt |= {f"{prefix}_m": m, f"{prefix}_v": v, f"{prefix}_t": t}
-        _, (m,), (v,), (t,) = _adam_state(a.temperature_opt)
-        self.opt = opt | {"log_temperature": a.log_temperature.detach(), "temp_m": m, "temp_v": v, "temp_t": t}
-
-    def __call__(self, obs, action, next_obs, reward, gamma, r) -> dict[str, torch.Tensor]:
-        if self.checked:
-            return self.fn(self.P, self.T, self.opt, obs, action, next_obs, reward, gamma, r)
-        try:  # compilation happens at the first call; the draws are reused if it fails
-            out = self.fn(self.P, self.T, self.opt, obs, action, next_obs, reward, gamma, r)
-        except Exception as e:  # noqa: BLE001 - any compiler failure falls back, loudly
-            _warn(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
-            self.agent.engine = "eager"
-            self.agent._compiled = None
-            metrics = self.agent._update(obs, action, next_obs, reward, gamma, r)
-            return {k: v.detach().float().mean() for k, v in metrics.items()}
-        self.checked = True
-        return out
+def _cql_layout(agent) -> Layout:
+    return Layout(groups={"critic": (("critic.",), "critic_opt"), "actor": (("actor.",), "actor_opt")},
+                  targets=("critic_target.",), scalars={"temp": ("log_temperature", "temperature_opt")})
 
 
-def _cql_key(agent) -> tuple:
-    return ("CQL", agent.obs_dim, agent.action_dim, agent.S, repr(agent.cfg), str(agent.device))
-
-
-def compiled_cql_step(agent) -> CQLStep | None:
+def compiled_cql_step(agent) -> Step | None:
     """The compiled update for a :class:`~.offline.CQL` agent, shared with every CQL agent
     of the same shapes and config in this process; None (with a one-line warning) where it
     cannot be built. ``THESISLIB_ENGINE=eager`` forces the eager engine without a warning."""
+    return _shared_step(agent, ("CQL", agent.obs_dim, agent.action_dim, agent.S, repr(agent.cfg), str(agent.device)),
+                        _build_cql, _cql_layout, agent._update)
+
+
+def uncompiled_cql_step(agent) -> Step:
+    """CQL's pure step run without compilation (tests)."""
+    return Step(agent, _build_cql(agent), _cql_layout(agent), agent._update)
+
+
+# --------------------------------------------------------------------------------------
+# Successor features: SF-LAP, VC-SF and HILP (Chapters 3-4)
+# --------------------------------------------------------------------------------------
+def _build_sf(agent) -> Callable:
+    """The pure update of :class:`~.sf.SF`: ψ's and φ's gradient of
+    :meth:`~.sf.SF.sf_objective` (VC-SF's α dual step first), the element-wise clamp and
+    Adam on each, HILP's running feature mean, the actor's step of
+    :meth:`~.sf.SF.actor_objective` at the updated ψ, then the Polyak / EMA targets."""
+    nets, cfg = agent.nets, agent.cfg
+    names = [n for n, _ in nets.named_parameters()]
+    psi_names = [n for n in names if n.startswith("psi.")]
+    phi_names = [n for n in names if n.startswith("phi.")]
+    actor_names = [n for n in names if n.startswith("actor.")]
+    target_names = [n for n in names if n.startswith(("psi_target.", "phi_target."))]
+    h_psi, h_phi, h_actor = _hyper(agent.psi_opt), _hyper(agent.phi_opt), _hyper(agent.actor_opt)
+    h_alpha = _hyper(agent.alpha_opt) if agent.conservative != "none" else None
+    hilp = agent.features_kind == "hilp"
+    clip, budget = cfg.grad_clip, float(cfg.conservative_budget)
+    rate = {"psi_target.": float(cfg.polyak), "phi_target.": float(cfg.hilp_polyak)}
+
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, future_obs, r: dict) -> dict:
+        actor_p = {k: P[k] for k in actor_names}
+
+        def objective(sf_p):
+            dual = {}
+
+            def alpha_of(penalty):  # α's dual step first, as the eager engine's tune_alpha
+                g = losses.alpha_loss_grad(opt["log_alpha"], penalty, budget)
+                la, m, v, t = _adam_scalar(opt["log_alpha"], g, opt["alpha_m"], opt["alpha_v"], opt["alpha_t"], h_alpha)
+                dual.update(log_alpha=la, alpha_m=m, alpha_v=v, alpha_t=t)
+                return losses.alpha(la).detach()
+
+            loss, (context, out, mean) = torch.func.functional_call(
+                nets, {**sf_p, **actor_p, **T},
+                (lambda n: agent.sf_objective(obs, action, next_obs, discount, future_obs, r, alpha_of,
+                                              opt["phi_mean"] if hilp else None),), strict=True)
+            return loss, (context, out, mean if hilp else loss.detach(), dual)  # aux holds tensors only
+
+        sf_p = {k: P[k] for k in (*psi_names, *phi_names)}
+        grads, (_, (context, out, mean, dual)) = torch.func.grad_and_value(objective, has_aux=True)(sf_p)
+        for group, h in (("psi", h_psi), ("phi", h_phi)):
+            keys = psi_names if group == "psi" else phi_names
+            g = [grads[k] for k in keys]
+            if clip is not None:  # element-wise clamp of ψ's and φ's gradients
+                g = [x.clamp(-clip, clip) for x in g]
+            adam_([P[k] for k in keys], g, opt[f"{group}_m"], opt[f"{group}_v"], opt[f"{group}_t"], **h)
+        for k, v in dual.items():
+            opt[k].copy_(v)
+        if hilp:
+            opt["phi_mean"].copy_(mean)
+
+        def actor_objective(a_p):
+            pi = torch.func.functional_call(nets, {**{k: P[k] for k in (*psi_names, *phi_names)}, **a_p, **T},
+                                            (lambda n: agent.actor_objective(context, r["noise"]),), strict=True)
+            return pi.sum(), pi.detach()
+
+        a_grads, (_, pi_loss) = torch.func.grad_and_value(actor_objective, has_aux=True)(actor_p)
+        adam_([P[k] for k in actor_names], [a_grads[k] for k in actor_names], opt["actor_m"], opt["actor_v"],
+              opt["actor_t"], **h_actor)
+        for k in target_names:
+            prefix = k[:k.index(".") + 1]
+            T[k].lerp_(P[k.replace("_target.", ".", 1)], rate[prefix])
+        return {k: v.float().mean() for k, v in {**out, "actor_loss": pi_loss}.items()}
+
+    return step
+
+
+def _sf_layout(agent) -> Layout:
+    scalars = {"alpha": ("log_alpha", "alpha_opt")} if agent.conservative != "none" else {}
+    return Layout(groups={"psi": (("psi.",), "psi_opt"), "phi": (("phi.",), "phi_opt"),
+                          "actor": (("actor.",), "actor_opt")},
+                  targets=("psi_target.", "phi_target."), scalars=scalars,
+                  carried=("phi_mean",) if agent.features_kind == "hilp" else ())
+
+
+def compiled_sf_step(agent) -> Step | None:
+    """The compiled update for an :class:`~.sf.SF` agent (SF-LAP, VC-SF, HILP), shared
+    with every agent of the same kind, shapes and config in this process; None (with a
+    one-line warning) where it cannot be built. ``THESISLIB_ENGINE=eager`` forces the
+    eager engine without a warning."""
+    return _shared_step(agent, ("SF", agent.features_kind, agent.conservative, agent.obs_dim, agent.action_dim,
+                                agent.S, repr(agent.cfg), str(agent.device)), _build_sf, _sf_layout, agent._update)
+
+
+def uncompiled_sf_step(agent) -> Step:
+    """The SF agents' pure step run without compilation (tests)."""
+    return Step(agent, _build_sf(agent), _sf_layout(agent), agent._update)
+
+
+def _shared_step(agent, key: tuple, build: Callable, layout: Callable, eager: Callable) -> Step | None:
+    """The compiled step of ``key`` (built from ``agent`` as its template once per process),
+    bound to ``agent``; None, with a one-line warning, where it cannot be built."""
     if os.environ.get("THESISLIB_ENGINE", "").lower() == "eager":
         return None
     try:
-        key = _cql_key(agent)
         if key not in _STEPS:
-            _STEPS[key] = (agent, _compile(_build_cql(agent), agent.device))
-        return CQLStep(agent, _STEPS[key][1])
+            _STEPS[key] = (agent, _compile(build(agent), agent.device))
+        return Step(agent, _STEPS[key][1], layout(agent), eager)
     except Exception as e:  # noqa: BLE001
         _warn(f"{type(e).__name__}: {e}")
         return None
 
 
-def uncompiled_cql_step(agent) -> CQLStep:
-    """CQL's pure step run without compilation (tests)."""
-    return CQLStep(agent, _build_cql(agent))
-
-
-def uncompiled_fb_step(agent) -> FBStep:
+def uncompiled_fb_step(agent) -> Step:
     """The engine's pure step run without compilation (tests: it isolates the compiler),
     with the GRU in the unrolled form the compiler sees."""
     pure = _build(agent)
@@ -415,8 +490,8 @@ def uncompiled_fb_step(agent) -> FBStep:
         with unroll_gru():
             return pure(*args)
 
-    return FBStep(agent, step)
+    return Step(agent, step, _fb_layout(agent), _fb_eager(agent))
 
 
-__all__ = ["EngineUnavailable", "FBStep", "CQLStep", "adam_", "compiled_fb_step", "uncompiled_fb_step",
-           "compiled_cql_step", "uncompiled_cql_step"]
+__all__ = ["EngineUnavailable", "Layout", "Step", "adam_", "compiled_fb_step", "uncompiled_fb_step",
+           "compiled_cql_step", "uncompiled_cql_step", "compiled_sf_step", "uncompiled_sf_step"]

@@ -62,8 +62,8 @@ from torch import nn
 
 from ..nets import soft_update
 from . import losses
-from .base import AgentConfigError, StackedAgent, mean_metrics, noisy_action
-from .fb import Actor, BackwardNet, ForwardNet, _q, action_samples
+from .base import ENGINES, AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
+from .fb import Actor, BackwardNet, ForwardNet, _q, action_samples, penalty_draws
 from .networks import TwinHeads, normalise_rows
 
 
@@ -192,6 +192,13 @@ class SF(StackedAgent):
             optimisers.append("alpha_opt")
             tensors.append("log_alpha")
         self._modules, self._optimisers, self._tensors = tuple(modules), tuple(optimisers), tuple(tensors)
+        engine = getattr(cfg, "engine", "eager")
+        if engine not in ENGINES:
+            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
+        #: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)
+        self.engine = engine
+        self._compiled = None
+        self.nets = Nets(**{k: getattr(self, k) for k in modules})
 
     # ------------------------------------------------------------------ features
     def features(self, obs: torch.Tensor) -> torch.Tensor:
@@ -201,8 +208,10 @@ class SF(StackedAgent):
             return self.phi(obs)
         return self.phi(obs)[:, 0] - self.phi_mean
 
-    def _feature_loss(self, obs, next_obs, future_obs) -> tuple[torch.Tensor, torch.Tensor, dict]:
-        """The feature map's loss (``S``), φ(s') for ψ's TD target (no gradient) and metrics."""
+    def _feature_loss(self, obs, next_obs, future_obs, r, phi_mean):
+        """The feature map's loss (``S``), φ(s') for ψ's TD target (no gradient), metrics and
+        HILP's running mean after this batch (None for SF-LAP); ``phi_mean`` is the mean
+        before it and ``r`` the update's :meth:`draw`."""
         S, n, _ = obs.shape
         if self.features_kind == "laplacian":
             both = self.phi(torch.cat([obs, next_obs], 1))
@@ -210,14 +219,14 @@ class SF(StackedAgent):
             lap = losses.laplacian_loss(phi, phi_next, self.cfg.laplacian_reduction)
             orth = losses.orthonormality_loss(phi)
             return lap + self.cfg.orthonormality_coef * orth, phi_next.detach(), {"lap_loss": lap.detach(),
-                                                                                 "orth_loss": orth.detach()}
+                                                                                 "orth_loss": orth.detach()}, None
         cfg = self.cfg
         if future_obs is None:
             raise AgentConfigError("SF(features='hilp').update: the batch needs 'future_obs' (sample it with "
                                    f"future_gamma={self.future_gamma})")
         # goals: geometric future states, each replaced by a random batch state w.p. hilp_random_goal
-        random_goal = self.rand(n) < cfg.hilp_random_goal
-        goals = torch.where(random_goal.unsqueeze(-1), _gather_rows(obs, self.randperm(n)), future_obs)
+        random_goal = r["goal_mix"] < cfg.hilp_random_goal
+        goals = torch.where(random_goal.unsqueeze(-1), _gather_rows(obs, r["goal_perm"]), future_obs)
         reward, mask = losses.goal_reward(obs, goals)
         with torch.no_grad():
             t = self.phi_target(torch.cat([obs, next_obs, goals], 1))  # S x 2 x 3n x d
@@ -227,21 +236,21 @@ class SF(StackedAgent):
             gamma = cfg.hilp_discount * mask
             q = reward.unsqueeze(1) + gamma.unsqueeze(1) * next_v  # per head
             adv = reward + gamma * next_v.min(1).values - v_t
-            phi_next = self.phi(next_obs)[:, 0] - self.phi_mean
+            phi_next = self.phi(next_obs)[:, 0] - phi_mean
         online = self.phi(torch.cat([obs, goals], 1))
         v = losses.hilbert_value(online[:, :, :n], online[:, :, n:])  # S x 2 x n
         loss = losses.expectile_loss_by_advantage(adv.unsqueeze(1), q - v, cfg.hilp_expectile).sum(1)
-        with torch.no_grad():  # running mean of φ_1 (centred features)
-            self.phi_mean.lerp_(online[:, 0, :n].mean(1, keepdim=True), cfg.hilp_mean_momentum)
-        return loss, phi_next, {"hilp_value_loss": loss.detach(), "hilp_v": v.detach().mean((1, 2))}
+        # running mean of φ_1 (centred features)
+        mean = torch.lerp(phi_mean, online[:, 0, :n].detach().mean(1, keepdim=True), cfg.hilp_mean_momentum)
+        return loss, phi_next, {"hilp_value_loss": loss.detach(), "hilp_v": v.detach().mean((1, 2))}, mean
 
     # ------------------------------------------------------------------ z sampling
-    def sample_z(self, phi_next: torch.Tensor) -> torch.Tensor:
+    def sample_z(self, phi_next: torch.Tensor, r: dict[str, torch.Tensor]) -> torch.Tensor:
         """FB's mixture (Appendix C) with B(s) replaced by φ(s') of a shuffled batch state."""
         S, n, _ = phi_next.shape
-        z = normalise_rows(self.randn(n, self.d), math.sqrt(self.d))
-        mix = self.rand(n) < self.cfg.z_mix_ratio
-        zf = _gather_rows(phi_next, self.randperm(n))
+        z = normalise_rows(r["z"], math.sqrt(self.d))
+        mix = r["mix"] < self.cfg.z_mix_ratio
+        zf = _gather_rows(phi_next, r["perm"])
         if self.cfg.sf_z_whiten:  # the reference code: z = φ Σ⁻¹, Σ = E[φ φ^T] over the batch
             cov = zf.transpose(1, 2) @ zf / n
             zf = zf @ torch.linalg.pinv(cov)
@@ -249,18 +258,59 @@ class SF(StackedAgent):
         return torch.where(mix.unsqueeze(-1), zf, z)
 
     # ------------------------------------------------------------------ update
+    def draw(self, n: int) -> dict[str, torch.Tensor]:
+        """Every random number of one update on a batch of ``n``, from each seed's generator
+        in the order the update uses them: HILP's goal coin and shuffle, the task mixture's
+        sphere draw, coin and shuffle, the smoothing noise, and VC-SF's action samples
+        (:func:`~.fb.penalty_draws`). Both engines take them as inputs."""
+        r = {}
+        if self.features_kind == "hilp":
+            r |= {"goal_mix": self.rand(n), "goal_perm": self.randperm(n)}
+        r |= {"z": self.randn(n, self.d), "mix": self.rand(n), "perm": self.randperm(n),
+              "noise": self.randn(2, n, self.action_dim)}  # target-policy and actor smoothing noise
+        if self.conservative != "none":
+            r |= penalty_draws(self, n)
+        return r
+
     def update(self, batch, step: int = 0) -> dict[str, float]:
         """One gradient step of φ, ψ (+ α) and the actor on a ``S x n`` batch."""
-        b = self.batch_tensors(batch)
-        discount = b["discount"]
-        return mean_metrics(self._update(b["obs"], b["action"], b["next_obs"], discount, b.get("future_obs")))
+        return mean_metrics(self.update_tensors(batch, step))
 
-    def _update(self, obs, action, next_obs, discount, future_obs) -> dict[str, torch.Tensor]:
+    def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
+        """:meth:`update` with its metrics left on the device (0-d means over seeds)."""
+        b = self.batch_tensors(batch)
+        args = (b["obs"], b["action"], b["next_obs"], b["discount"], b.get("future_obs"))
+        r = self.draw(b["obs"].shape[1])
+        if self._engine() is not None:
+            return self._compiled(*args, r)
+        return {k: v.detach().float().mean() for k, v in self._update(*args, r).items()}
+
+    def _engine(self):
+        """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
+        if self.engine != "compiled":
+            return None
+        if self._compiled is None:
+            from .engine import compiled_sf_step
+
+            self._compiled = compiled_sf_step(self)
+            if self._compiled is None:  # compilation unavailable: warned once, run eagerly
+                self.engine = "eager"
+        return self._compiled
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if self._compiled is not None:  # the optimisers now hold new state tensors
+            self._compiled.rebind()
+
+    def sf_objective(self, obs, action, next_obs, discount, future_obs, r, alpha_of, phi_mean):
+        """φ's and ψ's loss, Eq. (USF loss) + the feature loss (+ α x Eq. (VC-SF loss)'s
+        penalty with ``alpha_of(penalty)`` the α after its dual step), summed over seeds.
+        Returns ``(loss, (context, metrics, HILP's new running mean or None))``; the context
+        is what the actor's step reads."""
         cfg = self.cfg
-        S, n, _ = obs.shape
-        phi_loss, phi_next, out = self._feature_loss(obs, next_obs, future_obs)
-        z = self.sample_z(phi_next)
-        noise = self.randn(2, n, self.action_dim)  # target-policy and actor smoothing noise
+        phi_loss, phi_next, out, mean = self._feature_loss(obs, next_obs, future_obs, r, phi_mean)
+        z = self.sample_z(phi_next, r)
+        noise = r["noise"]
         # ---- ψ update, Eq. (USF loss) with clipped double-Q targets
         with torch.no_grad():
             next_a = noisy_action(self.actor(next_obs, z), noise[:, 0], cfg.policy_noise_std, cfg.policy_noise_clip)
@@ -278,13 +328,34 @@ class SF(StackedAgent):
         out |= {"sf_loss": sf.detach()}
         # ---- VC-SF: Eq. (VC-SF loss) with α from Eq. (α Lagrangian)
         if self.conservative == "value":
-            penalty = self._penalty(obs, next_obs, z, P, h_sz, Q)
-            alpha = self.tune_alpha(penalty, cfg.conservative_budget)
+            penalty = self._penalty(obs, next_obs, z, P, h_sz, Q, r)
+            alpha = alpha_of(penalty)
             loss = loss + alpha * penalty
             out |= {"penalty": penalty.detach(), "alpha": alpha}
+        out["q"] = Q.detach().min(1).values.mean(-1)
+        return loss.sum(), ({"obs": obs, "z": z, "h_sz": h_sz.detach()}, out, mean)
+
+    def actor_objective(self, context, noise):
+        """The actor's loss: maximise ``min(ψ_1^T z, ψ_2^T z)`` at smoothed policy actions,
+        per seed, with ψ read (not trained) after its step."""
+        cfg = self.cfg
+        obs, z = context["obs"], context["z"]
+        a = noisy_action(self.actor(obs, z), noise[:, 1], cfg.policy_noise_std, cfg.policy_noise_clip)
+        Qa = _q(self.psi.from_sz(obs, a, context["h_sz"]), z)
+        return losses.actor_loss(Qa[:, 0], Qa[:, 1])
+
+    def _update(self, obs, action, next_obs, discount, future_obs, r) -> dict[str, torch.Tensor]:
+        """The eager engine: the objectives through autograd and ``torch.optim``."""
+        cfg = self.cfg
+        phi_mean = self.phi_mean if self.features_kind == "hilp" else None
+        loss, (context, out, mean) = self.sf_objective(
+            obs, action, next_obs, discount, future_obs, r,
+            lambda penalty: self.tune_alpha(penalty, cfg.conservative_budget), phi_mean)
+        if mean is not None:
+            self.phi_mean.copy_(mean)
         self.psi_opt.zero_grad(set_to_none=True)
         self.phi_opt.zero_grad(set_to_none=True)
-        loss.sum().backward()
+        loss.backward()
         if cfg.grad_clip is not None:  # element-wise clamp of ψ's and φ's gradients
             grads = [p.grad for opt in (self.psi_opt, self.phi_opt) for p in opt.param_groups[0]["params"]
                      if p.grad is not None]
@@ -294,9 +365,7 @@ class SF(StackedAgent):
         self.phi_opt.step()
 
         # ---- actor: maximise min(ψ_1^T z, ψ_2^T z) at smoothed policy actions
-        a = noisy_action(self.actor(obs, z), noise[:, 1], cfg.policy_noise_std, cfg.policy_noise_clip)
-        Qa = _q(self.psi.from_sz(obs, a, h_sz.detach()), z)
-        pi_loss = losses.actor_loss(Qa[:, 0], Qa[:, 1])
+        pi_loss = self.actor_objective(context, r["noise"])
         params = list(self.actor.parameters())
         for p, gr in zip(params, torch.autograd.grad(pi_loss.sum(), params)):  # no gradient into ψ
             p.grad = gr
@@ -306,12 +375,12 @@ class SF(StackedAgent):
         soft_update(self.psi_target, self.psi, cfg.polyak)
         if self.features_kind == "hilp":
             soft_update(self.phi_target, self.phi, cfg.hilp_polyak)
-        return out | {"actor_loss": pi_loss.detach(), "q": Q.detach().min(1).values.mean(-1)}
+        return out | {"actor_loss": pi_loss.detach()}
 
-    def _penalty(self, obs, next_obs, z, P, h_sz, Q) -> torch.Tensor:
+    def _penalty(self, obs, next_obs, z, P, h_sz, Q, r) -> torch.Tensor:
         """VC-SF's penalty: Eq. (logsumexp) with ``ψ^T z`` for ``F^T z``, summed over heads (``S``)."""
         S, n, _ = obs.shape
-        states, actions = action_samples(self, obs, next_obs, z)
+        states, actions = action_samples(self, obs, next_obs, z, r)
         K = actions.shape[1]
         flat_states = states.reshape(S, K * n, -1)
         if self.cfg.penalty_samples == "reference":
