@@ -35,16 +35,20 @@ from thesislib.agents import make
 from thesislib.presets import FBConfig, OfflineBaselineConfig, get_preset
 
 OBS, ACT = 24, 6  # walker
+#: the methods with a compiled training step (thesislib.agents.engine)
+COMPILED = ("fb", "vcfb", "mcfb", "dvcfb", "cql", "sf_lap", "vcsf", "hilp")
 
 
 def sizes(name: str) -> tuple[FBConfig, OfflineBaselineConfig]:
-    """``thesis`` (Appendix C), ``ch3`` (the `default` preset's Chapter 3 networks: 64 wide,
-    batch 128, d = 32) or a preset's own FB networks."""
+    """``thesis`` (Appendix C), ``ch3`` / ``ch4`` (the `default` preset's Chapter 3 / 4
+    networks: 64 wide, batch 128, d = 32) or a preset's own FB networks."""
     if name == "thesis":
         return FBConfig(), OfflineBaselineConfig()
-    p = get_preset("default" if name == "ch3" else name)
+    p = get_preset("default" if name in ("ch3", "ch4") else name)
     if name == "ch3":
         return p.conservative.fb, p.conservative.offline
+    if name == "ch4":
+        return p.partial.fb, p.conservative.offline
     return p.fb, p.offline
 
 
@@ -249,7 +253,7 @@ def bench_size(args, size, fb_cfg, off_cfg, rates, device) -> list[dict]:
             print(rows[-1], flush=True)
     for method in args.methods:
         family = "offline" if method in ("cql", "td3", "gciql") else "fb"
-        engines = args.engines if method in ("fb", "vcfb", "mcfb", "dvcfb", "cql") else ["eager"]
+        engines = args.engines if method in COMPILED else ["eager"]
         for precision in args.precisions:
             for S in args.seeds:
                 for engine in engines:
@@ -293,7 +297,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--engines", nargs="+", default=["eager"], choices=["eager", "compiled"],
-                    help="the training engines of the FB family and CQL to time side by side "
+                    help="the training engines to time side by side for the methods that have both "
                          "(thesislib.agents.engine)")
     ap.add_argument("--batches", nargs="+", type=int, default=None, help="batch sizes (default: the size's own)")
     ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])

@@ -272,17 +272,18 @@ def test_compiled_fbm_matches_eager_updates():
 # --------------------------------------------------------------------------------------
 # CQL (Chapter 3's offline baseline)
 # --------------------------------------------------------------------------------------
-def _cql_pair(**changes):
+def _cql_pair(method="cql", **changes):
     from thesislib.presets import OfflineBaselineConfig
 
     cfg = OfflineBaselineConfig(critic_hidden=(16, 16), actor_hidden=(16, 16), batch_size=N, lr=3e-4, **changes)
-    return (make("cql", OBS, ACT, cfg, seeds=(0, 1)),
-            make("cql", OBS, ACT, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1)))
+    return (make(method, OBS, ACT, cfg, seeds=(0, 1)),
+            make(method, OBS, ACT, dataclasses.replace(cfg, engine="compiled"), seeds=(0, 1)))
 
 
 def _labelled(k=20, seed=0):
     g = torch.Generator().manual_seed(seed + 100)
-    return [b | {"reward": torch.rand(S, N, generator=g)} for b in batches(k, seed)]
+    return [b | {"reward": torch.rand(S, N, generator=g), "future_obs": torch.randn(S, N, OBS, generator=g)}
+            for b in batches(k, seed)]
 
 
 def _assert_cql_agree(eager, other, me, mo):
@@ -297,7 +298,7 @@ def _assert_cql_agree(eager, other, me, mo):
 def test_the_cql_pure_step_uncompiled_matches_eager_updates():
     torch.set_num_threads(1)
     eager, pure = _cql_pair()
-    step = engine.uncompiled_cql_step(pure)
+    step = engine.uncompiled_offline_step(pure)
     for b in _labelled():
         me = eager.update(b)
         t = pure._batch(b)
@@ -393,3 +394,44 @@ def test_the_first_compiled_hilp_update_equals_the_eager_one_closely():
         if not name.endswith(f"layers.{len(cfg.hilp_hidden)}.bias") or not name.startswith("phi"):
             torch.testing.assert_close(pc, pe, atol=1e-6, rtol=1e-5, msg=lambda m: f"{name}: {m}")
     torch.testing.assert_close(compiled.phi_mean, eager.phi_mean, atol=1e-8, rtol=0)
+
+
+# --------------------------------------------------------------------------------------
+# TD3 and GC-IQL (the `full` preset's other offline baselines)
+# --------------------------------------------------------------------------------------
+def _pure_offline_update(agent, step, b, k):
+    if type(agent).__name__ == "TD3":
+        t = agent._batch(b)
+        return step(t["obs"], t["action"], t["next_obs"], t["reward"], t["gamma"], agent.draw(N),
+                    k % int(agent.cfg.td3_actor_delay) == 0)
+    t = agent.batch_tensors(b)
+    return step(t["obs"], t["action"], t["next_obs"], t["discount"], t["future_obs"], agent.draw(N))
+
+
+@pytest.mark.parametrize("method,changes", [("td3", {}), ("td3", {"td3_actor_delay": 2, "td3_target_actor": True}),
+                                            ("gciql", {})])
+def test_the_td3_and_gciql_pure_steps_uncompiled_match_eager_updates(method, changes):
+    torch.set_num_threads(1)
+    eager, pure = _cql_pair(method, **changes)
+    step = engine.uncompiled_offline_step(pure)
+    for k, b in enumerate(_labelled(), start=1):
+        me = eager.update(b, k)
+        mp = _pure_offline_update(pure, step, b, k)
+    assert mp.keys() == me.keys()
+    for key in me:
+        assert float(mp[key]) == pytest.approx(me[key], rel=RTOL_LOSS, abs=1e-4), key
+    for (name, pe), pp in zip(eager.nets.named_parameters(), pure.nets.parameters()):
+        torch.testing.assert_close(pp, pe, atol=ATOL_PARAMS, rtol=0, msg=lambda m: f"{method} {name}: {m}")
+
+
+@pytest.mark.parametrize("method", ["td3", "gciql"])
+def test_compiled_td3_and_gciql_match_eager_updates(method):
+    torch.set_num_threads(1)
+    eager, compiled = _cql_pair(method)
+    for k, b in enumerate(_labelled(10), start=1):
+        me, mc = eager.update(b, k), compiled.update(b, k)
+    assert compiled.engine == "compiled" and compiled._compiled is not None
+    for key in me:
+        assert mc[key] == pytest.approx(me[key], rel=RTOL_LOSS, abs=1e-4), key
+    for (name, pe), pc in zip(eager.nets.named_parameters(), compiled.nets.parameters()):
+        torch.testing.assert_close(pc, pe, atol=ATOL_PARAMS, rtol=0, msg=lambda m: f"{method} {name}: {m}")

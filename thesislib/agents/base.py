@@ -66,6 +66,10 @@ class StackedAgent:
     _modules: tuple[str, ...] = ()
     _optimisers: tuple[str, ...] = ()
     _tensors: tuple[str, ...] = ()
+    #: the function of :mod:`.engine` that builds this kind's compiled update (None: eager only)
+    _compiled_step: str | None = None
+    engine: str = "eager"
+    _compiled = None
 
     def __init__(self, obs_dim: int, action_dim: int, *, seeds: Sequence[int] = (0,),
                  device: torch.device | str | None = "cpu"):
@@ -188,6 +192,38 @@ class StackedAgent:
                 getattr(self, k).copy_(state["tensors"][k])
         for g, s in zip(self.generators, state["generators"]):
             g.set_state(s.cpu() if self.device.type == "cpu" else s)
+        if self._compiled is not None:  # the optimisers now hold new state tensors
+            self._compiled.rebind()
+
+    # ------------------------------------------------------------------ training engine
+    def adam_kind(self, scalar: bool = False) -> dict:
+        """``torch.optim.Adam``'s implementation for this agent's optimisers: fused on CUDA
+        (its step counters live on the GPU, where the compiled engine updates them), and on
+        a CPU the one each agent has always used (``foreach``; the default for a scalar),
+        so that CPU runs keep their numbers."""
+        if self.device.type == "cuda":
+            return {"fused": True}
+        return {} if scalar else {"foreach": True}
+
+    def _init_engine(self, cfg) -> None:
+        """Read ``cfg.engine``: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)."""
+        engine = getattr(cfg, "engine", "eager")
+        if engine not in ENGINES:
+            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
+        self.engine, self._compiled = engine, None
+
+    def _engine(self):
+        """The compiled step for this agent (built at the first update), or None for the
+        eager engine (asked for, or compilation unavailable: warned once by the engine)."""
+        if self.engine != "compiled" or self._compiled_step is None:
+            return None
+        if self._compiled is None:
+            from . import engine
+
+            self._compiled = getattr(engine, self._compiled_step)(self)
+            if self._compiled is None:
+                self.engine = "eager"
+        return self._compiled
 
     def parameters_of(self, *names: str) -> list[nn.Parameter]:
         return [p for n in names for p in getattr(self, n).parameters()]

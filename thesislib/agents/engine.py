@@ -1,4 +1,6 @@
-"""The compiled training engine of the FB family (FB, VC-FB, MC-FB, DVC-FB; Chapter 3).
+"""The compiled training engine of the Chapter 3-4 agents: the FB family (FB, VC-FB,
+MC-FB, DVC-FB), FB-M and FB-stack, the offline baselines (CQL, TD3, GC-IQL) and the
+successor-feature agents (SF-LAP, VC-SF, HILP).
 
 At the sizes this package runs on a CPU, one eager FB update costs far more than its
 arithmetic: every small matmul, layer norm and optimiser kernel pays Python and
@@ -23,6 +25,13 @@ tensors of the agent's optimisers, so checkpoints are the eager engine's and a r
 switch engine at any step. The random numbers of an update are drawn eagerly from the
 seeds' generators (:meth:`~.fb.FB.draw`) and passed in as the step's random key: both
 engines see the same numbers, and a stacked seed ``k`` still trains as a separate run.
+
+FB-M's windows go through the same step (:meth:`~.fb.FB.fb_objective` reads them), its
+GRU in the unrolled form a compiler can trace (:meth:`~.memory.StackedGRU.unrolled`).
+The offline baselines' steps (:func:`_build_cql`, :func:`_build_td3`,
+:func:`_build_gciql`) and the successor features' (:func:`_build_sf`) follow the same
+pattern over their own objectives; :class:`Layout` says which optimiser trains
+which parameters, and :class:`Step` binds a step to one agent's tensors.
 
 On CPU the step is compiled with inductor; on CUDA with ``mode="reduce-overhead"`` (CUDA
 graphs). A compiled step is shared by every agent of the same kind, shapes and config
@@ -373,9 +382,96 @@ def compiled_cql_step(agent) -> Step | None:
                         _build_cql, _cql_layout, agent._update)
 
 
-def uncompiled_cql_step(agent) -> Step:
-    """CQL's pure step run without compilation (tests)."""
-    return Step(agent, _build_cql(agent), _cql_layout(agent), agent._update)
+def _grad_step(nets, P, T, opt, group: str, keys: list, others: list, fn: Callable, h: dict):
+    """Adam on the parameters ``keys`` (optimiser ``group``) down the gradient of
+    ``fn(nets) -> (per-seed loss, aux)``, with the ``others`` and the targets read as they
+    are; returns ``aux``."""
+
+    def loss_of(p):
+        loss, aux = torch.func.functional_call(nets, {**p, **{k: P[k] for k in others}, **T}, (fn,), strict=True)
+        return loss.sum(), aux
+
+    grads, (_, aux) = torch.func.grad_and_value(loss_of, has_aux=True)({k: P[k] for k in keys})
+    adam_([P[k] for k in keys], [grads[k] for k in keys], opt[f"{group}_m"], opt[f"{group}_v"], opt[f"{group}_t"],
+          **h)
+    return aux
+
+
+def _build_td3(agent) -> Callable:
+    """The pure update of :class:`~.offline.TD3`: the critics' step of
+    :meth:`~.offline.TD3.critic_objective`, the actor's of
+    :meth:`~.offline.TD3.actor_objective` when ``actor_step`` (every ``td3_actor_delay``
+    updates; a Python flag, so a delayed TD3 compiles two variants), then the targets."""
+    nets, cfg = agent.nets, agent.cfg
+    names = [n for n, _ in nets.named_parameters()]
+    critic, actor = ([n for n in names if n.startswith(p)] for p in ("critic.", "actor."))
+    h_c, h_a, polyak = _hyper(agent.critic_opt), _hyper(agent.actor_opt), float(cfg.polyak)
+
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, reward, gamma, r: dict, actor_step: bool) -> dict:
+        out = _grad_step(nets, P, T, opt, "critic", critic, actor,
+                         lambda n: agent.critic_objective(obs, action, next_obs, reward, gamma, r), h_c)
+        if actor_step:
+            out["actor_loss"] = _grad_step(nets, P, T, opt, "actor", actor, critic,
+                                           lambda n: (lambda loss: (loss, loss.detach()))(agent.actor_objective(obs, r)),
+                                           h_a)
+        for k in T:
+            if k.startswith("critic_target.") or actor_step:
+                T[k].lerp_(P[k.replace("_target.", ".", 1)], polyak)
+        return {k: v.float().mean() for k, v in out.items()}
+
+    return step
+
+
+def _td3_layout(agent) -> Layout:
+    targets = ("critic_target.", "actor_target.") if agent.cfg.td3_target_actor else ("critic_target.",)
+    return Layout(groups={"critic": (("critic.",), "critic_opt"), "actor": (("actor.",), "actor_opt")},
+                  targets=targets)
+
+
+def compiled_td3_step(agent) -> Step | None:
+    """The compiled update for a :class:`~.offline.TD3` agent (shared per shapes and config)."""
+    return _shared_step(agent, ("TD3", agent.obs_dim, agent.action_dim, agent.S, repr(agent.cfg), str(agent.device)),
+                        _build_td3, _td3_layout, agent._update)
+
+
+def _build_gciql(agent) -> Callable:
+    """The pure update of :class:`~.offline.GCIQL`: the value's expectile step of
+    :meth:`~.offline.GCIQL.value_objective`, the actor's AWR step of
+    :meth:`~.offline.GCIQL.actor_objective` at the advantage from before it, the target."""
+    nets, cfg = agent.nets, agent.cfg
+    names = [n for n, _ in nets.named_parameters()]
+    value, actor = ([n for n in names if n.startswith(p)] for p in ("value.", "actor."))
+    h_v, h_a, polyak = _hyper(agent.value_opt), _hyper(agent.actor_opt), float(cfg.polyak)
+
+    def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, future_obs, r: dict) -> dict:
+        context, out = _grad_step(nets, P, T, opt, "value", value, actor,
+                                  lambda n: agent.value_objective(obs, next_obs, discount, future_obs, r), h_v)
+        out["actor_loss"] = _grad_step(nets, P, T, opt, "actor", actor, value,
+                                       lambda n: (lambda loss: (loss, loss.detach()))(
+                                           agent.actor_objective(obs, action, context)), h_a)
+        for k in T:
+            T[k].lerp_(P[k.replace("_target.", ".", 1)], polyak)
+        return {k: v.float().mean() for k, v in out.items()}
+
+    return step
+
+
+def _gciql_layout(agent) -> Layout:
+    return Layout(groups={"value": (("value.",), "value_opt"), "actor": (("actor.",), "actor_opt")},
+                  targets=("value_target.",))
+
+
+def compiled_gciql_step(agent) -> Step | None:
+    """The compiled update for a :class:`~.offline.GCIQL` agent (shared per shapes and config)."""
+    return _shared_step(agent, ("GCIQL", agent.obs_dim, agent.action_dim, agent.S, repr(agent.cfg),
+                                str(agent.device)), _build_gciql, _gciql_layout, agent._update)
+
+
+def uncompiled_offline_step(agent) -> Step:
+    """The pure step of a CQL, TD3 or GC-IQL agent run without compilation (tests)."""
+    build, layout = {"CQL": (_build_cql, _cql_layout), "TD3": (_build_td3, _td3_layout),
+                     "GCIQL": (_build_gciql, _gciql_layout)}[type(agent).__name__]
+    return Step(agent, build(agent), layout(agent), agent._update)
 
 
 # --------------------------------------------------------------------------------------
@@ -494,4 +590,5 @@ def uncompiled_fb_step(agent) -> Step:
 
 
 __all__ = ["EngineUnavailable", "Layout", "Step", "adam_", "compiled_fb_step", "uncompiled_fb_step",
-           "compiled_cql_step", "uncompiled_cql_step", "compiled_sf_step", "uncompiled_sf_step"]
+           "compiled_cql_step", "compiled_td3_step", "compiled_gciql_step", "uncompiled_offline_step",
+           "compiled_sf_step", "uncompiled_sf_step"]

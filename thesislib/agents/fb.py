@@ -33,7 +33,7 @@ from torch import nn
 
 from ..nets import soft_update
 from . import losses
-from .base import ENGINES, AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
+from .base import AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
 from .memory import MEMORY_MODELS, State, encoder_for
 from .networks import StackedMLP, TwinHeads, normalise_rows
 
@@ -311,6 +311,8 @@ class FB(StackedAgent):
     _modules = ("F", "B", "actor", "F_target", "B_target")
     _optimisers = ("fb_opt", "actor_opt")
 
+    _compiled_step = "compiled_fb_step"
+
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, conservative: Conservative = "none",
                  memory: str = "none", seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
@@ -343,12 +345,7 @@ class FB(StackedAgent):
             self._optimisers = (*self._optimisers, "alpha_opt")
             self._tensors = ("log_alpha",)
         self._amp = bool(cfg.amp)
-        engine = getattr(cfg, "engine", "eager")
-        if engine not in ENGINES:
-            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
-        #: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)
-        self.engine = engine
-        self._compiled = None
+        self._init_engine(cfg)
 
     def _setup_memory(self, memory: str) -> None:
         """Which networks get which memory model, their context lengths and the window
@@ -443,23 +440,6 @@ class FB(StackedAgent):
             return self._compiled(b["obs"], b["action"], b["next_obs"], b["discount"], r, seq)
         metrics = self._update(b["obs"], b["action"], b["next_obs"], b["discount"], seq, r)
         return {k: v.detach().float().mean() for k, v in metrics.items()}
-
-    def _engine(self):
-        """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
-        if self.engine != "compiled":
-            return None
-        if self._compiled is None:
-            from .engine import compiled_fb_step
-
-            self._compiled = compiled_fb_step(self)
-            if self._compiled is None:  # compilation unavailable: warned once, run eagerly
-                self.engine = "eager"
-        return self._compiled
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        if self._compiled is not None:  # the optimisers now hold new state tensors
-            self._compiled.rebind()
 
     def _sequence_tensors(self, batch) -> dict[str, torch.Tensor] | None:
         get = batch.get if isinstance(batch, dict) else lambda k, d=None: getattr(batch, k, d)

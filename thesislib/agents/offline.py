@@ -57,7 +57,7 @@ from torch import nn
 
 from ..nets import soft_update
 from . import losses
-from .base import ENGINES, AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
+from .base import AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
 from .networks import StackedMLP, TwinHeads
 
 
@@ -88,9 +88,9 @@ class OfflineTrainConfig:
     polyak: float = 0.01
     """Target-critic Polyak coefficient of TD3 and GC-IQL."""
     engine: str = "eager"
-    """How CQL trains: "compiled" (one ``torch.compile``d pure-function update,
+    """How the baselines train: "compiled" (one ``torch.compile``d pure-function update,
     :mod:`thesislib.agents.engine`) or "eager" (autograd and ``torch.optim``: the reference
-    and the fallback). TD3 and GC-IQL train eagerly."""
+    and the fallback), for CQL, TD3 and GC-IQL."""
 
 
 @dataclass(frozen=True)
@@ -234,6 +234,8 @@ class _SingleTask(StackedAgent):
 class TD3(_SingleTask):
     """Offline TD3 without a behaviour-cloning term (Appendix C "TD3"; ExORL's agent)."""
 
+    _compiled_step = "compiled_td3_step"
+
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, cfg, seeds=seeds, device=device)
         if int(cfg.td3_actor_delay) < 1:
@@ -245,39 +247,66 @@ class TD3(_SingleTask):
         if cfg.td3_target_actor:
             self.actor_target = _frozen_copy(self.actor, make_actor)
             modules.append("actor_target")
-        opt = dict(foreach=True)
+        opt = self.adam_kind()
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **opt)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **opt)
         self._modules, self._optimisers = tuple(modules), ("critic_opt", "actor_opt")
+        self._init_engine(cfg)
+        self.nets = Nets(**{k: getattr(self, k) for k in modules})
 
-    def update(self, batch, step: int = 0) -> dict[str, float]:
-        """One critic step and (every ``td3_actor_delay`` steps) one actor step."""
-        cfg, b = self.cfg, self._batch(batch)
-        obs, action, next_obs = b["obs"], b["action"], b["next_obs"]
-        S, n, _ = obs.shape
-        noise = self.randn(2, n, self.action_dim)  # drawn every step, whatever the delay
+    def draw(self, n: int) -> dict[str, torch.Tensor]:
+        """The update's random numbers: the target-policy and actor smoothing noise, drawn
+        every step whatever the actor's delay."""
+        return {"noise": self.randn(2, n, self.action_dim)}
+
+    def critic_objective(self, obs, action, next_obs, reward, gamma, r):
+        """The twin critics' TD loss against the clipped double-Q target, per seed."""
+        cfg = self.cfg
         std, clip = cfg.td3_policy_noise_std, cfg.td3_policy_noise_clip
         with torch.no_grad():
             target_actor = self.actor_target if cfg.td3_target_actor else self.actor
-            next_a = noisy_action(target_actor(next_obs), noise[:, 0], std, clip)
+            next_a = noisy_action(target_actor(next_obs), r["noise"][:, 0], std, clip)
             tq = self.q(next_obs, next_a, target=True)
-            target = losses.clipped_double_q_target(b["reward"], b["gamma"], tq[:, 0], tq[:, 1])
+            target = losses.clipped_double_q_target(reward, gamma, tq[:, 0], tq[:, 1])
         Q = self.q(obs, action)  # S x 2 x n
-        critic_loss = losses.td_loss(Q, target.unsqueeze(1)).sum(1)
+        loss = losses.td_loss(Q, target.unsqueeze(1)).sum(1)
+        return loss, {"critic_loss": loss.detach(), "q": Q.detach().min(1).values.mean(-1)}
+
+    def actor_objective(self, obs, r):
+        """The actor's loss at smoothed policy actions, per seed (the critics read, not trained)."""
+        cfg = self.cfg
+        a = noisy_action(self.actor(obs), r["noise"][:, 1], cfg.td3_policy_noise_std, cfg.td3_policy_noise_clip)
+        Qa = self.q(obs, a)
+        return losses.actor_loss(Qa[:, 0], Qa[:, 1])
+
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One critic step and (every ``td3_actor_delay`` steps) one actor step."""
+        return mean_metrics(self.update_tensors(batch, step))
+
+    def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
+        """:meth:`update` with its metrics left on the device (0-d means over seeds)."""
+        b = self._batch(batch)
+        args = (b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], self.draw(b["obs"].shape[1]),
+                int(step) % int(self.cfg.td3_actor_delay) == 0)
+        if self._engine() is not None:
+            return self._compiled(*args)
+        return {k: v.detach().float().mean() for k, v in self._update(*args).items()}
+
+    def _update(self, obs, action, next_obs, reward, gamma, r, actor_step: bool) -> dict[str, torch.Tensor]:
+        """The eager engine: the objectives through autograd and ``torch.optim``."""
+        cfg = self.cfg
+        critic_loss, out = self.critic_objective(obs, action, next_obs, reward, gamma, r)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
         self.critic_opt.step()
-        out = {"critic_loss": critic_loss.detach(), "q": Q.detach().min(1).values.mean(-1)}
-        if int(step) % int(cfg.td3_actor_delay) == 0:
-            a = noisy_action(self.actor(obs), noise[:, 1], std, clip)
-            Qa = self.q(obs, a)
-            pi_loss = losses.actor_loss(Qa[:, 0], Qa[:, 1])
+        if actor_step:
+            pi_loss = self.actor_objective(obs, r)
             _step_actor(list(self.actor.parameters()), pi_loss, self.actor_opt)
             if cfg.td3_target_actor:
                 soft_update(self.actor_target, self.actor, cfg.polyak)
             out["actor_loss"] = pi_loss.detach()
         soft_update(self.critic_target, self.critic, cfg.polyak)
-        return mean_metrics(out)
+        return out
 
     @torch.no_grad()
     def act(self, obs, task=None, eval: bool = True) -> torch.Tensor:
@@ -293,6 +322,8 @@ class TD3(_SingleTask):
 class CQL(_SingleTask):
     """CQL(H) on SAC (Eq. CQL update; Appendix C "CQL"; ExORL's agent)."""
 
+    _compiled_step = "compiled_cql_step"
+
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, cfg, seeds=seeds, device=device)
         if int(cfg.cql_action_samples) < 1:
@@ -304,24 +335,19 @@ class CQL(_SingleTask):
         self.log_temperature = torch.full((self.S,), math.log(float(cfg.cql_init_temperature)),
                                           device=self.device, requires_grad=True)
         self.target_entropy = -float(action_dim)
-        opt = dict(foreach=True)
+        opt = self.adam_kind()
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **opt)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **opt)
-        self.temperature_opt = torch.optim.Adam([self.log_temperature], lr=cfg.lr)
+        self.temperature_opt = torch.optim.Adam([self.log_temperature], lr=cfg.lr, **self.adam_kind(scalar=True))
         optimisers, tensors = ["critic_opt", "actor_opt", "temperature_opt"], ["log_temperature"]
         if cfg.cql_lagrange:
             self.log_alpha = torch.zeros(self.S, device=self.device, requires_grad=True)
-            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr, **self.adam_kind(scalar=True))
             optimisers.append("alpha_opt")
             tensors.append("log_alpha")
         self._modules = ("critic", "critic_target", "actor")
         self._optimisers, self._tensors = tuple(optimisers), tuple(tensors)
-        engine = getattr(cfg, "engine", "eager")
-        if engine not in ENGINES:
-            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
-        #: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)
-        self.engine = engine
-        self._compiled = None
+        self._init_engine(cfg)
         self.nets = Nets(critic=self.critic, critic_target=self.critic_target, actor=self.actor)
 
     def policy(self, obs: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -392,23 +418,6 @@ class CQL(_SingleTask):
         out = self._update(b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], r)
         return {k: v.detach().float().mean() for k, v in out.items()}
 
-    def _engine(self):
-        """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
-        if self.engine != "compiled":
-            return None
-        if self._compiled is None:
-            from .engine import compiled_cql_step
-
-            self._compiled = compiled_cql_step(self)
-            if self._compiled is None:  # compilation unavailable: warned once, run eagerly
-                self.engine = "eager"
-        return self._compiled
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        if self._compiled is not None:  # the optimisers now hold new state tensors
-            self._compiled.rebind()
-
     def _update(self, obs, action, next_obs, reward, gamma, r) -> dict[str, torch.Tensor]:
         """The eager engine: the objectives through autograd and ``torch.optim``."""
         cfg = self.cfg
@@ -461,6 +470,8 @@ class GCIQL(StackedAgent):
     used (the goal-reaching reward comes from the sampled goals).
     """
 
+    _compiled_step = "compiled_gciql_step"
+
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
         probs = tuple(float(p) for p in cfg.gciql_goal_probs)
@@ -476,11 +487,13 @@ class GCIQL(StackedAgent):
         self.value = make_value()
         self.value_target = _frozen_copy(self.value, make_value)
         self.actor = StackedMLP(2 * obs_dim, cfg.actor_hidden, 2 * action_dim, g, input_norm=True, device=dev)
-        opt = dict(foreach=True)
+        opt = self.adam_kind()
         self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr, **opt)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **opt)
         self._modules = ("value", "value_target", "actor")
         self._optimisers = ("value_opt", "actor_opt")
+        self._init_engine(cfg)
+        self.nets = Nets(value=self.value, value_target=self.value_target, actor=self.actor)
 
     def v(self, obs: torch.Tensor, goal: torch.Tensor, target: bool = False) -> torch.Tensor:
         """Both heads' ``V(s, g)``: ``S x 2 x n``."""
@@ -491,25 +504,25 @@ class GCIQL(StackedAgent):
         mean, log_std = self.actor(torch.cat([obs, goal], -1)).chunk(2, dim=-1)
         return torch.tanh(mean), torch.clamp(log_std, *GCIQL_LOG_STD)
 
-    def sample_goals(self, obs, next_obs, future_obs) -> torch.Tensor:
+    def draw(self, n: int) -> dict[str, torch.Tensor]:
+        """The update's random numbers: the goal prior's coin and the random goals' shuffle."""
+        return {"goal_mix": self.rand(n), "goal_perm": self.randperm(n)}
+
+    def sample_goals(self, obs, next_obs, future_obs, r) -> torch.Tensor:
         """Appendix C's goal prior: current state, geometric future state or random state."""
-        S, n, _ = obs.shape
         p_cur, p_fut, _ = self.goal_probs
-        u = self.rand(n).unsqueeze(-1)
-        random = torch.gather(next_obs, 1, self.randperm(n).unsqueeze(-1).expand_as(next_obs))
+        u = r["goal_mix"].unsqueeze(-1)
+        random = torch.gather(next_obs, 1, r["goal_perm"].unsqueeze(-1).expand_as(next_obs))
         return torch.where(u < p_cur, obs, torch.where(u < p_cur + p_fut, future_obs, random))
 
-    def update(self, batch, step: int = 0) -> dict[str, float]:
-        """One expectile step of the twin V(s, g) and one AWR step of the actor."""
-        cfg, b = self.cfg, self.batch_tensors(batch)
-        if "future_obs" not in b:
-            raise AgentConfigError(f"GCIQL.update: the batch needs 'future_obs' (sample it with "
-                                   f"future_gamma={self.future_gamma})")
-        obs, action, next_obs = b["obs"], b["action"], b["next_obs"]
-        S, n, _ = obs.shape
-        goal = self.sample_goals(obs, next_obs, b["future_obs"])
+    def value_objective(self, obs, next_obs, discount, future_obs, r):
+        """The twin V(s, g)'s expectile loss, per seed, and what the actor's step reads: the
+        goals and HIQL's advantage ``A = V(s', g) - V(s, g)`` of the networks before the step."""
+        cfg = self.cfg
+        n = obs.shape[1]
+        goal = self.sample_goals(obs, next_obs, future_obs, r)
         reward, mask = losses.goal_reward(obs, goal)
-        gamma = cfg.discount * mask * b["discount"]
+        gamma = cfg.discount * mask * discount
         with torch.no_grad():
             t = self.v(torch.cat([next_obs, obs], 1), torch.cat([goal, goal], 1), target=True)
             next_v, v_t = t[:, :, :n], t[:, :, n:].mean(1)  # S x 2 x n, S x n
@@ -518,20 +531,43 @@ class GCIQL(StackedAgent):
             next_v_online = self.v(next_obs, goal).mean(1)  # the actor's advantage, before the step
         V = self.v(obs, goal)  # S x 2 x n
         v_loss = losses.expectile_loss_by_advantage(adv_v.unsqueeze(1), q - V, cfg.iql_expectile).sum(1)
+        adv = next_v_online - V.detach().mean(1)  # HIQL's A = V(s', g) - V(s, g)
+        return v_loss, ({"goal": goal, "adv": adv}, {"value_loss": v_loss.detach(), "v": V.detach().mean((1, 2)),
+                                                     "adv": adv.mean(-1)})
+
+    def actor_objective(self, obs, action, context):
+        """AWR's actor loss, ``min(exp(β A), 100) log π(a|s, g)`` (HIQL), per seed."""
+        mean, log_std = self.distribution(obs, context["goal"])
+        log_prob = losses.gaussian_log_prob(action, mean, log_std)
+        return losses.awr_actor_loss(context["adv"], log_prob, self.cfg.iql_temperature, self.cfg.iql_weight_clip)
+
+    def update(self, batch, step: int = 0) -> dict[str, float]:
+        """One expectile step of the twin V(s, g) and one AWR step of the actor."""
+        return mean_metrics(self.update_tensors(batch, step))
+
+    def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
+        """:meth:`update` with its metrics left on the device (0-d means over seeds)."""
+        b = self.batch_tensors(batch)
+        if "future_obs" not in b:
+            raise AgentConfigError(f"GCIQL.update: the batch needs 'future_obs' (sample it with "
+                                   f"future_gamma={self.future_gamma})")
+        args = (b["obs"], b["action"], b["next_obs"], b["discount"], b["future_obs"], self.draw(b["obs"].shape[1]))
+        if self._engine() is not None:
+            return self._compiled(*args)
+        return {k: v.detach().float().mean() for k, v in self._update(*args).items()}
+
+    def _update(self, obs, action, next_obs, discount, future_obs, r) -> dict[str, torch.Tensor]:
+        """The eager engine: the objectives through autograd and ``torch.optim``."""
+        v_loss, (context, out) = self.value_objective(obs, next_obs, discount, future_obs, r)
         self.value_opt.zero_grad(set_to_none=True)
         v_loss.sum().backward()
         self.value_opt.step()
-
-        adv = next_v_online - V.detach().mean(1)  # HIQL's A = V(s', g) - V(s, g)
-        mean, log_std = self.distribution(obs, goal)
-        log_prob = losses.gaussian_log_prob(action, mean, log_std)
-        pi_loss = losses.awr_actor_loss(adv, log_prob, cfg.iql_temperature, cfg.iql_weight_clip)
+        pi_loss = self.actor_objective(obs, action, context)
         self.actor_opt.zero_grad(set_to_none=True)
         pi_loss.sum().backward()
         self.actor_opt.step()
-        soft_update(self.value_target, self.value, cfg.polyak)
-        return mean_metrics({"value_loss": v_loss.detach(), "actor_loss": pi_loss.detach(),
-                             "v": V.detach().mean((1, 2)), "adv": adv.mean(-1)})
+        soft_update(self.value_target, self.value, self.cfg.polyak)
+        return out | {"actor_loss": pi_loss.detach()}
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()

@@ -62,7 +62,7 @@ from torch import nn
 
 from ..nets import soft_update
 from . import losses
-from .base import ENGINES, AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
+from .base import AgentConfigError, Nets, StackedAgent, mean_metrics, noisy_action
 from .fb import Actor, BackwardNet, ForwardNet, _q, action_samples, penalty_draws
 from .networks import TwinHeads, normalise_rows
 
@@ -146,6 +146,8 @@ class SF(StackedAgent):
     #: evaluated on every task at once (:func:`thesislib.evaluation.rollout_tasks`)
     batched_tasks = True
 
+    _compiled_step = "compiled_sf_step"
+
     def __init__(self, obs_dim: int, action_dim: int, cfg, *, features: Features = "laplacian",
                  conservative: str = "none", seeds: Sequence[int] = (0,), device="cpu"):
         super().__init__(obs_dim, action_dim, seeds=seeds, device=device)
@@ -180,7 +182,7 @@ class SF(StackedAgent):
             tensors.append("phi_mean")
         for p in [*self.psi_target.parameters(), *(self.phi_target.parameters() if features == "hilp" else ())]:
             p.requires_grad_(False)
-        opt = dict(foreach=True)
+        opt = self.adam_kind()
         self.psi_opt = torch.optim.Adam(self.psi.parameters(), lr=cfg.lr, **opt)
         self.phi_opt = torch.optim.Adam(self.phi.parameters(), lr=cfg.sf_feature_lr, **opt)
         actor_lr = cfg.lr if conservative == "none" else cfg.actor_lr_conservative
@@ -188,16 +190,11 @@ class SF(StackedAgent):
         optimisers = ["psi_opt", "phi_opt", "actor_opt"]
         if conservative != "none":
             self.log_alpha = torch.zeros(self.S, device=dev, requires_grad=True)
-            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, **self.adam_kind(scalar=True))
             optimisers.append("alpha_opt")
             tensors.append("log_alpha")
         self._modules, self._optimisers, self._tensors = tuple(modules), tuple(optimisers), tuple(tensors)
-        engine = getattr(cfg, "engine", "eager")
-        if engine not in ENGINES:
-            raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
-        #: "compiled" (:mod:`.engine`) or "eager" (autograd + torch.optim)
-        self.engine = engine
-        self._compiled = None
+        self._init_engine(cfg)
         self.nets = Nets(**{k: getattr(self, k) for k in modules})
 
     # ------------------------------------------------------------------ features
@@ -284,23 +281,6 @@ class SF(StackedAgent):
         if self._engine() is not None:
             return self._compiled(*args, r)
         return {k: v.detach().float().mean() for k, v in self._update(*args, r).items()}
-
-    def _engine(self):
-        """The compiled step for this agent (:mod:`.engine`), or None for the eager one."""
-        if self.engine != "compiled":
-            return None
-        if self._compiled is None:
-            from .engine import compiled_sf_step
-
-            self._compiled = compiled_sf_step(self)
-            if self._compiled is None:  # compilation unavailable: warned once, run eagerly
-                self.engine = "eager"
-        return self._compiled
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        if self._compiled is not None:  # the optimisers now hold new state tensors
-            self._compiled.rebind()
 
     def sf_objective(self, obs, action, next_obs, discount, future_obs, r, alpha_of, phi_mean):
         """φ's and ψ's loss, Eq. (USF loss) + the feature loss (+ α x Eq. (VC-SF loss)'s
