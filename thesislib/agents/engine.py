@@ -85,6 +85,20 @@ def _adam_scalar(x, g, m, v, t, h: dict):
     return x, m, v, t
 
 
+def _alpha_step(opt: dict, h: dict, budget: float, into: dict) -> Callable:
+    """``alpha_of(penalty)``: α's dual step (Eq. α Lagrangian, its gradient in closed form,
+    :func:`.losses.alpha_loss_grad`) taken out of place, the new state put ``into`` a
+    dict, and the new α returned (no gradient), as the eager engine's ``tune_alpha``."""
+
+    def alpha_of(penalty):
+        g = losses.alpha_loss_grad(opt["log_alpha"], penalty, budget)
+        la, m, v, t = _adam_scalar(opt["log_alpha"], g, opt["alpha_m"], opt["alpha_v"], opt["alpha_t"], h)
+        into.update(log_alpha=la, alpha_m=m, alpha_v=v, alpha_t=t)
+        return losses.alpha(la).detach()
+
+    return alpha_of
+
+
 def _adam_state(opt: torch.optim.Optimizer) -> tuple[list, list, list, list]:
     """The parameters of ``opt``'s single group and their Adam state tensors, created as
     ``torch.optim.Adam`` creates them if the optimiser has not stepped yet."""
@@ -150,12 +164,7 @@ def _build(agent) -> Callable:
 
         def objective(fb_p):
             dual = {}
-
-            def alpha_of(penalty):  # α's dual step first, as the eager engine's tune_alpha
-                g = losses.alpha_loss_grad(opt["log_alpha"], penalty, budget)
-                la, m, v, t = _adam_scalar(opt["log_alpha"], g, opt["alpha_m"], opt["alpha_v"], opt["alpha_t"], h_alpha)
-                dual.update(log_alpha=la, alpha_m=m, alpha_v=v, alpha_t=t)
-                return losses.alpha(la).detach()
+            alpha_of = _alpha_step(opt, h_alpha, budget, dual)
 
             loss, (context, out) = torch.func.functional_call(
                 nets, {**fb_p, **actor_p, **T, **buffers}, (fb_fn, obs, action, next_obs, discount, seq, r, alpha_of),
@@ -499,12 +508,7 @@ def _build_sf(agent) -> Callable:
 
         def objective(sf_p):
             dual = {}
-
-            def alpha_of(penalty):  # α's dual step first, as the eager engine's tune_alpha
-                g = losses.alpha_loss_grad(opt["log_alpha"], penalty, budget)
-                la, m, v, t = _adam_scalar(opt["log_alpha"], g, opt["alpha_m"], opt["alpha_v"], opt["alpha_t"], h_alpha)
-                dual.update(log_alpha=la, alpha_m=m, alpha_v=v, alpha_t=t)
-                return losses.alpha(la).detach()
+            alpha_of = _alpha_step(opt, h_alpha, budget, dual)
 
             loss, (context, out, mean) = torch.func.functional_call(
                 nets, {**sf_p, **actor_p, **T},
