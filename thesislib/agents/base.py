@@ -212,6 +212,15 @@ class StackedAgent:
             raise AgentConfigError(f"engine must be one of {ENGINES}, not {engine!r}")
         self.engine, self._compiled = engine, None
 
+    def _train_step(self, *inputs) -> dict[str, torch.Tensor]:
+        """One update on ``inputs`` (the agent's ``_update`` arguments, its draws among
+        them): the compiled step where there is one, else ``_update``; the metrics as 0-d
+        means over seeds."""
+        step = self._engine()
+        if step is not None:
+            return step(*inputs)
+        return {k: v.detach().float().mean() for k, v in self._update(*inputs).items()}
+
     def _engine(self):
         """The compiled step for this agent (built at the first update), or None for the
         eager engine (asked for, or compilation unavailable: warned once by the engine)."""

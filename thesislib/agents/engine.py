@@ -318,6 +318,21 @@ def compiled_fb_step(agent) -> Step | None:
 # --------------------------------------------------------------------------------------
 # CQL (the offline baseline of Chapter 3)
 # --------------------------------------------------------------------------------------
+def _grad_step(nets, P, T, opt, group: str, keys: list, others: list, fn: Callable, h: dict):
+    """Adam on the parameters ``keys`` (optimiser ``group``) down the gradient of
+    ``fn(nets) -> (per-seed loss, aux)``, with the ``others`` and the targets read as they
+    are; returns ``aux``."""
+
+    def loss_of(p):
+        loss, aux = torch.func.functional_call(nets, {**p, **{k: P[k] for k in others}, **T}, (fn,), strict=True)
+        return loss.sum(), aux
+
+    grads, (_, aux) = torch.func.grad_and_value(loss_of, has_aux=True)({k: P[k] for k in keys})
+    adam_([P[k] for k in keys], [grads[k] for k in keys], opt[f"{group}_m"], opt[f"{group}_v"], opt[f"{group}_t"],
+          **h)
+    return aux
+
+
 def _build_cql(agent) -> Callable:
     """The pure update of :class:`~.offline.CQL` (fixed α, the thesis's table): the critics'
     step of :meth:`~.offline.CQL.critic_objective`, the temperature's step (its gradient
@@ -337,38 +352,22 @@ def _build_cql(agent) -> Callable:
         S = obs.shape[0]
         fixed = torch.full((S,), float(cfg.cql_alpha), device=obs.device)
 
-        def critic_loss(c_p):
-            loss, out = torch.func.functional_call(
-                nets, {**c_p, **{k: P[k] for k in actor_names}, **T},
-                (lambda n: agent.critic_objective(obs, action, next_obs, reward, gamma, r, lambda _: fixed,
-                                                  opt["log_temperature"]),),
-                strict=True)
-            return loss.sum(), out
+        out = _grad_step(nets, P, T, opt, "critic", critic_names, actor_names,
+                         lambda n: agent.critic_objective(obs, action, next_obs, reward, gamma, r, lambda _: fixed,
+                                                          opt["log_temperature"]), h_c)
+        new = {}
 
-        c_p = {k: P[k] for k in critic_names}
-        grads, (_, out) = torch.func.grad_and_value(critic_loss, has_aux=True)(c_p)
-        adam_([P[k] for k in critic_names], [grads[k] for k in critic_names], opt["critic_m"], opt["critic_v"],
-              opt["critic_t"], **h_c)
+        def temperature_of(log_pi):  # the temperature's step first, as the eager engine
+            g = -(log_pi + H).mean(-1)  # d/d log T of losses.temperature_loss
+            x, m, v, t = _adam_scalar(opt["log_temperature"], g, opt["temp_m"], opt["temp_v"], opt["temp_t"], h_t)
+            new.update(log_temperature=x, temp_m=m, temp_v=v, temp_t=t)
+            return x.exp().detach()
 
-        def actor_loss(a_p):
-            new = {}
+        def actor_loss(n):
+            loss, a_out = agent.actor_objective(obs, r, temperature_of)
+            return loss, (a_out, new)  # the temperature's new state leaves through the aux output
 
-            def temperature_of(log_pi):  # the temperature's step first, as the eager engine
-                lt = opt["log_temperature"]
-                g = -(log_pi + H).mean(-1)  # d/d log T of losses.temperature_loss
-                x, m, v, t = _adam_scalar(lt, g, opt["temp_m"], opt["temp_v"], opt["temp_t"], h_t)
-                new.update(log_temperature=x, temp_m=m, temp_v=v, temp_t=t)
-                return x.exp().detach()
-
-            loss, a_out = torch.func.functional_call(
-                nets, {**{k: P[k] for k in critic_names}, **a_p, **T},
-                (lambda n: agent.actor_objective(obs, r, temperature_of),), strict=True)
-            return loss.sum(), (a_out, new)
-
-        a_grads, (_, (a_out, new)) = torch.func.grad_and_value(actor_loss, has_aux=True)(
-            {k: P[k] for k in actor_names})
-        adam_([P[k] for k in actor_names], [a_grads[k] for k in actor_names], opt["actor_m"], opt["actor_v"],
-              opt["actor_t"], **h_a)
+        a_out, new = _grad_step(nets, P, T, opt, "actor", actor_names, critic_names, actor_loss, h_a)
         for k, v in new.items():
             opt[k].copy_(v)
         for k in target_names:
@@ -391,19 +390,9 @@ def compiled_cql_step(agent) -> Step | None:
                         _build_cql, _cql_layout, agent._update)
 
 
-def _grad_step(nets, P, T, opt, group: str, keys: list, others: list, fn: Callable, h: dict):
-    """Adam on the parameters ``keys`` (optimiser ``group``) down the gradient of
-    ``fn(nets) -> (per-seed loss, aux)``, with the ``others`` and the targets read as they
-    are; returns ``aux``."""
-
-    def loss_of(p):
-        loss, aux = torch.func.functional_call(nets, {**p, **{k: P[k] for k in others}, **T}, (fn,), strict=True)
-        return loss.sum(), aux
-
-    grads, (_, aux) = torch.func.grad_and_value(loss_of, has_aux=True)({k: P[k] for k in keys})
-    adam_([P[k] for k in keys], [grads[k] for k in keys], opt[f"{group}_m"], opt[f"{group}_v"], opt[f"{group}_t"],
-          **h)
-    return aux
+def _with_value(loss: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A loss with its own value as the aux output (what a step reports of it)."""
+    return loss, loss.detach()
 
 
 def _build_td3(agent) -> Callable:
@@ -421,7 +410,7 @@ def _build_td3(agent) -> Callable:
                          lambda n: agent.critic_objective(obs, action, next_obs, reward, gamma, r), h_c)
         if actor_step:
             out["actor_loss"] = _grad_step(nets, P, T, opt, "actor", actor, critic,
-                                           lambda n: (lambda loss: (loss, loss.detach()))(agent.actor_objective(obs, r)),
+                                           lambda n: _with_value(agent.actor_objective(obs, r)),
                                            h_a)
         for k in T:
             if k.startswith("critic_target.") or actor_step:
@@ -456,8 +445,7 @@ def _build_gciql(agent) -> Callable:
         context, out = _grad_step(nets, P, T, opt, "value", value, actor,
                                   lambda n: agent.value_objective(obs, next_obs, discount, future_obs, r), h_v)
         out["actor_loss"] = _grad_step(nets, P, T, opt, "actor", actor, value,
-                                       lambda n: (lambda loss: (loss, loss.detach()))(
-                                           agent.actor_objective(obs, action, context)), h_a)
+                                       lambda n: _with_value(agent.actor_objective(obs, action, context)), h_a)
         for k in T:
             T[k].lerp_(P[k.replace("_target.", ".", 1)], polyak)
         return {k: v.float().mean() for k, v in out.items()}
@@ -529,14 +517,8 @@ def _build_sf(agent) -> Callable:
         if hilp:
             opt["phi_mean"].copy_(mean)
 
-        def actor_objective(a_p):
-            pi = torch.func.functional_call(nets, {**{k: P[k] for k in (*psi_names, *phi_names)}, **a_p, **T},
-                                            (lambda n: agent.actor_objective(context, r["noise"]),), strict=True)
-            return pi.sum(), pi.detach()
-
-        a_grads, (_, pi_loss) = torch.func.grad_and_value(actor_objective, has_aux=True)(actor_p)
-        adam_([P[k] for k in actor_names], [a_grads[k] for k in actor_names], opt["actor_m"], opt["actor_v"],
-              opt["actor_t"], **h_actor)
+        pi_loss = _grad_step(nets, P, T, opt, "actor", actor_names, (*psi_names, *phi_names),
+                             lambda n: _with_value(agent.actor_objective(context, r["noise"])), h_actor)
         for k in target_names:
             prefix = k[:k.index(".") + 1]
             T[k].lerp_(P[k.replace("_target.", ".", 1)], rate[prefix])

@@ -288,9 +288,7 @@ class TD3(_SingleTask):
         b = self._batch(batch)
         args = (b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], self.draw(b["obs"].shape[1]),
                 int(step) % int(self.cfg.td3_actor_delay) == 0)
-        if self._engine() is not None:
-            return self._compiled(*args)
-        return {k: v.detach().float().mean() for k, v in self._update(*args).items()}
+        return self._train_step(*args)
 
     def _update(self, obs, action, next_obs, reward, gamma, r, actor_step: bool) -> dict[str, torch.Tensor]:
         """The eager engine: the objectives through autograd and ``torch.optim``."""
@@ -412,11 +410,8 @@ class CQL(_SingleTask):
     def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
         """:meth:`update` with its metrics left on the device (0-d means over seeds)."""
         b = self._batch(batch)
-        r = self.draw(b["obs"].shape[1])
-        if self._engine() is not None:
-            return self._compiled(b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], r)
-        out = self._update(b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"], r)
-        return {k: v.detach().float().mean() for k, v in out.items()}
+        return self._train_step(b["obs"], b["action"], b["next_obs"], b["reward"], b["gamma"],
+                                self.draw(b["obs"].shape[1]))
 
     def _update(self, obs, action, next_obs, reward, gamma, r) -> dict[str, torch.Tensor]:
         """The eager engine: the objectives through autograd and ``torch.optim``."""
@@ -551,10 +546,8 @@ class GCIQL(StackedAgent):
         if "future_obs" not in b:
             raise AgentConfigError(f"GCIQL.update: the batch needs 'future_obs' (sample it with "
                                    f"future_gamma={self.future_gamma})")
-        args = (b["obs"], b["action"], b["next_obs"], b["discount"], b["future_obs"], self.draw(b["obs"].shape[1]))
-        if self._engine() is not None:
-            return self._compiled(*args)
-        return {k: v.detach().float().mean() for k, v in self._update(*args).items()}
+        return self._train_step(b["obs"], b["action"], b["next_obs"], b["discount"], b["future_obs"],
+                                self.draw(b["obs"].shape[1]))
 
     def _update(self, obs, action, next_obs, discount, future_obs, r) -> dict[str, torch.Tensor]:
         """The eager engine: the objectives through autograd and ``torch.optim``."""

@@ -276,11 +276,8 @@ class SF(StackedAgent):
     def update_tensors(self, batch, step: int = 0) -> dict[str, torch.Tensor]:
         """:meth:`update` with its metrics left on the device (0-d means over seeds)."""
         b = self.batch_tensors(batch)
-        args = (b["obs"], b["action"], b["next_obs"], b["discount"], b.get("future_obs"))
-        r = self.draw(b["obs"].shape[1])
-        if self._engine() is not None:
-            return self._compiled(*args, r)
-        return {k: v.detach().float().mean() for k, v in self._update(*args, r).items()}
+        return self._train_step(b["obs"], b["action"], b["next_obs"], b["discount"], b.get("future_obs"),
+                                self.draw(b["obs"].shape[1]))
 
     def sf_objective(self, obs, action, next_obs, discount, future_obs, r, alpha_of, phi_mean):
         """φ's and ψ's loss, Eq. (USF loss) + the feature loss (+ α x Eq. (VC-SF loss)'s
