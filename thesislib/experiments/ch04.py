@@ -43,7 +43,8 @@ from ..sweep import RunSpec, run_grid
 from ..training import domain_tasks
 from . import ch03 as X3
 from .ch03 import DOMAIN_LABELS, MAX_SCORE, better, claim, poi_text, similar, thesis_value  # noqa: F401
-from .ch04_runs import DataPart, DynamicsCollection, POMDPRun, collect_dynamics, pomdp_run
+from ..data.dynamics_collection import DynamicsCollection, collect_dynamics
+from .ch04_runs import DataPart, POMDPRun, pomdp_run
 
 
 @dataclass(frozen=True)

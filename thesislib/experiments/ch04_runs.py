@@ -2,10 +2,10 @@
 
 They live apart from :mod:`.ch04` (grid, tables, verdicts) because a cached run's key
 follows the source of its module: editing how a table is drawn must not re-collect a
-dataset or retrain an agent.
+dataset or retrain an agent. The changed-dynamics datasets are collected by
+:func:`thesislib.data.dynamics_collection.collect_dynamics`, apart from the agents, so
+that an agent's edit does not re-collect them.
 
-* :func:`collect_dynamics` -- an RND dataset collected by the package with every body
-  mass and dof damping scaled (Chapter 4, "Partially observed changes in dynamics").
 * :func:`pomdp_run` -- one (method, domain, observation view, routing, dynamics)
   configuration trained on the offline data and scored with the thesis's protocol
   (Chapter 4, "Evaluation protocol"): observations partially observed by the view
@@ -28,50 +28,6 @@ from ..results import RunContext, depends_on
 
 #: the routing of the failure-mode and memory-model studies -> :func:`thesislib.data.pomdp.views`'s route
 ROUTES = {"all": "all", "f_pi_only": "forward", "b_only": "backward"}
-
-
-# --------------------------------------------------------------------------------------
-# Changed-dynamics datasets
-# --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class DynamicsCollection:
-    """An RND (or random) collection of ``episodes`` episodes on ``domain`` with every
-    mass and damping coefficient multiplied by ``dynamics_scale`` (Chapter 4: x0.5, x1.5
-    for training, x2.0 for the extrapolation oracle)."""
-
-    domain: str
-    algo: str
-    episodes: int
-    dynamics_scale: float
-    seed: int = 0
-    explore_hidden: int = 256
-    explore_batch: int = 256
-    explore_lr: float = 1e-4
-    explore_envs: int = 8
-    explore_update_every: int = 8
-
-    @property
-    def folder_algo(self) -> str:
-        """The dataset's name in the ExORL layout (the collector's ``<algo>_scale<s>``)."""
-        return f"{self.algo}_scale{self.dynamics_scale:g}"
-
-
-@depends_on("thesislib.data.explore", "thesislib.data.collect")
-def collect_dynamics(cfg: DynamicsCollection, ctx: RunContext) -> dict:
-    """Collect the changed-dynamics set into ``<run dir>/exorl/<domain>/<algo>_scale<s>``
-    (resumable through the collector's checkpoints); report its size and throughput."""
-    from ..data import exorl
-    from ..data.base_collection import count_transitions
-    from ..data.collect import COLLECTION_TASK, collect
-    from ..data.explore import explore_config
-
-    explore = explore_config(cfg.algo, cfg)
-    info = collect(COLLECTION_TASK[cfg.domain], cfg.episodes, ctx.dir / "exorl", agent=cfg.algo, seed=cfg.seed,
-                   dynamics_scale=float(cfg.dynamics_scale), explore=explore, progress=ctx.progress)
-    files = exorl.episode_files(ctx.dir / "exorl", cfg.domain, cfg.folder_algo)
-    return {"domain": cfg.domain, "algo": cfg.folder_algo, "dynamics_scale": cfg.dynamics_scale,
-            "episodes": len(files), "transitions": count_transitions(files), "seconds": info["seconds"],
-            "steps_per_second": info["steps_per_second"]}
 
 
 # --------------------------------------------------------------------------------------
