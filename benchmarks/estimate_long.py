@@ -1,8 +1,8 @@
 """Estimate the `long` preset's wall time from the measured runs of `default`.
 
 `long` is `default` with every walker run of Chapters 3 and 4 trained 30k updates
-instead of 8k (evaluated every 3k instead of every 2k) and 5 building runs instead of 2
-(``thesislib/presets.py``). This script reads the wall times that the cached `default`
+instead of 8k (evaluated every 3k instead of every 2k), and Chapter 5's system-ID curve
+run to 72 h with 5 runs (``thesislib/presets.py``). This script reads the wall times that the cached `default`
 runs recorded (``result.json``'s ``wall_time_s``), scales each walker training run by the
 ratio of updates, and scales a chapter's measured regeneration time by the ratio of its
 summed run times, long over default::
@@ -12,7 +12,9 @@ summed run times, long over default::
 
 The ratio of updates bounds the training cost from above (evaluations grow by 10/4, not
 30/8), and the runs that `long` shares with `default` (the maze, the collections) count
-once in both, so the estimate is an upper bound of the compute, not a measurement.
+once in both, so Chapters 3-4's estimates bound the compute from above; Chapter 5's
+counts only its controller runs, so it bounds that chapter from below. None is a
+measurement.
 """
 
 from __future__ import annotations
@@ -88,7 +90,8 @@ def main(argv=None) -> int:
             basis = f"{len(runs)} runs, summed {before / 3600:.2f} h at default, {after / 3600:.2f} h at long"
         elif chapter == 5:
             ratio = LONG_BUILDING_RUNS / DEFAULT_BUILDING_RUNS
-            basis = f"controller runs {DEFAULT_BUILDING_RUNS} -> {LONG_BUILDING_RUNS} (linear)"
+            basis = (f"controller runs {DEFAULT_BUILDING_RUNS} -> {LONG_BUILDING_RUNS} (linear); long's longer "
+                     "system-ID curve (to 72 h, more runs) is not counted, so this part is a lower bound")
         else:
             ratio, basis = 1.0, "unchanged"
         out["chapters"][chapter] = {"default_min": minutes, "ratio": round(ratio, 3),

@@ -49,7 +49,11 @@
 # Appendix C hyperparameters, one policy update per simulated day); MPC-DNN
 # (deterministic network + random shooting); PEARL; the Oracle (SAC with the tuned
 # Appendix C hyperparameters, pre-trained for `oracle_periods` passes over the same
-# building and period, then frozen); and the agent-decomposition variants.
+# building and period, then frozen); and the agent-decomposition variants. Beside them, the
+# **non-learning frontier**: Constant controllers swept over the thermostat setpoints (and,
+# in Mixed-Use, the air handlers' flows and supply temperatures), and the RBC with its AHU
+# flow at mid-range (a sensitivity row: how much of a cut against the RBC is the RBC's
+# operating point).
 #
 # **PEARL's model** normalises every observation with fixed physical bounds (Energym's
 # variable bounds) to [−1, 1], never with statistics of the data collected so far; the
@@ -88,6 +92,7 @@ PROGRESS = True
 BUILDINGS = None  # None: the preset's (its OfficeMedium climates, then its Energym buildings); else a list of names
 
 # %%
+import pandas as pd
 from IPython.display import display
 
 from thesislib.envs.buildings import check_buildings
@@ -159,18 +164,41 @@ display(thesis_reported(chapter=5, artefact="table:chapter5/results").pivot_tabl
     index=["setting", "method"], columns="metric", values="value"))
 
 # %% [markdown]
+# ## Figure and table: the non-learning frontier
+#
+# Every controller's emissions against its comfort penalty (the reward's temperature term,
+# as a positive number), with the Pareto front of the controllers that learn nothing: the
+# Constant sweep, Constant, Random, the Blind planner and the RBC (and its sensitivity
+# row). A learner is worth its learning only where it lies beyond that front. Bars are 95%
+# Student-t intervals over runs; the sweep's points are deterministic, one run each.
+
+# %%
+frontier_runs = X.frontier_runs(runs, bcfg.controllers)
+frontier = {b: X.frontier_points(frontier_runs, b) for b in buildings}
+report.figure(FIG.frontier_figure(frontier), "frontier")
+frontier_table = pd.concat(frontier, names=["building", "row"]).reset_index(level="row", drop=True)
+report.table(frontier_table.round(4), "frontier", caption="Emissions and comfort penalty of every controller and "
+             "non-learning point (mean and 95% Student-t interval over runs; on_front: on the non-learning front)")
+display(frontier_table[["point", "runs", "emissions_t", "comfort_penalty", "on_front", "dominated_by"]])
+
+# %% [markdown]
 # ## Figure: cumulative emissions (top) and daily mean building temperature (bottom)
 
 # %%
 report.figure(FIG.emissions_temperature_figure(main, buildings), "emissions_temperature")
 
 # %% [markdown]
-# ## Figure: load shifting — power of RBC and PEARL on one day against carbon intensity
+# ## Figure: load shifting — the RBC (top) and PEARL (bottom) on one day against carbon intensity
+#
+# The thesis shows the Office. The verdict below measures, on every evaluated day, the
+# share of the day's grid electricity drawn in the steps whose carbon intensity is above
+# the day's median (`high_carbon_share_pct` in the results table).
 
 # %%
 day = X.load_shifting_day(bcfg.simulated_days)
-report.figure(FIG.load_shifting_figure(main, decomposition_building, day,
-                                       X.day_carbon(decomposition_building, bcfg.start, day)), "load_shifting")
+shift_building = bcfg.load_shifting_building if bcfg.load_shifting_building in buildings else decomposition_building
+report.figure(FIG.load_shifting_figure(main, shift_building, day, X.day_carbon(shift_building, bcfg.start, day)),
+              "load_shifting")
 
 # %% [markdown]
 # ## Figure: system identification — planning error vs commissioning duration
@@ -181,22 +209,35 @@ report.figure(FIG.load_shifting_figure(main, decomposition_building, day,
 # the comfort zones' temperatures over the horizon (the thesis uses 100 held-out
 # trajectories from another controller). Hour 0 is the untrained network; the dashed line
 # predicts "no change" from the same starts. Each snapshot draws its particle noise from
-# its own seeded generator; bars are one standard deviation over runs.
+# its own seeded generator; bars are one standard deviation over runs. The model is refit
+# every `system_id_refit_every` commissioning steps (1: after every step, as PEARL). The
+# one-step (10-minute) errors are reported too: a model that cannot beat "no change" one
+# step ahead cannot steer a plan.
 
 # %%
 sysid = X.system_id_frame(grid.system_id, sysid_results)
 curve = X.system_id_curve_table(sysid)
 no_change = X.no_change_errors(sysid_results)
+no_change_one_step = X.no_change_errors(sysid_results, one_step=True)
 report.value("system_id.no_change_c", float(no_change.mean()))
+report.value("system_id.no_change_one_step_c", float(no_change_one_step.mean()))
 for (strategy, hours), row in curve.set_index(["strategy", "hours"]).iterrows():
     report.value(f"system_id.{strategy}.{hours}h_c", row["mean"])
+for (strategy, hours), e in sysid.groupby(["strategy", "hours"]).one_step.mean().items():
+    report.value(f"system_id.{strategy}.{hours}h_one_step_c", e)
 report.figure(FIG.system_id_figure(curve, no_change, decomposition_building), "system_id")
 display(curve.pivot(index="hours", columns="strategy", values="mean"))
 
 # %% [markdown]
 # ## Table: agent decomposition (mean daily reward, evaluation days)
+#
+# Every cell commissions with the random walk (a deterministic network has no variance to
+# maximise), so the network axis compares networks only; the Probabilistic-MPPI cell is
+# PEARL so commissioned. Each effect is a contrast of the cells' means with its 95% Welch
+# interval.
 
 # %%
+decomposition_runs = X.decomposition_runs(runs, decomposition_building)
 decomposition = X.decomposition_table(runs, decomposition_building)
 oracle_daily = X.oracle_daily_reward(runs, decomposition_building)
 report.value("decomposition.Oracle", oracle_daily, thesis=X.THESIS_ORACLE_DAILY)
@@ -206,6 +247,10 @@ report.table(decomposition, "agent_decomposition", caption=f"Mean daily reward, 
 ref = thesis_reported(chapter=5, artefact="table:chapter5/agent-decomposition")
 for key, (ours, thesis) in X.decomposition_values(decomposition, ref).items():
     report.value(key, ours, thesis=thesis)
+if decomposition.shape == (2, 2):
+    for effect, (est, low, high) in X.decomposition_contrasts(decomposition_runs).items():
+        report.value(f"decomposition.effect.{effect}", est, note=f"95% Welch interval [{low:.4g}, {high:.4g}]")
+        print(f"{effect}: {est:.4g} [{low:.4g}, {high:.4g}]")
 print("thesis (Mixed-Use, one year):")
 display(ref[["method", "value"]])
 
@@ -229,14 +274,20 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 # no higher than the RBC's (no slack). "PEARL emits the least of all learners" and
 # "PEARL reaches the highest reward" are checked against every learner (PPO, SAC,
 # MPC-DNN) and the sanity baselines with the same rule; the Oracle is pre-trained and
-# not a learner here. The rules are :mod:`thesislib.experiments.ch05`'s.
+# not a learner here. "PEARL lies beyond the non-learning frontier" holds when PEARL's
+# emissions interval lies below that of every non-learning point that may be at least as
+# comfortable (whose comfort-penalty interval reaches PEARL's upper end or below); "PEARL
+# load-shifts" when its high-carbon share's interval lies below the RBC's. The
+# decomposition decides on Welch intervals of its contrasts. The rules are
+# :mod:`thesislib.experiments.ch05`'s.
 
 # %%
 n_runs = X.run_counts(main)
 for building in buildings:
     X.record(report, X.building_claims(cis, n_runs, building, list(flat.loc[building].index)))
-X.record(report, X.decomposition_claims(decomposition, bcfg.decomposition_runs))
-X.record(report, X.system_id_claims(sysid, no_change))
+    X.record(report, [X.frontier_claim(frontier[building], building), X.load_shifting_claim(cis, n_runs, building)])
+X.record(report, X.decomposition_claims(decomposition_runs))
+X.record(report, X.system_id_claims(sysid, no_change, no_change_one_step, bcfg.pearl.system_id_minutes / 60))
 report.value("pearl.latency_s", main[main.controller == "PEARL"]["latency_s"].mean(), thesis=X.THESIS_PEARL_LATENCY_S,
              note="per action, measured on this CPU; the thesis's laptop GPU")
 verdicts = report.claims_frame()

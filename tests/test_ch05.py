@@ -64,7 +64,7 @@ def test_results_table_has_every_cell_once_with_mean_and_ci():
 
 
 def test_decomposition_table_drops_the_commissioning_day_and_places_each_cell():
-    rows = [("PEARL", [-1e9, -1.0, -3.0]), ("MPC-DNN", [-1e9, -10.0, -10.0]),
+    rows = [("PEARL[Probabilistic,MPPI]", [-1e9, -1.0, -3.0]), ("MPC-DNN", [-1e9, -10.0, -10.0]),
             ("PEARL[Deterministic,MPPI]", [-1e9, -4.0, -4.0]), ("PEARL[Probabilistic,RS]", [-1e9, -8.0, -6.0]),
             ("RBC", [-1e9, -100.0, -100.0])]
     runs = pd.DataFrame([{"building": "b", "controller": c, "seed": 0, "daily_reward": d} for c, d in rows]
@@ -78,15 +78,40 @@ def test_decomposition_table_drops_the_commissioning_day_and_places_each_cell():
     values = X.decomposition_values(table, ref)
     assert values["decomposition.Probabilistic.MPPI"] == (pytest.approx(-2.0), -5.0)
     assert values["decomposition.Deterministic.RS"] == (pytest.approx(-10.0), None)
-    # the planner gap (|MPPI - RS| = 5.5 on average) beats the network gap (|prob - det| = 2.5)
-    claims = {c.key: c for c in X.decomposition_claims(table, runs_per_cell=1)}
-    assert claims["decomposition.mppi_matters_more"].holds
-    assert claims["decomposition.mppi_beats_rs"].holds
-    swapped = table.rename(index={"MPPI": "Random Shooting (RS)", "Random Shooting (RS)": "MPPI"})
-    assert not {c.key: c for c in X.decomposition_claims(swapped, 1)}["decomposition.mppi_beats_rs"].holds
-    assert X.decomposition_claims(table[["Probabilistic"]], 1) == [], "no verdict without all four cells"
-    assert not any(c.decided for c in claims.values()), "one run per cell: a difference of two numbers"
-    assert all(c.decided for c in X.decomposition_claims(table, runs_per_cell=3))
+    # PEARL (MV-commissioned) is not a decomposition cell: every cell commissions by the random walk
+    assert "PEARL" not in set(X.decomposition_runs(runs.assign(controller=runs.controller.replace(
+        {"PEARL[Probabilistic,MPPI]": "PEARL"})), "b").controller)
+    one = {c.key: c for c in X.decomposition_claims(X.decomposition_runs(runs, "b"))}
+    assert not any(c.decided for c in one.values()), "one run per cell: a difference of two numbers"
+
+
+def _decomposition_runs(cells: dict, seeds=3) -> pd.DataFrame:
+    """Runs of the four cells: ``cells[name] = mean``, seed s adding (s - 1) * 0.5."""
+    return X.decomposition_runs(pd.DataFrame([
+        {"building": "b", "controller": c, "seed": s, "daily_reward": [-1e9, m + (s - 1) * 0.5, m + (s - 1) * 0.5]}
+        for c, m in cells.items() for s in range(seeds)]), "b")
+
+
+def test_decomposition_claims_decide_on_welch_intervals_of_the_contrasts():
+    import scipy.stats
+
+    cells = {"PEARL[Probabilistic,MPPI]": -2.0, "MPC-DNN": -10.0, "PEARL[Deterministic,MPPI]": -4.0,
+             "PEARL[Probabilistic,RS]": -7.0}
+    dec = _decomposition_runs(cells)
+    c = X.decomposition_contrasts(dec)
+    # planner: (MPPI - RS) averaged over networks = ((-4 + 10) + (-2 + 7)) / 2; network: ((-7 + 10) + (-2 + 4)) / 2
+    assert c["planner"][0] == pytest.approx(5.5) and c["network"][0] == pytest.approx(2.5)
+    # MPPI - RS with one network is Welch's difference of two means
+    g = dec.groupby(["network", "planner"]).mean_daily_reward.apply(np.array)
+    welch = scipy.stats.ttest_ind(g[("Deterministic", "MPPI")], g[("Deterministic", X.RS)],
+                                  equal_var=False).confidence_interval()
+    assert c["planner.Deterministic"][1:] == pytest.approx((welch.low, welch.high))
+    claims = {k.key: k for k in X.decomposition_claims(dec)}
+    assert claims["decomposition.mppi_matters_more"].holds and claims["decomposition.mppi_beats_rs"].holds
+    assert all(k.decided for k in claims.values())
+    close = _decomposition_runs({**cells, "PEARL[Deterministic,MPPI]": -9.8})  # MPPI ~ RS with the det. network
+    assert not {k.key: k for k in X.decomposition_claims(close)}["decomposition.mppi_beats_rs"].holds
+    assert X.decomposition_claims(dec[dec.network == "Probabilistic"]) == [], "no verdict without all four cells"
 
 
 def test_oracle_daily_reward_averages_its_runs_after_day_one():
@@ -174,7 +199,7 @@ def _sysid(mv_72, rw_72, untrained, seeds=(0, 1, 2)):
     for k, s in enumerate(seeds):
         for strategy, last in (("max_variance", mv_72), ("random_walk", rw_72)):
             for h, e in ((0, untrained[k]), (3, 2.0 + 0.1 * k), (72, last[k])):
-                rows.append({"strategy": strategy, "seed": s, "hours": h, "error": e})
+                rows.append({"strategy": strategy, "seed": s, "hours": h, "error": e, "one_step": e / 10})
     return pd.DataFrame(rows)
 
 
@@ -199,6 +224,12 @@ def test_system_id_claims():
     bumpy = {c.key: c for c in X.system_id_claims(pd.DataFrame(rows), no_change=np.array([1.0, 1.0, 1.0]))}
     assert not bumpy["system_id.mv_falls_with_data"].holds
     assert "Spearman" in bumpy["system_id.mv_falls_with_data"].evidence
+    # one step ahead, at PEARL's 3 h of commissioning: MV 0.20-0.22 C against "no change"
+    beaten = {c.key: c for c in X.system_id_claims(sysid, np.array([0.9, 1.0, 1.1]), np.array([0.3, 0.31, 0.32]))}
+    assert beaten["system_id.mv_beats_no_change_one_step"].holds
+    assert "at 3 h" in beaten["system_id.mv_beats_no_change_one_step"].evidence
+    lost = {c.key: c for c in X.system_id_claims(sysid, np.array([0.9, 1.0, 1.1]), np.array([0.05, 0.06, 0.07]))}
+    assert not lost["system_id.mv_beats_no_change_one_step"].holds
 
 
 def test_record_writes_claims_in_order(tmp_path):
@@ -221,9 +252,20 @@ def test_grid_covers_the_preset():
     bcfg = get_preset("smoke").buildings
     g = X.build_grid(bcfg, ["office_mediterranean", "mixed_use"], "mixed_use")
     controllers = [s.config.controller for s in g.building]
-    assert len(g.building) == 2 * len(bcfg.controllers) * bcfg.runs + 2 * bcfg.oracle_runs + 2 * bcfg.decomposition_runs
+    sweep = len(bcfg.frontier_setpoints) * len(bcfg.frontier_other) - 1 + len(bcfg.frontier_setpoints) - 1
+    assert len(g.building) == (2 * len(bcfg.controllers) * bcfg.runs + 2 * bcfg.oracle_runs
+                               + 3 * bcfg.decomposition_runs + sweep + 1)
     assert controllers.count("det_mppi") == bcfg.decomposition_runs
-    assert {s.config.building for s in g.building if s.config.controller == "prob_rs"} == {"mixed_use"}
+    assert {s.config.building for s in g.building if s.config.controller in ("prob_rs", "pearl_rw")} == {"mixed_use"}
+    # the frontier: no second mid-range Constant, the AHU levels swept only where there are AHUs
+    levels = {(s.config.building, s.config.constant_setpoint, s.config.constant_other) for s in g.building
+              if s.config.controller == "constant" and s.config.seed == 0}
+    assert ("office_mediterranean", 0.5, 0.0) in levels and ("office_mediterranean", 0.5, 0.5) not in levels
+    assert ("mixed_use", -0.5, 0.5) in levels
+    sensitivity = [s.config for s in g.building if s.config.rbc_flow is not None]
+    assert [(c.building, c.rbc_flow) for c in sensitivity] == [("mixed_use", 0.5)]
+    assert X.label(sensitivity[0]) == "RBC, AHU flow 0.5"
+    assert X.label(dataclasses.replace(sensitivity[0], controller="constant", constant_other=0.5)) == X.SWEEP
     assert [s.config.strategy for s in g.system_id] == ["max_variance"] * bcfg.system_id_runs + [
         "random_walk"] * bcfg.system_id_runs
 
@@ -253,6 +295,9 @@ def test_buildings_config_refuses_a_controller_or_climate_the_code_lacks():
     (lambda: BuildingsConfig(runs=0), r"BuildingsConfig.runs must be positive"),
     (lambda: BuildingsConfig(system_id_hours=(0,)), r"at least one above 0"),
     (lambda: BuildingsConfig(start=(30, 2)), r"start must be a \(day, month\) of 2017"),
+    (lambda: BuildingsConfig(frontier_setpoints=(0.0, 1.5)), r"frontier_setpoints must be actions in \[-1, 1\]"),
+    (lambda: BuildingsConfig(frontier_other=()), r"frontier_other must be actions in \[-1, 1\]"),
+    (lambda: BuildingsConfig(rbc_sensitivity_flow=2.0), r"rbc_sensitivity_flow is a flow fraction in \[0, 1\]"),
 ])
 def test_bad_chapter5_configs_are_clear_errors(make, message):
     with pytest.raises(ValueError, match=message):
@@ -287,16 +332,94 @@ def test_comfort_metrics_cover_the_same_steps_as_emissions():
     from thesislib.envs.buildings.interface import STEPS_PER_DAY
 
     cfg = BR.BuildingRunConfig(controller="rbc", building="mixed_use", days=2)
-    k = BR._commissioning_steps(cfg)
+    k = BR.commissioning_steps(cfg)
     assert 0 < k < STEPS_PER_DAY
     temps = np.full(2 * STEPS_PER_DAY, 21.0)
     temps[:k] = 40.0 + 30.0 * STEPS_PER_DAY / k  # day 1's mean over all its steps is far above 24 C
     temps[STEPS_PER_DAY + 5] = 30.0  # one evaluated step outside [19, 24] on day 2
-    infos = [{"comfort_temperatures": [t], "energy_kwh": 1.0, "emissions_g": 10.0 * (i >= k), "reward": -1.0}
-             for i, t in enumerate(temps)]
+    infos = [{"comfort_temperatures": [t], "energy_kwh": 1.0, "emissions_g": 10.0 * (i >= k), "reward": -1.0,
+              "comfort_term": -2.0 * (i >= k) - 100.0 * (i < k), "carbon": 500.0} for i, t in enumerate(temps)]
     m = BR._metrics(infos, cfg)
     assert m["infraction_days_pct"] == 0.0
     assert m["infraction_steps_pct"] == pytest.approx(100 / (2 * STEPS_PER_DAY - k))
     assert m["emissions_t"] == pytest.approx(10.0 * (2 * STEPS_PER_DAY - k) / 1e6)
+    assert m["comfort_penalty"] == pytest.approx(2.0 * (2 * STEPS_PER_DAY - k)), "the commissioning's term left out"
+
     assert m["reward"] == -(2 * STEPS_PER_DAY - k)
     assert "infraction_steps_pct" in X.METRICS
+
+
+# ---------------------------------------------------------------------------- frontier
+def _frontier_runs() -> pd.DataFrame:
+    """A building with three Constant levels, Random (3 runs), the RBC and PEARL (3 runs)."""
+    rows = []
+    for sp, em, cp in ((-0.5, 1.0, 900.0), (0.0, 2.0, 100.0), (0.5, 3.0, 10.0)):
+        rows.append({"controller": X.SWEEP if sp else "Constant", "constant_setpoint": sp, "constant_other": 0.0,
+                     "emissions_t": em, "comfort_penalty": cp, "seed": 0})
+    rows += [{"controller": "Random", "constant_setpoint": 0.0, "constant_other": 0.0, "emissions_t": 2.5 + d,
+              "comfort_penalty": 300.0 + 10 * d, "seed": s} for s, d in enumerate((-0.1, 0.0, 0.1))]
+    rows.append({"controller": "RBC", "constant_setpoint": 0.0, "constant_other": 0.0, "emissions_t": 4.0,
+                 "comfort_penalty": 5.0, "seed": 0})
+    return pd.DataFrame(rows).assign(building="b")
+
+
+def _with_pearl(emissions, comfort) -> pd.DataFrame:
+    pearl = pd.DataFrame([{"controller": "PEARL", "constant_setpoint": 0.0, "constant_other": 0.0, "emissions_t": e,
+                           "comfort_penalty": c, "seed": s, "building": "b"}
+                          for s, (e, c) in enumerate(zip(emissions, comfort))])
+    return pd.concat([_frontier_runs(), pearl])
+
+
+def test_frontier_points_mark_the_pareto_front_and_who_dominates():
+    pts = X.frontier_points(_with_pearl([2.5, 2.6, 2.7], [50.0, 55.0, 60.0]), "b").set_index("point")
+    assert set(pts.index) == {"Constant (-0.5, +0.0)", "Constant", "Constant (+0.5, +0.0)", "Random", "RBC", "PEARL"}
+    # Random (2.5 t, 300) is dominated by the mid-range Constant (2.0 t, 100); the other constants and the RBC trade off
+    assert pts.loc["Random", "dominated_by"] == "Constant" and not pts.loc["Random", "on_front"]
+    assert pts[pts.on_front].index.tolist() == ["Constant (-0.5, +0.0)", "Constant", "Constant (+0.5, +0.0)", "RBC"]
+    assert pts.loc["PEARL", "learns"] and not pts.loc["PEARL", "on_front"]
+    assert pts.loc["Random", "runs"] == 3 and pts.loc["Random", "emissions_low"] < 2.5 < pts.loc["Random",
+                                                                                                   "emissions_high"]
+
+
+def test_frontier_claim_holds_only_beyond_every_as_comfortable_point():
+    # PEARL at ~2.6 t and a penalty of ~55: the points at least as comfortable are the +0.5
+    # Constant (3 t, 10) and the RBC (4 t, 5); PEARL emits less than both
+    beyond = X.frontier_claim(X.frontier_points(_with_pearl([2.5, 2.6, 2.7], [50.0, 55.0, 60.0]), "b"), "b")
+    assert beyond.holds and beyond.decided and "Constant (+0.5, +0.0)" not in beyond.evidence.split("not beaten")[-1]
+    # at 3.5 t it is beaten by the +0.5 Constant, which is more comfortable and emits less
+    inside = X.frontier_claim(X.frontier_points(_with_pearl([3.4, 3.5, 3.6], [50.0, 55.0, 60.0]), "b"), "b")
+    assert not inside.holds and "not beaten: Constant (+0.5, +0.0)" in inside.evidence
+    # a comfort interval that reaches up to the mid-range Constant's 100 brings it in: 2.0 t beats PEARL
+    wide = X.frontier_claim(X.frontier_points(_with_pearl([2.5, 2.6, 2.7], [20.0, 55.0, 150.0]), "b"), "b")
+    assert not wide.holds
+    once = X.frontier_claim(X.frontier_points(_with_pearl([2.5], [50.0]), "b"), "b")
+    assert not once.decided, "one PEARL run: no interval, no verdict"
+
+
+def test_high_carbon_share_is_the_share_above_each_days_median():
+    per_day = 4
+    carbon = [100, 400, 300, 200] * 2
+    kw = [1.0, 1.0, 2.0, 4.0, 0.0, 3.0, 1.0, 0.0]
+    # day 1: above the median 250 are steps 1, 2 -> 3 of 8 kW; day 2: steps 5, 6 -> 4 of 4
+    assert X.high_carbon_share(kw, carbon, 0, per_day) == pytest.approx(100 * (3 / 8 + 1.0) / 2)
+    # commissioning steps leave the first day's share to its evaluated steps: step 2 (2 kW) of 6 kW
+    assert X.high_carbon_share(kw, carbon, 2, per_day) == pytest.approx(100 * (2 / 6 + 1.0) / 2)
+    with pytest.raises(ValueError, match="equal, non-empty"):
+        X.high_carbon_share(kw, carbon[:-1], 0, per_day)
+
+
+def test_sanity_constant_holds_its_action_and_refuses_one_out_of_range():
+    from thesislib.experiments import ch05_runs as BR
+
+    class ThreeControls:
+        thermostats = np.array([True, True, False])
+
+    a = BR.constant_action(ThreeControls(), 0.3, -0.5)
+    np.testing.assert_allclose(a, [0.3, 0.3, -0.5])
+    c = BR.Sanity("constant", 3, seed=0, constant=a)
+    np.testing.assert_allclose(c.act({}), a)
+    assert BR.Sanity("constant", 3, seed=0).act({}).tolist() == [0.0, 0.0, 0.0], "mid-range by default"
+    with pytest.raises(ValueError, match=r"3 values in \[-1, 1\]"):
+        BR.Sanity("constant", 3, seed=0, constant=[0.0, 2.0, 0.0])
+    with pytest.raises(ValueError, match=r"constant_setpoint is an action in \[-1, 1\]"):
+        BR.run_building(BR.BuildingRunConfig(controller="constant", constant_setpoint=1.5))

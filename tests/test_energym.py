@@ -253,6 +253,7 @@ def test_mixed_use_scores_its_eight_controlled_zones_and_keeps_energyms_bounds(t
     (Z02-Z05, Z08-Z11 -> TZ2-TZ5, TZ8-TZ11), every zone still observed; AHU controls in
     Energym's bounds with Energym's defaults; observation bounds hold the observation."""
     from thesislib.envs.buildings.reward import PHI, emissions_term, temperature_term
+    from thesislib.experiments.ch05 import AHU_BUILDINGS
 
     with EnergymBuilding("mixed_use", days=1, energym_dir=ENERGYM, workdir=tmp_path) as b:
         assert [b.zones[i] for i in b.comfort] == ["TZ2", "TZ3", "TZ4", "TZ5", "TZ8", "TZ9", "TZ10", "TZ11"]
@@ -260,6 +261,8 @@ def test_mixed_use_scores_its_eight_controlled_zones_and_keeps_energyms_bounds(t
         ahu = ~b.thermostats
         assert {tuple(r) for r in b.ranges[ahu]} == {(0.0, 1.0), (10.0, 30.0)}
         assert sorted(b.default_setpoints[ahu]) == [1.0, 1.0, 20.0, 20.0]
+        assert (b.ranges[b.flows] == (0.0, 1.0)).all() and b.flows.sum() == 2, "the two AHU flow rates"
+        assert "mixed_use" in AHU_BUILDINGS, "Chapter 5's frontier sweeps the AHUs where there are some"
         obs, info = b.reset()
         obs, r, *_, info = b.step(np.zeros(b.action_dim))
         assert info["comfort_temperatures"].shape == (8,)
@@ -270,3 +273,4 @@ def test_mixed_use_scores_its_eight_controlled_zones_and_keeps_energyms_bounds(t
         assert low.shape == obs.shape and np.all(obs >= low) and np.all(obs <= high)
     with EnergymBuilding("offices", days=1, energym_dir=ENERGYM, workdir=tmp_path / "o") as b:
         assert len(b.comfort) == len(b.zones) == 14, "one thermostat per Offices zone: every zone"
+        assert b.thermostats.all() and not b.flows.any() and "offices" not in AHU_BUILDINGS

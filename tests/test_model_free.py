@@ -73,3 +73,37 @@ def test_pretrained_oracle_keeps_the_zone_comfortable():
     assert len(log) == DAY and latency > 0
     # from 15 C (and a pull of -0.5 C per step) the frozen policy holds the zone in [19, 24]
     assert np.mean((T[20:] >= 19) & (T[20:] <= 24)) > 0.9, T[::12]
+
+
+def test_oracle_pretraining_resumes_after_a_kill_to_the_same_numbers(tmp_path, monkeypatch):
+    """Killed after its first pass, the Oracle resumes from the checkpoint (networks,
+    optimisers, replay buffer, counters, generators) and deploys exactly the policy of an
+    uninterrupted pre-training."""
+    from thesislib.results import RunContext
+
+    cfg = SACConfig(batch_size=32, lr=3e-3, discount=0.9, width=32, reward_scale=1.0)
+    whole_ctx = RunContext(tmp_path / "whole", "oracle", "a")
+    (tmp_path / "whole").mkdir()
+    whole, _ = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=whole_ctx)
+    ctx = RunContext(tmp_path / "killed", "oracle", "b")
+    (tmp_path / "killed").mkdir()
+    real = ctx.checkpoint
+
+    def checkpoint_then_die(state, step):
+        real(state, step)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ctx, "checkpoint", checkpoint_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=ctx)
+    monkeypatch.setattr(ctx, "checkpoint", real)
+    assert ctx.resume()[1] == DAY and ctx.resume()[0]["periods"] == 1
+    resumed, _ = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=ctx)
+    assert [i["reward"] for i in resumed] == [i["reward"] for i in whole]
+    state, _ = ctx.resume()  # the last pass writes no checkpoint: the run ends after it
+    fresh = MF.make_sac(MF.gym_env(ToyZone(), history=cfg.history), cfg, seed=0, steps_per_day=DAY,
+                        buffer_size=2 * DAY, daily=False)
+    assert MF.load_sac_state(fresh, state) == 1 and fresh.num_timesteps == DAY and fresh.replay_buffer.pos == DAY
+    state["last_obs"] = state["last_obs"] + 1.0
+    with pytest.raises(RuntimeError, match="does not start where the checkpoint says"):
+        MF.load_sac_state(fresh, state)

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import jupytext
+import pandas as pd
 import pytest
 
 from latexcheck import latex_problems
@@ -144,9 +145,12 @@ def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
                           build=tmp_path / "build", results=tmp_path / "results", progress=False)
     assert out.status == "ok", out.message
     folder = tmp_path / "figures" / "ch05"
-    for name in ("emissions_temperature", "load_shifting", "system_id", "daily_reward"):
+    for name in ("emissions_temperature", "load_shifting", "system_id", "daily_reward", "frontier"):
         assert (folder / f"{name}.png").stat().st_size > 1000 and (folder / f"{name}.pdf").exists()
     assert (folder / "agent_decomposition.csv").exists()
+    frontier = pd.read_csv(folder / "frontier.csv")
+    assert {"Constant (-0.5, +0.5)", "RBC, AHU flow 0.5", "PEARL"} <= set(frontier.point), "the sweep and the RBC row"
+    assert frontier.on_front.any() and not frontier[frontier.learns].on_front.any()
     values = json.loads((folder / "values.json").read_text())
     for building in ("office_mediterranean", "mixed_use"):  # the smoke preset's buildings, always
         for ctrl in ("RBC", "PEARL", "MPC-DNN"):
@@ -167,12 +171,18 @@ def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
             "office_mediterranean.pearl_beats_random", "office_mediterranean.pearl_beats_constant",
             "office_mediterranean.pearl_highest_reward", "office_mediterranean.pearl_emits_least_of_learners",
             "system_id.mv_beats_rw", "system_id.mv_beats_untrained", "system_id.mv_beats_no_change",
-            "decomposition.mppi_matters_more"} <= set(values["claims"])
+            "decomposition.mppi_matters_more", "system_id.mv_beats_no_change_one_step",
+            "office_mediterranean.pearl_beyond_frontier", "mixed_use.pearl_beyond_frontier",
+            "mixed_use.pearl_load_shifts"} <= set(values["claims"])
     assert {"mixed_use.pearl_emits_less", "mixed_use.pearl_comfort"} <= set(values["claims"])
     assert "pearl.latency" not in values["claims"], "latency is a measurement, not a verdict"
     for ctrl in ("Constant", "Random"):  # the sanity baselines are in every results table
         assert math.isfinite(values["values"][f"mixed_use.{ctrl}.reward"]["value"])
     assert values["values"]["system_id.no_change_c"]["value"] > 0
+    assert values["values"]["system_id.no_change_one_step_c"]["value"] > 0
+    assert values["values"]["mixed_use.RBC, AHU flow 0.5.emissions_t"]["value"] > 0
+    for metric in ("comfort_penalty", "high_carbon_share_pct"):
+        assert 0 <= values["values"][f"mixed_use.PEARL.{metric}"]["value"]
 
 
 @pytest.mark.notebook

@@ -292,6 +292,25 @@ def test_rbc_nudges_thermostats_and_holds_other_controls():
     assert 10 + (a[2] + 1) / 2 * 20 == pytest.approx(20.0), "the AHU is held at Energym's default"
 
 
+def test_rbc_sensitivity_row_holds_the_ahu_flow_and_nothing_else():
+    from thesislib.experiments.ch05_runs import RBC
+
+    class ThermostatFlowTemperature:  # a thermostat in [16, 26] C, an AHU flow in [0, 1], an AHU temperature
+        thermostats, flows = np.array([True, False, False]), np.array([False, True, False])
+        lo, hi = np.array([16.0, 0.0, 10.0]), np.array([26.0, 1.0, 30.0])
+        default_setpoints = np.array([20.0, 1.0, 20.0])
+
+        def thermostat_temperatures(self, T):
+            return T[:1]
+
+    info = {"zone_temperatures": np.array([22.0])}
+    default, mid = RBC(ThermostatFlowTemperature()).act(info), RBC(ThermostatFlowTemperature(), flow=0.5).act(info)
+    assert default[1] == pytest.approx(1.0) and mid[1] == pytest.approx(0.0), "flow 1 -> +1; flow 0.5 -> mid-range"
+    assert default[[0, 2]].tolist() == mid[[0, 2]].tolist()
+    with pytest.raises(ValueError, match=r"AHU flow must lie in \[0, 1\]"):
+        RBC(ThermostatFlowTemperature(), flow=1.5)
+
+
 def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch):
     """A PEARL run killed after its first daily checkpoint resumes (EnergyPlus replays the
     stored actions) and ends with the same numbers as an uninterrupted run."""

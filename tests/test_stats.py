@@ -101,3 +101,25 @@ def test_bad_scores_raise(bad):
 def test_mismatched_tasks_raise():
     with pytest.raises(ValueError, match="tasks"):
         stats.probability_of_improvement(np.zeros((3, 2)), np.zeros((3, 3)))
+
+
+def test_contrast_interval_is_welchs_interval_and_its_satterthwaite_generalisation():
+    import scipy.stats
+
+    from thesislib.stats import contrast_interval
+
+    a, b = np.array([1.0, 2.0, 4.0, 3.5]), np.array([0.0, 0.5, 1.0, 3.0, 2.0, 1.0])
+    c, lo, hi = contrast_interval([a, b], [1, -1])
+    welch = scipy.stats.ttest_ind(a, b, equal_var=False).confidence_interval()
+    assert c == pytest.approx(a.mean() - b.mean()) and (lo, hi) == pytest.approx((welch.low, welch.high))
+    # four groups, weights +-1/2: SE^2 = sum w^2 s^2 / n, Welch-Satterthwaite degrees of freedom
+    groups = [a, b, a + 1.0, b * 2.0]
+    w = np.array([0.5, -0.5, 0.5, -0.5])
+    parts = np.array([wi ** 2 * g.var(ddof=1) / g.size for wi, g in zip(w, groups)])
+    nu = parts.sum() ** 2 / sum(p ** 2 / (g.size - 1) for p, g in zip(parts, groups))
+    half = scipy.stats.t.ppf(0.975, nu) * np.sqrt(parts.sum())
+    est = sum(wi * g.mean() for wi, g in zip(w, groups))
+    assert contrast_interval(groups, w) == pytest.approx((est, est - half, est + half))
+    assert contrast_interval([[1.0], b], [1, -1]) == (1.0 - b.mean(),) * 3, "one run: the point, no interval"
+    with pytest.raises(ValueError, match="one weight per non-empty group"):
+        contrast_interval([a, b], [1.0])

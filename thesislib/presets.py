@@ -189,6 +189,8 @@ def _smoke() -> Preset:
             system_id_hours=(0, 1, 2),
             system_id_runs=1,
             system_id_refit_every=3,
+            frontier_setpoints=(-0.5, 0.0, 0.5),
+            frontier_other=(0.0, 0.5),
             pearl=PEARLConfig(horizon_minutes=60, epochs=2, candidates=8, particles=2, mppi_iterations=2,
                               layers=2, width=32, ensemble=2, system_id_minutes=30),
         ),
@@ -284,8 +286,11 @@ def _default() -> Preset:
             fb=FBConfig(**small_fb, memory_embed=64, gru_hidden=64, context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
-        buildings=BuildingsConfig(simulated_days=10, runs=2, buildings=("mixed_use",), decomposition_runs=1,
-                                  system_id_runs=2, system_id_refit_every=6),
+        # the thesis's three Energym buildings, 10 January days, 5 runs of every controller;
+        # the system-ID model refit after every commissioning step, as PEARL's, so its curve
+        # stops at 24 h here (72 h at `full`); the Sinergym offices only at `full`
+        buildings=BuildingsConfig(simulated_days=10, runs=5, climates=(), decomposition_runs=3,
+                                  system_id_hours=(0, 3, 6, 12, 24), system_id_runs=3, system_id_refit_every=1),
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments, one
         # update every 4 environment steps (URLB: 1024 wide, lr 1e-4, one environment, one
         # update every 2); why: docs/agents.md "Datasets" and docs/ch03.md
@@ -306,15 +311,16 @@ def _long() -> Preset:
     (not at 10k or 20k), so every walker run of Chapters 3 and 4 trains 30k updates,
     evaluated every 3k. The maze keeps `default`'s 8k: there the small configuration peaks at
     10-20k updates and then loses its goal, and no budget this CPU affords reached a far goal
-    (the best evaluation step is what a run reports). Chapter 5 runs 5 seeds instead of 2."""
+    (the best evaluation step is what a run reports). Chapter 5 adds the system-ID curve's
+    48 and 72 hours (the thesis's seven durations) and 5 system-ID runs."""
     d = _default()
     steps, every = WALKER_STEPS_LONG
     conservative = dataclasses.replace(d.conservative, domain_budgets=(("walker", steps, every),))
     partial = dataclasses.replace(d.partial, fb=dataclasses.replace(d.partial.fb, learning_steps=steps,
                                                                      eval_every=every))
-    buildings = dataclasses.replace(d.buildings, runs=5, system_id_runs=5)
+    buildings = dataclasses.replace(d.buildings, system_id_runs=5, system_id_hours=(0, 3, 6, 12, 24, 48, 72))
     return dataclasses.replace(d, name="long", description="overnight on a 2-core CPU: default's grids, walker trained "
-                               "30k updates, 5 building runs", conservative=conservative, partial=partial,
+                               "30k updates, the 72-hour system-ID curve", conservative=conservative, partial=partial,
                                buildings=buildings)
 
 

@@ -122,6 +122,32 @@ def t_interval(values, confidence: float = 0.95) -> tuple[float, float, float]:
     return m, m - half, m + half
 
 
+def contrast_interval(groups: Sequence, weights: Sequence[float], confidence: float = 0.95
+                      ) -> tuple[float, float, float]:
+    """``(c, low, high)``: the contrast ``c = sum_i w_i mean_i`` of independent groups of runs
+    and its Welch interval, ``c ± t_{(1+conf)/2, nu} SE`` with ``SE^2 = sum_i w_i^2 s_i^2 /
+    n_i`` and the Welch-Satterthwaite ``nu = SE^4 / sum_i (w_i^2 s_i^2 / n_i)^2 / (n_i - 1)``.
+    With two groups and weights (1, -1) it is Welch's interval of a difference of means.
+    A group of one run has no variance to estimate: the point, no interval."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    xs = [np.asarray(g, float).ravel() for g in groups]
+    w = np.asarray(weights, float)
+    if len(xs) != w.size or not xs or any(x.size == 0 for x in xs):
+        raise ValueError(f"contrast_interval needs one weight per non-empty group, got {len(xs)} groups "
+                         f"and {w.size} weights")
+    c = float(sum(wi * x.mean() for wi, x in zip(w, xs)))
+    if any(x.size < 2 for x in xs):
+        return c, c, c
+    parts = np.array([wi ** 2 * x.var(ddof=1) / x.size for wi, x in zip(w, xs)])
+    se2 = float(parts.sum())
+    if se2 == 0:
+        return c, c, c
+    nu = se2 ** 2 / float(sum(p ** 2 / (x.size - 1) for p, x in zip(parts, xs)))
+    half = float(scipy.stats.t.ppf((1 + confidence) / 2, nu) * np.sqrt(se2))
+    return c, c - half, c + half
+
+
 def spearman_interval(x, y, *, reps: int = 2000, confidence: float = 0.95,
                       rng: np.random.Generator | int = 0) -> tuple[float, float, float]:
     """``(rho, low, high)``: Spearman's rank correlation of the pairs ``(x_i, y_i)`` and its

@@ -229,22 +229,86 @@ def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int
     return log[:steps], policy_latency(model, np.array(env.seen))
 
 
-def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig, device: str = "cpu"):
+def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig, device: str = "cpu", ctx=None):
     """Pre-train SAC for ``periods`` passes over the building's period, then one frozen,
-    deterministic pass that is scored; returns its step infos and latency."""
+    deterministic pass that is scored; returns its step infos and latency.
+
+    With a :class:`thesislib.results.RunContext` the pre-training checkpoints after every
+    pass (:func:`sac_state`) and a killed run resumes from its last one to the same
+    numbers: each pass is one ``learn`` call in either case."""
     env = gym_env(building, history=sac.history, reward_scale=sac.reward_scale)
     model = make_sac(env, sac, seed=seed, steps_per_day=steps, buffer_size=periods * steps, daily=False,
                      device=device)
-    model.learn(total_timesteps=periods * steps)
+    done = 0
+    resumed = ctx.resume() if ctx is not None else None
+    if resumed is not None:
+        done = load_sac_state(model, resumed[0])
+    for period in range(done, periods):
+        model.learn(total_timesteps=steps, reset_num_timesteps=period == 0)
+        if ctx is not None and period + 1 < periods:
+            ctx.checkpoint(sac_state(model) | {"periods": period + 1}, (period + 1) * steps)
     log: list[dict] = []
     env.log = log  # only the deployment pass is scored
     obs, _ = env.reset(seed=seed)
-    done, latency = False, []
-    while not done:
+    finished, latency = False, []
+    while not finished:
         start = time.perf_counter()
         action, _ = model.predict(obs, deterministic=True)
         latency.append(time.perf_counter() - start)
         obs, _, term, trunc, _ = env.step(action)
-        done = term or trunc
+        finished = term or trunc
     env.close()
     return log, float(np.mean(latency))
+
+
+#: the replay buffer's arrays (stable-baselines3's ReplayBuffer)
+_BUFFER = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def sac_state(model) -> dict:
+    """What an sb3 SAC needs to continue to the same numbers, as plain arrays and tensors
+    (no pickles): the networks' and optimisers' state dicts, the entropy coefficient, the
+    replay buffer, the step counters, the last observation and every generator SAC draws
+    from (torch's, numpy's and Python's global ones and the action space's)."""
+    import random
+
+    import torch
+
+    b = model.replay_buffer
+    return {"params": model.get_parameters(), "log_ent_coef": model.log_ent_coef.detach().cpu().clone(),
+            "buffer": {k: getattr(b, k) for k in _BUFFER}, "pos": int(b.pos), "full": bool(b.full),
+            "num_timesteps": int(model.num_timesteps), "n_updates": int(model._n_updates),
+            "episode_num": int(model._episode_num), "last_obs": np.asarray(model._last_obs),
+            "last_episode_starts": np.asarray(model._last_episode_starts),
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                    "action_space": model.action_space.np_random}}
+
+
+def load_sac_state(model, state: dict) -> int:
+    """Load :func:`sac_state` into a SAC made as the checkpointed one was, start its
+    environment's next EnergyPlus run (the one the killed process had begun; EnergyPlus is
+    deterministic, so its first observation must equal the stored one) and restore the
+    generators last; returns the passes done."""
+    import random
+
+    import torch
+
+    model.set_parameters(state["params"], exact_match=True, device=model.device)
+    model.log_ent_coef.data.copy_(state["log_ent_coef"].to(model.device))
+    b = model.replay_buffer
+    for k in _BUFFER:
+        getattr(b, k)[...] = state["buffer"][k]
+    b.pos, b.full = state["pos"], state["full"]
+    model.num_timesteps, model._n_updates = state["num_timesteps"], state["n_updates"]
+    model._episode_num = state["episode_num"]
+    first = model.env.reset()
+    if not np.allclose(first, state["last_obs"], rtol=1e-6, atol=1e-6):
+        raise RuntimeError("the Oracle's resumed building does not start where the checkpoint says (EnergyPlus "
+                           "should be deterministic); delete the run's checkpoint to start afresh")
+    model._last_obs, model._last_episode_starts = state["last_obs"], state["last_episode_starts"]
+    rng = state["rng"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    random.setstate(rng["python"])
+    model.action_space._np_random = rng["action_space"]
+    return int(state["periods"])

@@ -6,8 +6,13 @@ What is run is fixed by the preset's :class:`BuildingsConfig`:
 * the main results (Table chapter5/results and the emissions, load-shifting and
   daily-reward figures) -- every controller of ``controllers`` in every building, ``runs``
   seeds each, and the pre-trained Oracle ``oracle_runs`` times;
-* the agent decomposition (Table chapter5/agent-decomposition) -- the two variants that are
-  neither PEARL nor MPC-DNN, in the decomposition building;
+* the non-learning frontier -- Constant controllers at ``frontier_setpoints`` (and, in
+  the buildings with air handlers, ``frontier_other``), one run each, and the RBC with its
+  AHU flow at ``rbc_sensitivity_flow``: every point's emissions and comfort penalty;
+* the agent decomposition (Table chapter5/agent-decomposition) -- the four cells of
+  {deterministic, probabilistic} x {random shooting, MPPI}, all commissioned by the random
+  walk, ``decomposition_runs`` seeds each (MPC-DNN's are the main runs), in the
+  decomposition building;
 * the system-identification curve (Fig. "system ID") -- max-variance and random-walk
   commissioning, ``system_id_runs`` seeds each.
 
@@ -16,8 +21,8 @@ Each run is one cached :func:`~.ch05_runs.run_building` or
 editing a table here does not rerun EnergyPlus).
 
 The verdict rule (the notebook's "Verdicts"): "A is better than B" holds only when the 95%
-bootstrap CIs of their means over runs do not overlap, in the claimed direction; a single
-run of both (no CI) never supports a claim. Each verdict is a :class:`Claim`, recorded
+Student-t intervals of their means over runs do not overlap, in the claimed direction; a
+single run of both (no interval) never supports a claim. Each verdict is a :class:`Claim`, recorded
 with :meth:`thesislib.report.Report.claim`.
 """
 
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 import calendar
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,10 +39,16 @@ import pandas as pd
 from ..agents.model_free import PPOConfig, SACConfig
 from ..agents.pearl import PEARLConfig
 from ..envs.buildings.office import CLIMATES
-from ..stats import spearman_interval, t_interval
+from ..envs.buildings.interface import STEPS_PER_DAY
+from ..stats import contrast_interval, spearman_interval, t_interval
 from ..utils import check_choice, check_positive
 from ..sweep import RunSpec, grid, run_grid
-from .ch05_runs import CONTROLLERS, BuildingRunConfig, SystemIDConfig, run_building, system_id_curve
+from .ch05_runs import (CONTROLLERS, DECOMPOSITION, BuildingRunConfig, SystemIDConfig, commissioning_steps,
+                        run_building, system_id_curve)
+
+#: the Energym buildings whose controls include air handlers (Mixed-Use: two AHUs' flow
+#: rates and supply temperatures); the frontier sweeps those controls there
+AHU_BUILDINGS = ("mixed_use",)
 
 
 @dataclass(frozen=True)
@@ -68,7 +80,22 @@ class BuildingsConfig:
     """Where the agent-decomposition table and the system-ID curve are measured (when a
     notebook's ``BUILDINGS`` leaves it out, its first building is used)."""
     decomposition_runs: int = 3
-    """Seeds of each agent-decomposition variant (PEARL[Deterministic,MPPI], PEARL[Probabilistic,RS])."""
+    """Seeds of each agent-decomposition cell other than MPC-DNN (whose cell is its main
+    runs): PEARL[Deterministic,MPPI], PEARL[Probabilistic,RS] and PEARL commissioned by the
+    random walk."""
+    frontier_setpoints: tuple[float, ...] = (-0.9, -0.6, -0.3, 0.0, 0.3, 0.6, 0.9)
+    """Thermostat actions in [-1, 1] (16.5-25.5 C on the 16-26 C thermostats) of the
+    Constant controllers that trace the non-learning frontier, one run each (they are
+    deterministic)."""
+    frontier_other: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    """Actions in [-1, 1] on the other controls (Mixed-Use's AHU flow rates and supply
+    temperatures), swept with every thermostat action in :data:`AHU_BUILDINGS`."""
+    rbc_sensitivity_flow: float | None = 0.5
+    """The RBC sensitivity row, in :data:`AHU_BUILDINGS`: the Appendix C RBC with its AHU
+    flow held at this fraction of its range instead of Energym's default 1 (None: no row)."""
+    load_shifting_building: str = "offices"
+    """Where the load-shifting figure is drawn (the thesis: the Office); when the notebook
+    does not run it, the decomposition building."""
     system_id_hours: tuple[int, ...] = (0, 3, 6, 12, 24, 48, 72)
     """Commissioning durations (hours) at which the system-ID curve evaluates the model."""
     system_id_runs: int = 3
@@ -90,6 +117,13 @@ class BuildingsConfig:
         check_positive(owner, simulated_days=self.simulated_days, runs=self.runs, oracle_periods=self.oracle_periods,
                         decomposition_runs=self.decomposition_runs, system_id_runs=self.system_id_runs,
                         system_id_refit_every=self.system_id_refit_every)
+        for name in ("frontier_setpoints", "frontier_other"):
+            levels = getattr(self, name)
+            if not levels or any(not -1.0 <= v <= 1.0 for v in levels):
+                raise ValueError(f"{owner}.{name} must be actions in [-1, 1], not {levels}")
+        if self.rbc_sensitivity_flow is not None and not 0.0 <= self.rbc_sensitivity_flow <= 1.0:
+            raise ValueError(f"{owner}.rbc_sensitivity_flow is a flow fraction in [0, 1] (or None), "
+                             f"not {self.rbc_sensitivity_flow}")
         if self.oracle_runs < 0:
             raise ValueError(f"{owner}.oracle_runs must be >= 0, not {self.oracle_runs}")
         for c in self.controllers:
@@ -106,13 +140,20 @@ class BuildingsConfig:
 #: display names of the controllers (and the decomposition variants)
 NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind planner", "rbc": "RBC", "ppo": "PPO",
          "sac": "SAC", "pearl": "PEARL", "mpc_dnn": "MPC-DNN", "oracle": "Oracle",
-         "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]"}
-#: the main table's metrics (Chapter 5, "Results")
-METRICS = ("emissions_t", "infraction_days_pct", "infraction_steps_pct", "latency_s", "reward")
-#: (network, planner) of each cell of Table "agent decomposition"
+         "det_mppi": "PEARL[Deterministic,MPPI]", "prob_rs": "PEARL[Probabilistic,RS]",
+         "pearl_rw": "PEARL[Probabilistic,MPPI]"}
+#: the label of the Constant controllers that trace the frontier away from mid-range
+SWEEP = "Constant sweep"
+#: the main table's metrics (Chapter 5, "Results"): the comfort penalty is the reward's
+#: temperature term as a positive number, the high-carbon share the load-shifting measure
+METRICS = ("emissions_t", "infraction_days_pct", "infraction_steps_pct", "comfort_penalty", "high_carbon_share_pct",
+           "latency_s", "reward")
+#: (network, planner) of each cell of Table "agent decomposition" (every cell commissioned
+#: by the random walk; the Probabilistic-MPPI cell is PEARL so commissioned)
 DECOMPOSITION_CELLS = {"MPC-DNN": ("Deterministic", "Random Shooting (RS)"),
                        "PEARL[Probabilistic,RS]": ("Probabilistic", "Random Shooting (RS)"),
-                       "PEARL[Deterministic,MPPI]": ("Deterministic", "MPPI"), "PEARL": ("Probabilistic", "MPPI")}
+                       "PEARL[Deterministic,MPPI]": ("Deterministic", "MPPI"),
+                       "PEARL[Probabilistic,MPPI]": ("Probabilistic", "MPPI")}
 #: the learners PEARL is compared with (the Oracle is pre-trained: not a learner here)
 LEARNERS = ("PPO", "SAC", "MPC-DNN")
 SANITY = ("Random", "Constant", "Blind planner")
@@ -143,13 +184,35 @@ def build_grid(bcfg, buildings: Sequence[str], decomposition_building: str, devi
     specs = grid(run_building, base, controller=list(bcfg.controllers), building=buildings,
                  seed=list(range(bcfg.runs)))
     specs += grid(run_building, base, controller=["oracle"], building=buildings, seed=list(range(bcfg.oracle_runs)))
-    specs += grid(run_building, base, controller=["det_mppi", "prob_rs"], building=[decomposition_building],
+    specs += frontier_specs(bcfg, base, buildings)
+    decomposition = [c for c in DECOMPOSITION if c not in bcfg.controllers]
+    specs += grid(run_building, base, controller=decomposition, building=[decomposition_building],
                   seed=list(range(bcfg.decomposition_runs)))
     sysid_base = SystemIDConfig(building=decomposition_building, hours=bcfg.system_id_hours, start=bcfg.start,
                                 refit_every=bcfg.system_id_refit_every, pearl=bcfg.pearl, device=device)
     sysid = grid(system_id_curve, sysid_base, strategy=["max_variance", "random_walk"],
                  seed=list(range(bcfg.system_id_runs)))
     return Grid(specs, sysid)
+
+
+def frontier_specs(bcfg, base: BuildingRunConfig, buildings: Sequence[str]) -> list[RunSpec]:
+    """The non-learning frontier's extra runs: a Constant controller at every thermostat
+    level of ``bcfg.frontier_setpoints`` (x every level of ``frontier_other`` in
+    :data:`AHU_BUILDINGS`), one run each, leaving out mid-range everywhere (the main
+    Constant runs), and the RBC sensitivity row in :data:`AHU_BUILDINGS`."""
+    specs = []
+    for building in buildings:
+        others = bcfg.frontier_other if building in AHU_BUILDINGS else (0.0,)
+        for setpoint in bcfg.frontier_setpoints:
+            for other in others:
+                if (setpoint, other) != (0.0, 0.0):
+                    specs.append(RunSpec(run_building, dataclasses.replace(
+                        base, controller="constant", building=building, seed=0, constant_setpoint=float(setpoint),
+                        constant_other=float(other))))
+        if building in AHU_BUILDINGS and bcfg.rbc_sensitivity_flow is not None:
+            specs.append(RunSpec(run_building, dataclasses.replace(base, controller="rbc", building=building, seed=0,
+                                                                   rbc_flow=float(bcfg.rbc_sensitivity_flow))))
+    return specs
 
 
 def run_all(grid_: Grid, **sweep_kw) -> tuple[list[dict], list[dict]]:
@@ -163,27 +226,72 @@ def run_all(grid_: Grid, **sweep_kw) -> tuple[list[dict], list[dict]]:
 # --------------------------------------------------------------------------------------
 # Tidy frames
 # --------------------------------------------------------------------------------------
+def label(cfg: BuildingRunConfig) -> str:
+    """A run's row label: the controller's display name, :data:`SWEEP` for a Constant away
+    from mid-range, "RBC, AHU flow f" for the RBC sensitivity row."""
+    if cfg.controller == "constant" and (cfg.constant_setpoint, cfg.constant_other) != (0.0, 0.0):
+        return SWEEP
+    if cfg.controller == "rbc" and cfg.rbc_flow is not None:
+        return f"RBC, AHU flow {cfg.rbc_flow:g}"
+    return NAMES[cfg.controller]
+
+
+def high_carbon_share(grid_kw: Sequence[float], carbon: Sequence[float], first: int,
+                      per_day: int = STEPS_PER_DAY) -> float:
+    """The load-shifting measure (%): on each day, the share of the day's evaluated grid
+    electricity drawn in the steps whose carbon intensity lies above that day's median;
+    the mean over days (steps before ``first``, the commissioning, are left out; a day
+    that draws nothing counts 0)."""
+    kw, co2 = np.asarray(grid_kw, float)[first:], np.asarray(carbon, float)[first:]
+    if kw.shape != co2.shape or kw.size == 0:
+        raise ValueError(f"high_carbon_share needs equal, non-empty power and carbon series after step {first}")
+    day = (np.arange(first, first + kw.size) // per_day)
+    shares = []
+    for d in np.unique(day):
+        k, c = kw[day == d], co2[day == d]
+        total = k.sum()
+        shares.append(0.0 if total <= 0 else 100 * k[c > np.median(c)].sum() / total)
+    return float(np.mean(shares))
+
+
 def runs_frame(specs: Sequence[RunSpec], results: Sequence[Mapping]) -> pd.DataFrame:
-    """One row per building run: ``controller`` (display name), ``building``, ``seed`` and
-    every result of :func:`~.ch05_runs.run_building`."""
-    return pd.DataFrame([{"controller": NAMES[s.config.controller], "building": s.config.building,
-                          "seed": s.config.seed, **r} for s, r in zip(specs, results)])
+    """One row per building run: ``controller`` (:func:`label`), ``building``, ``seed``,
+    the frontier's ``constant_setpoint`` / ``constant_other``, every result of
+    :func:`~.ch05_runs.run_building` and its ``high_carbon_share_pct``."""
+    return pd.DataFrame([{"controller": label(s.config), "building": s.config.building, "seed": s.config.seed,
+                          "constant_setpoint": s.config.constant_setpoint,
+                          "constant_other": s.config.constant_other, **r,
+                          "high_carbon_share_pct": high_carbon_share(r["grid_kw"], r["carbon_g_per_kwh"],
+                                                                     commissioning_steps(s.config))}
+                         for s, r in zip(specs, results)])
 
 
 def main_runs(runs: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFrame:
-    """The main-results rows: ``controllers`` (config names) and the Oracle."""
-    return runs[runs.controller.isin([NAMES[c] for c in (*controllers, "oracle")])]
+    """The main-results rows: ``controllers`` (config names), the Oracle and the RBC
+    sensitivity row."""
+    return runs[runs.controller.isin([NAMES[c] for c in (*controllers, "oracle")])
+                | runs.controller.str.startswith("RBC, AHU flow")]
+
+
+def frontier_runs(runs: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFrame:
+    """The rows the frontier figure compares: the main results (:func:`main_runs`) and the
+    Constant sweep."""
+    return pd.concat([main_runs(runs, controllers), runs[runs.controller == SWEEP]])
 
 
 def system_id_frame(specs: Sequence[RunSpec], results: Sequence[Mapping]) -> pd.DataFrame:
-    """One row per (strategy, seed, commissioning hours): the planning error (degrees C)."""
-    return pd.DataFrame([{"strategy": s.config.strategy, "seed": s.config.seed, "hours": h, "error": e}
-                         for s, r in zip(specs, results) for h, e in zip(r["hours"], r["planning_error_c"])])
+    """One row per (strategy, seed, commissioning hours): the planning error over PEARL's
+    horizon (``error``) and at one step (``one_step``), degrees C."""
+    return pd.DataFrame([{"strategy": s.config.strategy, "seed": s.config.seed, "hours": h, "error": e,
+                          "one_step": e1}
+                         for s, r in zip(specs, results)
+                         for h, e, e1 in zip(r["hours"], r["planning_error_c"], r["one_step_error_c"])])
 
 
-def no_change_errors(results: Sequence[Mapping]) -> np.ndarray:
-    """The "no change" predictor's error of each system-ID run."""
-    return np.array([r["no_change_error_c"] for r in results])
+def no_change_errors(results: Sequence[Mapping], one_step: bool = False) -> np.ndarray:
+    """The "no change" predictor's error of each system-ID run, over PEARL's horizon or at
+    one step."""
+    return np.array([r["no_change_one_step_c" if one_step else "no_change_error_c"] for r in results])
 
 
 def system_id_curve_table(sysid: pd.DataFrame) -> pd.DataFrame:
@@ -235,12 +343,20 @@ def mean_daily_reward(daily_reward: Sequence[float]) -> float:
     return float(np.mean(daily_reward[1:]))
 
 
-def decomposition_table(runs: pd.DataFrame, building: str) -> pd.DataFrame:
-    """Table chapter5/agent-decomposition: mean daily reward, rows planner, columns network."""
+def decomposition_runs(runs: pd.DataFrame, building: str) -> pd.DataFrame:
+    """The decomposition cells' runs in ``building``: one row per run with its ``network``,
+    ``planner`` and ``mean_daily_reward``."""
     dec = runs[(runs.building == building) & runs.controller.isin(list(DECOMPOSITION_CELLS))].copy()
     dec["mean_daily_reward"] = [mean_daily_reward(d) for d in dec.daily_reward]
-    dec["network"], dec["planner"] = zip(*[DECOMPOSITION_CELLS[c] for c in dec.controller])
-    return dec.pivot_table(index="planner", columns="network", values="mean_daily_reward")
+    cells = [DECOMPOSITION_CELLS[c] for c in dec.controller]
+    dec["network"], dec["planner"] = [c[0] for c in cells], [c[1] for c in cells]
+    return dec
+
+
+def decomposition_table(runs: pd.DataFrame, building: str) -> pd.DataFrame:
+    """Table chapter5/agent-decomposition: mean daily reward, rows planner, columns network."""
+    return decomposition_runs(runs, building).pivot_table(index="planner", columns="network",
+                                                          values="mean_daily_reward")
 
 
 def oracle_daily_reward(runs: pd.DataFrame, building: str) -> float:
@@ -368,24 +484,127 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
     return claims
 
 
-def decomposition_claims(decomposition: pd.DataFrame, runs_per_cell: int) -> list[Claim]:
-    """Which matters more, the planner or the network (none unless all four cells ran)."""
-    if decomposition.shape != (2, 2):
+# --------------------------------------------------------------------------------------
+# The non-learning frontier and load shifting
+# --------------------------------------------------------------------------------------
+#: the controllers that learn nothing (the frontier's points): the Constant sweep, the
+#: sanity baselines and the RBC (with its sensitivity row)
+NON_LEARNING = ("Constant", SWEEP, "Random", "Blind planner", "RBC")
+FRONTIER_RULE = ("PEARL lies beyond the non-learning frontier when its 95% Student-t interval of emissions lies "
+                 "below the interval of every non-learning point that may be at least as comfortable (whose "
+                 "comfort-penalty interval reaches down to PEARL's upper end or below)")
+
+
+def is_non_learning(controller: str) -> bool:
+    return controller in NON_LEARNING or controller.startswith("RBC, AHU flow")
+
+
+def frontier_points(runs: pd.DataFrame, building: str) -> pd.DataFrame:
+    """Every controller's point in ``building``: mean and 95% Student-t interval over runs
+    of emissions (t) and comfort penalty, whether it learns, whether it lies on the
+    non-learning Pareto front (no non-learning point is at least as good in both and
+    better in one, by the means), and the first non-learning point that dominates it."""
+    sub = runs[runs.building == building]
+    rows = []
+    for key, g in sub.groupby(["controller", "constant_setpoint", "constant_other"], sort=False):
+        ctrl, sp, other = key
+        name = f"Constant ({sp:+.1f}, {other:+.1f})" if ctrl == SWEEP else ctrl
+        (em, em_lo, em_hi), (cp, cp_lo, cp_hi) = t_interval(g.emissions_t), t_interval(g.comfort_penalty)
+        rows.append({"point": name, "controller": ctrl, "learns": not is_non_learning(ctrl), "runs": len(g),
+                     "emissions_t": em, "emissions_low": em_lo, "emissions_high": em_hi, "comfort_penalty": cp,
+                     "comfort_low": cp_lo, "comfort_high": cp_hi})
+    points = pd.DataFrame(rows)
+    base = points[~points.learns]
+
+    def dominator(r) -> str | None:
+        better = base[(base.emissions_t <= r.emissions_t) & (base.comfort_penalty <= r.comfort_penalty)
+                      & ((base.emissions_t < r.emissions_t) | (base.comfort_penalty < r.comfort_penalty))]
+        return None if better.empty else better.sort_values("emissions_t").point.iloc[0]
+
+    points["dominated_by"] = [dominator(r) for r in points.itertuples()]
+    points["on_front"] = ~points.learns & points.dominated_by.isna()
+    return points
+
+
+def frontier_claim(points: pd.DataFrame, building: str, who: str = "PEARL") -> Claim:
+    """"``who`` lies beyond the non-learning frontier" (:data:`FRONTIER_RULE`) in one building
+    (``points``: :func:`frontier_points`); not decided when ``who`` ran once."""
+    me = points[points.point == who].iloc[0]
+    base = points[~points.learns]
+    rivals = base[base.comfort_low <= me.comfort_high]
+    beaten = rivals.emissions_low > me.emissions_high
+    front = base[base.on_front].sort_values("comfort_penalty")
+    as_comfortable = front[front.comfort_penalty <= me.comfort_penalty]
+    least = as_comfortable.emissions_t.min() if len(as_comfortable) else float("nan")
+    unbeaten = ", ".join(f"{r.point} ({r.emissions_t:.3g} t, {r.comfort_penalty:.4g})"
+                         for r in rivals[~beaten].itertuples())
+    evidence = (f"{who}: {me.emissions_t:.3g} t [{me.emissions_low:.3g}, {me.emissions_high:.3g}], comfort penalty "
+                f"{me.comfort_penalty:.4g} [{me.comfort_low:.4g}, {me.comfort_high:.4g}]; the front's least emissions "
+                f"at {who}'s comfort or better: " + (f"{least:.3g} t" if np.isfinite(least) else "none")
+                + f"; {len(rivals)} non-learning point(s) may be as comfortable"
+                + (f", not beaten: {unbeaten}" if unbeaten else ""))
+    where = " (thesis: not compared; PEARL beats the RBC in Mixed-Use)" if building == "mixed_use" else ""
+    return Claim(f"{building}.{who.lower()}_beyond_frontier", bool(beaten.all()),
+                 f"{who} lies beyond the non-learning frontier: lower emissions at equal or better comfort{where}",
+                 evidence, FRONTIER_RULE, bool(me.runs >= 2))
+
+
+def load_shifting_claim(cis: CIs, n_runs: Mapping, building: str) -> Claim:
+    """PEARL draws a smaller share of each day's electricity in the day's high-carbon steps
+    (above its median intensity; :func:`high_carbon_share`) than the RBC."""
+    holds, ev = better(cis, n_runs, building, "PEARL", "RBC", "high_carbon_share_pct")
+    where = "thesis: shown on one day in the Office" if building == "offices" else "thesis: shown in the Office"
+    return Claim(f"{building}.pearl_load_shifts", holds,
+                 f"PEARL draws less of its electricity in the high-carbon hours than the RBC ({where})",
+                 ev + " (% of each day's grid electricity in the steps above the day's median carbon intensity)",
+                 RULE, decided(n_runs, building, ("PEARL", "RBC")))
+
+
+RS = "Random Shooting (RS)"
+CONTRAST_RULE = ("95% Welch intervals of the contrasts of the cells' mean daily rewards over runs "
+                 "(thesislib.stats.contrast_interval)")
+
+
+def decomposition_contrasts(dec: pd.DataFrame) -> dict[str, tuple[float, float, float]]:
+    """The decomposition's effects, each ``(estimate, low, high)`` in mean daily reward
+    (:func:`thesislib.stats.contrast_interval` over the cells' runs): ``planner`` (MPPI -
+    RS, averaged over the two networks), ``network`` (probabilistic - deterministic,
+    averaged over the planners), and MPPI - RS with each network (``planner.<network>``)."""
+    cell = {(n, p): g.mean_daily_reward.to_numpy() for (n, p), g in dec.groupby(["network", "planner"])}
+    order = [("Deterministic", RS), ("Deterministic", "MPPI"), ("Probabilistic", RS), ("Probabilistic", "MPPI")]
+    groups = [cell[k] for k in order]
+    out = {"planner": contrast_interval(groups, [-0.5, 0.5, -0.5, 0.5]),
+           "network": contrast_interval(groups, [-0.5, -0.5, 0.5, 0.5])}
+    for network in ("Deterministic", "Probabilistic"):
+        out[f"planner.{network}"] = contrast_interval([cell[(network, "MPPI")], cell[(network, RS)]], [1, -1])
+    return out
+
+
+def decomposition_claims(dec: pd.DataFrame) -> list[Claim]:
+    """Which matters more, the planner or the network, decided on the Welch intervals of
+    their contrasts (``dec``: :func:`decomposition_runs`; none unless all four cells ran;
+    not decided unless every cell has 2 runs or more)."""
+    if dec.groupby(["network", "planner"]).ngroups != 4:
         return []
-    rs = "Random Shooting (RS)"
-    planner_gap = (decomposition.loc["MPPI"] - decomposition.loc[rs]).abs().mean()
-    network_gap = (decomposition["Probabilistic"] - decomposition["Deterministic"]).abs().mean()
-    enough = runs_per_cell >= 2  # one run per cell: a difference of two numbers, not decided
-    return [Claim("decomposition.mppi_matters_more", planner_gap > network_gap,
+    per_cell = dec.groupby(["network", "planner"]).size()
+    enough = bool(per_cell.min() >= 2)
+    c = decomposition_contrasts(dec)
+    text = lambda k: f"{c[k][0]:.4g} [{c[k][1]:.4g}, {c[k][2]:.4g}]"  # noqa: E731
+    near = lambda lo, hi: 0.0 if lo <= 0 <= hi else min(abs(lo), abs(hi))  # noqa: E731
+    planner_near, network_far = near(*c["planner"][1:]), max(abs(c["network"][1]), abs(c["network"][2]))
+    runs_text = ", ".join(f"{n[:4]}./{p.split()[0]} {k}" for (n, p), k in per_cell.items())
+    return [Claim("decomposition.mppi_matters_more", planner_near > network_far,
                   "The planner (MPPI vs RS) matters more than the network (probabilistic vs deterministic)",
-                  f"mean |MPPI - RS| {planner_gap:.3g} vs |prob - det| {network_gap:.3g} daily reward "
-                  f"({runs_per_cell} run(s) per cell: means only)",
-                  "holds if the mean |MPPI - RS| gap exceeds the mean |probabilistic - deterministic| gap of the "
-                  "cells' mean daily rewards; not decided with one run per cell", enough),
-            Claim("decomposition.mppi_beats_rs", bool((decomposition.loc["MPPI"] > decomposition.loc[rs]).all()),
-                  "MPPI beats random shooting with either network", decomposition.round(1).to_string(),
-                  "holds if MPPI's mean daily reward exceeds RS's with both networks; not decided with one run "
-                  "per cell", enough)]
+                  f"MPPI - RS {text('planner')}, probabilistic - deterministic {text('network')} mean daily reward "
+                  f"(runs per cell: {runs_text})",
+                  f"{CONTRAST_RULE}: holds if the planner effect's interval lies farther from 0 than every point "
+                  "of the network effect's", enough),
+            Claim("decomposition.mppi_beats_rs",
+                  all(c[f"planner.{n}"][1] > 0 for n in ("Deterministic", "Probabilistic")),
+                  "MPPI beats random shooting with either network",
+                  f"MPPI - RS: deterministic {text('planner.Deterministic')}, probabilistic "
+                  f"{text('planner.Probabilistic')}",
+                  f"{CONTRAST_RULE}: holds if the interval of MPPI - RS lies above 0 with both networks", enough)]
 
 
 def _ci_text(x) -> tuple[float, float, float, str]:
@@ -393,10 +612,13 @@ def _ci_text(x) -> tuple[float, float, float, str]:
     return m, lo, hi, f"{m:.2f} C [{lo:.2f}, {hi:.2f}]"
 
 
-def system_id_claims(sysid: pd.DataFrame, no_change: np.ndarray) -> list[Claim]:
+def system_id_claims(sysid: pd.DataFrame, no_change: np.ndarray, no_change_one_step: np.ndarray | None = None,
+                     commissioning_hours: float = 3.0) -> list[Claim]:
     """The system-ID claims: after the longest commissioning the max-variance (MV) model
     beats the random walk, the untrained network (hour 0) and "no change" (CIs over runs;
-    one run per strategy has no CI and supports none), and its error falls with data."""
+    one run per strategy has no CI and supports none), its error falls with data, and
+    (given ``no_change_one_step``) after PEARL's ``commissioning_hours`` it beats "no
+    change" one step ahead (:func:`one_step_claim`)."""
     hours_max = int(sysid.hours.max())
     err = {k: sysid[(sysid.strategy == k) & (sysid.hours == hours_max)].error.to_numpy()
            for k in ("max_variance", "random_walk")}
@@ -417,7 +639,25 @@ def system_id_claims(sysid: pd.DataFrame, no_change: np.ndarray) -> list[Claim]:
               'After the longest commissioning, the MV model beats predicting "no change"',
               f"MV {mv[3]} vs no change {nc[3]}", RULE),
         falls_claim(sysid[(sysid.strategy == "max_variance") & (sysid.hours > 0)], mv_curve, shortest),
-    ]
+    ] + ([] if no_change_one_step is None else
+         [one_step_claim(sysid, no_change_one_step,
+                         commissioning_hours if commissioning_hours in set(mv_curve.index) else shortest)])
+
+
+def one_step_claim(sysid: pd.DataFrame, no_change_one_step: np.ndarray, hours: float) -> Claim:
+    """After ``hours`` of max-variance commissioning (PEARL's own, 3 h, when the curve has
+    it) the model's one-step (10-minute) zone-temperature error lies below "no change"'s,
+    on Student-t intervals over runs; the longest commissioning is shown beside it."""
+    mv = sysid[sysid.strategy == "max_variance"]
+    at = mv[mv.hours == hours].one_step.to_numpy()
+    longest = mv[mv.hours == mv.hours.max()].one_step.to_numpy()
+    m, lo, hi, txt = _ci_text(at)
+    nm, nlo, nhi, ntxt = _ci_text(no_change_one_step)
+    several = mv.seed.nunique() >= 2
+    return Claim("system_id.mv_beats_no_change_one_step", bool(several and hi < nlo),
+                 f'After {hours:g} h of MV commissioning the model beats "no change" one step (10 min) ahead',
+                 f"one-step error: MV at {hours:g} h {txt}, at {mv.hours.max():g} h {_ci_text(longest)[3]}; "
+                 f"no change {ntxt}", RULE, several)
 
 
 def falls_claim(mv: pd.DataFrame, mv_curve: pd.Series, shortest: float) -> Claim:

@@ -19,7 +19,16 @@ from ..plotting import PALETTE
 
 #: the controllers' colours: the package's palette, greys for the sanity baselines
 COLOURS = {**PALETTE, "Constant": (0.6, 0.6, 0.6), "Random": (0.74, 0.74, 0.13),
-           "Blind planner": (0.4, 0.4, 0.4)}
+           "Blind planner": (0.4, 0.4, 0.4), "Constant sweep": (0.75, 0.75, 0.75)}
+
+
+#: the RBC sensitivity rows ("RBC, AHU flow f"): brown, apart from the greys of the baselines
+RBC_SENSITIVITY_COLOUR = (0.55, 0.34, 0.29)
+
+
+def colour(ctrl: str):
+    """A controller's colour."""
+    return RBC_SENSITIVITY_COLOUR if ctrl.startswith("RBC, AHU flow") else COLOURS[ctrl]
 
 
 def _title(building: str) -> str:
@@ -39,11 +48,13 @@ def emissions_temperature_figure(main: pd.DataFrame, buildings: Sequence[str]) -
     for j, building in enumerate(buildings):
         for ctrl in main.controller.unique():
             sub = main[(main.building == building) & (main.controller == ctrl)]
+            if sub.empty:  # a row run in some buildings only (the RBC sensitivity row)
+                continue
             em, T = _stacked(sub, "cumulative_emissions_t"), _stacked(sub, "daily_mean_temperature")
             days = np.arange(1, em.shape[1] + 1)
             for ax, y in ((axes[0, j], em), (axes[1, j], T)):
-                ax.plot(days, y.mean(0), label=ctrl, color=COLOURS[ctrl])
-                ax.fill_between(days, y.mean(0) - y.std(0), y.mean(0) + y.std(0), color=COLOURS[ctrl], alpha=0.2)
+                ax.plot(days, y.mean(0), label=ctrl, color=colour(ctrl))
+                ax.fill_between(days, y.mean(0) - y.std(0), y.mean(0) + y.std(0), color=colour(ctrl), alpha=0.2)
         axes[1, j].axhspan(T_LOW, T_HIGH, color="tab:green", alpha=0.1, zorder=0, label="comfort band")
         axes[0, j].set_title(_title(building))
         axes[1, j].set_xlabel("day")
@@ -55,22 +66,60 @@ def emissions_temperature_figure(main: pd.DataFrame, buildings: Sequence[str]) -
 
 def load_shifting_figure(main: pd.DataFrame, building: str, day: int, carbon: np.ndarray,
                          controllers: Sequence[str] = ("RBC", "PEARL")) -> plt.Figure:
-    """HVAC power of ``controllers`` on ``day`` (0-based) of the period in ``building``,
-    mean over runs, against that day's hourly grid carbon intensity ``carbon`` (24 values)."""
-    fig, ax = plt.subplots(figsize=(7, 3.5), layout="constrained")
+    """Figure "load shifting": one panel per controller (the thesis: RBC top, PEARL bottom),
+    its grid electricity on ``day`` (0-based) of the period in ``building``, mean over runs,
+    against that day's hourly grid carbon intensity ``carbon`` (24 values). Both are drawn
+    as shares of the day's peak; the shaded area lies between the carbon curve and the
+    power curve where carbon is the higher, our reading of the thesis's "we wish to
+    maximise the shaded area": power drawn away from the high-carbon hours."""
+    fig, axes = plt.subplots(len(controllers), 1, figsize=(7, 2.4 * len(controllers)), layout="constrained",
+                             sharex=True, squeeze=False)
     steps = slice(day * STEPS_PER_DAY, (day + 1) * STEPS_PER_DAY)
-    for ctrl in controllers:
+    hours = np.arange(STEPS_PER_DAY) / STEPS_PER_HOUR
+    c = np.repeat(np.asarray(carbon, float), STEPS_PER_HOUR)[:STEPS_PER_DAY]
+    c = c / c.max()
+    for ax, ctrl in zip(axes[:, 0], controllers):
         sub = main[(main.building == building) & (main.controller == ctrl)]
-        ax.plot(np.arange(STEPS_PER_DAY) / STEPS_PER_HOUR, _stacked(sub, "power_kw")[:, steps].mean(0),
-                label=f"{ctrl} HVAC power", color=COLOURS[ctrl])
-    ax2 = ax.twinx()
-    ax2.step(np.arange(24), carbon, where="post", color="k", ls="--", label="grid carbon intensity")
-    ax.set_title(f"{_title(building)}, day {day + 1}")
-    ax.set_xlabel("hour of day")
-    ax.set_ylabel("kW")
-    ax2.set_ylabel("gCO$_2$/kWh")
-    ax.legend(loc="upper left")
-    ax2.legend(loc="upper right")
+        kw = _stacked(sub, "grid_kw")[:, steps].mean(0)
+        p = kw / max(kw.max(), 1e-9)
+        ax.plot(hours, p, color=colour(ctrl), label=f"{ctrl} grid electricity (peak {kw.max():.3g} kW)")
+        ax.plot(hours, c, color="k", ls="--", lw=1, label="grid carbon intensity")
+        ax.fill_between(hours, p, c, where=c > p, color=colour(ctrl), alpha=0.25)
+        ax.set_ylabel("share of the day's peak")
+        ax.set_ylim(0, 1.3)  # headroom for the legend above the curves
+        ax.set_title(f"{ctrl}, {_title(building)}, day {day + 1}")
+        ax.legend(loc="upper center", ncol=2, fontsize="small")
+    axes[-1, 0].set_xlabel("hour of day")
+    return fig
+
+
+def frontier_figure(points: dict[str, pd.DataFrame]) -> plt.Figure:
+    """Emissions against comfort penalty, one panel per building (``points``: building ->
+    :func:`.ch05.frontier_points`): the non-learning points in grey with the Pareto front
+    through them, every controller's mean with its 95% intervals."""
+    fig, axes = plt.subplots(1, len(points), figsize=(4.8 * len(points), 4), squeeze=False, layout="constrained")
+    for ax, (building, pts) in zip(axes[0], points.items()):
+        sweep = pts[pts.controller == "Constant sweep"]
+        ax.scatter(sweep.comfort_penalty, sweep.emissions_t, s=14, color=COLOURS["Constant sweep"],
+                   label="Constant sweep", zorder=2)
+        front = pts[pts.on_front].sort_values("comfort_penalty")
+        ax.step(front.comfort_penalty, front.emissions_t, where="post", color="0.3", lw=1,
+                label="non-learning front", zorder=1)
+        for r in pts[pts.controller != "Constant sweep"].itertuples():
+            ax.errorbar(r.comfort_penalty, r.emissions_t,
+                        xerr=[[r.comfort_penalty - r.comfort_low], [r.comfort_high - r.comfort_penalty]],
+                        yerr=[[r.emissions_t - r.emissions_low], [r.emissions_high - r.emissions_t]],
+                        fmt="o" if r.learns else "s", color=colour(r.controller), label=r.point, capsize=2,
+                        zorder=3)
+        ax.set_xscale("symlog", linthresh=10)
+        ax.set_xlabel("comfort penalty (the reward's temperature term)")
+        ax.set_title(_title(building))
+    axes[0, 0].set_ylabel("emissions (tCO$_2$)")
+    handles = {}
+    for ax in axes[0]:  # every label once, whichever building has it
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(handles.values(), handles.keys(), loc="outside right upper", fontsize="small")
     return fig
 
 
@@ -96,8 +145,11 @@ def daily_reward_figure(main: pd.DataFrame, buildings: Sequence[str]) -> plt.Fig
                              layout="constrained")
     for j, building in enumerate(buildings):
         for ctrl in main.controller.unique():
-            r = _stacked(main[(main.building == building) & (main.controller == ctrl)], "daily_reward")
-            axes[0, j].plot(np.arange(1, r.shape[1] + 1), r.mean(0), label=ctrl, color=COLOURS[ctrl])
+            sub = main[(main.building == building) & (main.controller == ctrl)]
+            if sub.empty:
+                continue
+            r = _stacked(sub, "daily_reward")
+            axes[0, j].plot(np.arange(1, r.shape[1] + 1), r.mean(0), label=ctrl, color=colour(ctrl))
         axes[0, j].set_title(_title(building))
         axes[0, j].set_xlabel("day")
     axes[0, 0].set_ylabel("daily reward")

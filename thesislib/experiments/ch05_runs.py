@@ -9,14 +9,17 @@ Metrics (Chapter 5, "Results"): cumulative emissions (tCO2), the daily mean buil
 temperature and the share of days it leaves [19, 24] C, per-step HVAC power, total and
 daily reward, and the controller's latency per action.
 
-Controllers: the sanity baselines ``constant`` (every action at mid-range, 0 in [-1, 1]),
+Controllers: the sanity baselines ``constant`` (every action held at one level; at
+mid-range, 0 in [-1, 1], unless ``constant_setpoint`` / ``constant_other`` say otherwise:
+the non-learning frontier sweeps them),
 ``random`` (uniform in [-1, 1], seeded) and ``blind_planner`` (PEARL's MPPI search driven
 by scores that ignore the candidates), ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
 :mod:`thesislib.agents.model_free`), ``pearl`` and the agent-decomposition variants of
 Table "agent decomposition" — {deterministic, probabilistic} network x {random shooting,
 MPPI} planner — where ``mpc_dnn`` is deterministic + random shooting (Ding et al.).
 Deterministic variants commission with the random walk (a single network has no
-variance to maximise).
+variance to maximise), and so does every cell of the decomposition (``pearl_rw`` is
+PEARL commissioned that way), so that its network axis compares networks only.
 
 :func:`system_id_curve` is the system-identification experiment (Figure "system ID"):
 the model's planning error on held-out days after 0-72 hours of commissioning with
@@ -44,8 +47,11 @@ VARIANTS = {
     "pearl": {"probabilistic": True, "planner": "mppi", "system_id": "max_variance"},
     "mpc_dnn": {"probabilistic": False, "planner": "random_shooting", "system_id": "random_walk"},
     "det_mppi": {"probabilistic": False, "planner": "mppi", "system_id": "random_walk"},
-    "prob_rs": {"probabilistic": True, "planner": "random_shooting", "system_id": "max_variance"},
+    "prob_rs": {"probabilistic": True, "planner": "random_shooting", "system_id": "random_walk"},
+    "pearl_rw": {"probabilistic": True, "planner": "mppi", "system_id": "random_walk"},
 }
+#: the agent-decomposition cells (Table "agent decomposition"), all commissioned by the random walk
+DECOMPOSITION = ("mpc_dnn", "det_mppi", "prob_rs", "pearl_rw")
 MODEL_FREE = ("sac", "ppo", "oracle")
 #: sanity baselines: no learning, no model
 SANITY = ("constant", "random", "blind_planner")
@@ -91,6 +97,15 @@ class BuildingRunConfig:
     """SAC's hyperparameters (the Oracle uses :func:`oracle_config` instead)."""
     oracle_periods: int = 10
     """Passes over the building's period the Oracle is pre-trained for (thesis: 10 years)."""
+    constant_setpoint: float = 0.0
+    """The ``constant`` controller's action on every thermostat, in [-1, 1] (0: mid-range,
+    21 C on the 16-26 C thermostats); the non-learning frontier sweeps it."""
+    constant_other: float = 0.0
+    """The ``constant`` controller's action on every other control (Mixed-Use's AHU flow
+    rates and supply temperatures), in [-1, 1]."""
+    rbc_flow: float | None = None
+    """The AHU flow rate (a fraction of its [0, 1] range; Mixed-Use) the RBC holds. None:
+    Energym's default 1, the Appendix C RBC; 0.5 is the sensitivity row."""
     device: str = "cpu"
     """Torch device of the learning controllers (PEARL's ensemble and planner, sb3's
     networks): "cpu" or "cuda" (the notebook resolves ``--device`` with
@@ -122,9 +137,13 @@ class RBC:
     rates and temperatures) held at Energym's defaults (flow 1, 20 C), which lie inside
     Energym's bounds (``building.default_setpoints``)."""
 
-    def __init__(self, building):
+    def __init__(self, building, flow: float | None = None):
         self.b = building
         self.setpoints = np.where(building.thermostats, 22.0, building.default_setpoints).astype(float)
+        if flow is not None:
+            if not 0.0 <= flow <= 1.0:
+                raise ValueError(f"the RBC's AHU flow must lie in [0, 1], not {flow}")
+            self.setpoints[building.flows] = flow
 
     def act(self, info: dict) -> np.ndarray:
         b, th = self.b, self.b.thermostats
@@ -135,7 +154,8 @@ class RBC:
 
 
 class Sanity:
-    """Sanity baselines: ``constant`` holds every action at mid-range (0 in [-1, 1]);
+    """Sanity baselines: ``constant`` holds every action at one level (``constant``: the
+    action vector; mid-range, 0 in [-1, 1], if None);
     ``random`` draws each action uniformly from [-1, 1] with a generator seeded by ``seed``;
     ``blind_planner`` is PEARL's own MPPI search (``pearl``'s horizon, candidates,
     iterations, elites, temperature, start mu^0 = 0 and spread) with every candidate
@@ -143,10 +163,14 @@ class Sanity:
     executes the planner's search noise around mid-range, so PEARL beats it only where its
     model's predictions steer the search."""
 
-    def __init__(self, kind: str, action_dim: int, seed: int, pearl: PEARLConfig | None = None):
+    def __init__(self, kind: str, action_dim: int, seed: int, pearl: PEARLConfig | None = None,
+                 constant: np.ndarray | None = None):
         if kind not in SANITY:
             raise ValueError(f"unknown sanity baseline {kind!r}; choose from {SANITY}")
         self.kind, self.action_dim, self.rng = kind, action_dim, np.random.default_rng(seed)
+        self.constant = np.zeros(action_dim, np.float32) if constant is None else np.asarray(constant, np.float32)
+        if self.constant.shape != (action_dim,) or np.any(np.abs(self.constant) > 1):
+            raise ValueError(f"a constant action must be {action_dim} values in [-1, 1], not {constant!r}")
         self.planner = None
         if kind == "blind_planner":
             from ..agents.pearl import MPPIPlanner, planner_config
@@ -156,7 +180,7 @@ class Sanity:
 
     def act(self, info: dict) -> np.ndarray:
         if self.kind == "constant":
-            return np.zeros(self.action_dim, np.float32)
+            return self.constant.copy()
         if self.kind == "blind_planner":
             return self.planner.blind().astype(np.float32)
         return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
@@ -177,6 +201,9 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
 
     if cfg.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {cfg.controller!r}; choose from {CONTROLLERS}")
+    for name in ("constant_setpoint", "constant_other"):
+        if not -1.0 <= getattr(cfg, name) <= 1.0:
+            raise ValueError(f"BuildingRunConfig.{name} is an action in [-1, 1], not {getattr(cfg, name)}")
     seed_everything(cfg.seed)
     torch.set_num_threads(1)
     if cfg.controller in MODEL_FREE:
@@ -189,9 +216,10 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
     obs, info = building.reset()
     agent = rbc = None
     if cfg.controller == "rbc":
-        rbc = RBC(building)
+        rbc = RBC(building, cfg.rbc_flow)
     elif cfg.controller in SANITY:
-        rbc = Sanity(cfg.controller, building.action_dim, cfg.seed, cfg.pearl)
+        rbc = Sanity(cfg.controller, building.action_dim, cfg.seed, cfg.pearl,
+                     constant=constant_action(building, cfg.constant_setpoint, cfg.constant_other))
     else:
         agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed, cfg.device)
     infos, latency, actions = [], [], []
@@ -223,8 +251,14 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
                                 "agent": agent.state_dict() if agent is not None else None,
                                 "rbc": None if rbc is None else rbc.setpoints.copy() if isinstance(rbc, RBC)
                                 else rbc.state()}, len(infos))
-    evaluation = slice(_commissioning_steps(cfg), None)
+    evaluation = slice(commissioning_steps(cfg), None)
     return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
+
+
+def constant_action(building, setpoint: float, other: float) -> np.ndarray:
+    """The constant controller's action: ``setpoint`` on every thermostat, ``other`` on
+    every other control (both in [-1, 1])."""
+    return np.where(building.thermostats, setpoint, other).astype(np.float32)
 
 
 def _replay(building, state: dict, cfg: BuildingRunConfig):
@@ -245,10 +279,12 @@ def _record(info: dict, reward: float) -> dict:
     """What the metrics need from one step (kept small: it is checkpointed); the zone
     temperatures are the comfort zones' (:mod:`thesislib.envs.buildings.interface`)."""
     return {"comfort_temperatures": np.asarray(info["comfort_temperatures"]), "energy_kwh": info["energy_kwh"],
-            "gas_kwh": info.get("gas_kwh", 0.0), "emissions_g": info["emissions_g"], "reward": reward}
+            "gas_kwh": info.get("gas_kwh", 0.0), "emissions_g": info["emissions_g"],
+            "comfort_term": info["comfort_term"], "carbon": info["carbon"], "reward": reward}
 
 
-def _commissioning_steps(cfg: BuildingRunConfig) -> int:
+def commissioning_steps(cfg: BuildingRunConfig) -> int:
+    """Control steps of PEARL's commissioning: left out of every controller's metrics."""
     return cfg.pearl.system_id_minutes // CONTROL_STEP_MINUTES
 
 
@@ -262,10 +298,11 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
     energy = np.array([i["energy_kwh"] + i.get("gas_kwh", 0.0) for i in infos])
     emissions = np.array([i["emissions_g"] for i in infos])
     rewards = np.array([i["reward"] for i in infos])
+    comfort = np.array([i["comfort_term"] for i in infos])
     if not np.all(np.isfinite(rewards)):
         raise FloatingPointError(f"{cfg.controller} in {cfg.building}: non-finite reward")
     daily_T = temps.reshape(-1, per_day).mean(1)
-    first = _commissioning_steps(cfg)
+    first = commissioning_steps(cfg)
     evaluation = slice(first, None)
     T_eval = temps[evaluation]
     # every metric covers the same steps, after commissioning: a day's mean is over its
@@ -279,8 +316,13 @@ def _metrics(infos: list[dict], cfg: BuildingRunConfig) -> dict:
         "infraction_days_pct": float(100 * np.mean((daily_T_eval < T_LOW) | (daily_T_eval > T_HIGH))),
         "infraction_steps_pct": float(100 * np.mean((T_eval < T_LOW) | (T_eval > T_HIGH))),
         "reward": float(rewards[evaluation].sum()),
+        # the reward's temperature term, as a penalty (>= 0): the frontier's comfort axis
+        "comfort_penalty": float(-comfort[evaluation].sum()),
         "daily_reward": rewards.reshape(-1, per_day).sum(1).tolist(),
         "power_kw": (energy * STEPS_PER_HOUR).tolist(),
+        # grid electricity alone (kW) and the grid's intensity (gCO2/kWh) per step: load shifting
+        "grid_kw": (np.array([i["energy_kwh"] for i in infos]) * STEPS_PER_HOUR).tolist(),
+        "carbon_g_per_kwh": [float(i["carbon"]) for i in infos],
         "steps": len(rewards),
     }
 
@@ -292,7 +334,7 @@ def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
     with _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx) as building:
         if cfg.controller == "oracle":
             infos, latency = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
-                                        sac=oracle_config(cfg.building), device=cfg.device)
+                                        sac=oracle_config(cfg.building), device=cfg.device, ctx=ctx)
         else:
             infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=STEPS_PER_DAY,
                                         seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac, device=cfg.device)
@@ -331,7 +373,8 @@ def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
     commissioning), keeping a copy of the model at each duration; then run the RBC for
     ``holdout_days`` and report each copy's planning error (mean absolute error of the
     comfort zones' temperature over PEARL's planning horizon, open loop under the RBC's
-    actions), and the error of predicting "no change" from the same starts."""
+    actions), the same at one step (10 minutes), and the errors of predicting "no change"
+    from the same starts over both horizons."""
     import torch
 
     if cfg.strategy not in ("max_variance", "random_walk"):
@@ -372,12 +415,16 @@ def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
     from ..agents.pearl import persistence_error
 
     horizon, dims = agent.planner.cfg.horizon, building.layout["zone_temperatures"]
-    errors = {}
+    hold_obs, hold_act = np.array(hold_obs), np.array(hold_act)
+    errors, one_step = {}, {}
     for h, state in snapshots.items():
         agent.model.load_state_dict(state)
         # each snapshot's particle noise from its own generator, seeded by (run seed, hours)
-        errors[h] = agent.open_loop_error(np.array(hold_obs), np.array(hold_act), horizon=horizon, dims=dims,
-                                          seed=10_000 * cfg.seed + h)
-    no_change = persistence_error(np.array(hold_obs), horizon=horizon, dims=dims, history=cfg.pearl.history)
-    return {"hours": list(errors), "planning_error_c": list(errors.values()), "no_change_error_c": no_change,
+        errors[h] = agent.open_loop_error(hold_obs, hold_act, horizon=horizon, dims=dims, seed=10_000 * cfg.seed + h)
+        one_step[h] = agent.open_loop_error(hold_obs, hold_act, horizon=1, dims=dims, seed=10_000 * cfg.seed + h)
+    history = cfg.pearl.history
+    return {"hours": list(errors), "planning_error_c": list(errors.values()),
+            "no_change_error_c": persistence_error(hold_obs, horizon=horizon, dims=dims, history=history),
+            "one_step_error_c": list(one_step.values()),
+            "no_change_one_step_c": persistence_error(hold_obs, horizon=1, dims=dims, history=history),
             "horizon_steps": horizon, "holdout_steps": len(hold_act)}

@@ -227,6 +227,7 @@ class EnergymBuilding:
         self.ranges = np.array([control_range(k) for k in self.controls])
         self.lo, self.hi = self.ranges[:, 0], self.ranges[:, 1]
         self.thermostats = np.array(["Thermostat" in k for k in self.controls])
+        self.flows = np.array([bool(re.fullmatch(r"Bd_Fl_AHU\d_sp", k)) for k in self.controls])
         served = {k: thermostat_zones(objects, inputs[k]["schedule"]) for k in np.array(self.controls)[self.thermostats]}
         self.zones = sorted({z for zs in served.values() for z in zs}, key=_natural)
         self._served = [[self.zones.index(z) for z in zs] for zs in served.values()]

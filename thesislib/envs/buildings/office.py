@@ -218,6 +218,7 @@ class OfficeBuilding:
         self.action_dim = len(ZONES)
         self.zones = ZONES
         self.thermostats = np.ones(self.action_dim, bool)
+        self.flows = np.zeros(self.action_dim, bool)  # no air-handler flow among the controls
         self.initial_setpoints = self.default_setpoints = np.full(self.action_dim, 22.0)
         self.comfort = list(range(len(ZONES)))  # one thermostat per zone: every zone
         self.climate = climate
