@@ -79,24 +79,15 @@ def test_oracle_pretraining_resumes_after_a_kill_to_the_same_numbers(tmp_path, m
     """Killed after its first pass, the Oracle resumes from the checkpoint (networks,
     optimisers, replay buffer, counters, generators) and deploys exactly the policy of an
     uninterrupted pre-training."""
+    from fixtures.killed import killed_after_first_checkpoint
     from thesislib.results import RunContext
 
     cfg = SACConfig(batch_size=32, lr=3e-3, discount=0.9, width=32, reward_scale=1.0)
     whole_ctx = RunContext(tmp_path / "whole", "oracle", "a")
     (tmp_path / "whole").mkdir()
     whole, _ = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=whole_ctx)
-    ctx = RunContext(tmp_path / "killed", "oracle", "b")
-    (tmp_path / "killed").mkdir()
-    real = ctx.checkpoint
-
-    def checkpoint_then_die(state, step):
-        real(state, step)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(ctx, "checkpoint", checkpoint_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=ctx)
-    monkeypatch.setattr(ctx, "checkpoint", real)
+    ctx = killed_after_first_checkpoint(tmp_path / "killed", lambda c: MF.run_oracle(
+        ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=c), monkeypatch)
     assert ctx.resume()[1] == DAY and ctx.resume()[0]["periods"] == 1
     resumed, _ = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=ctx)
     assert [i["reward"] for i in resumed] == [i["reward"] for i in whole]

@@ -315,6 +315,7 @@ def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch)
     """A PEARL run killed after its first daily checkpoint resumes (EnergyPlus replays the
     stored actions) and ends with the same numbers as an uninterrupted run."""
     pytest.importorskip("sinergym")
+    from fixtures.killed import killed_after_first_checkpoint
     from thesislib.experiments import ch05_runs as BR
     from thesislib.presets import get_preset
     from thesislib.results import RunContext
@@ -324,18 +325,7 @@ def test_building_run_resumes_from_its_checkpoint_exactly(tmp_path, monkeypatch)
                                pearl=get_preset("smoke").buildings.pearl)
     whole = BR.run_building(cfg, RunContext(tmp_path / "whole", "run", "a"))
 
-    ctx = RunContext(tmp_path / "killed", "run", "b")
-    (tmp_path / "killed").mkdir()
-    real = ctx.checkpoint
-
-    def checkpoint_then_die(state, step):
-        real(state, step)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(ctx, "checkpoint", checkpoint_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        BR.run_building(cfg, ctx)
-    monkeypatch.setattr(ctx, "checkpoint", real)
+    ctx = killed_after_first_checkpoint(tmp_path / "killed", lambda c: BR.run_building(cfg, c), monkeypatch)
     assert ctx.resume()[1] == 144
     resumed = BR.run_building(cfg, ctx)
     for key in ("emissions_t", "reward", "daily_reward", "daily_mean_temperature", "steps"):
