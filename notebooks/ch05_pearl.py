@@ -190,9 +190,9 @@ report.figure(FIG.emissions_temperature_figure(main, buildings), "emissions_temp
 # %% [markdown]
 # ## Figure: load shifting — the RBC (top) and PEARL (bottom) on one day against carbon intensity
 #
-# The thesis shows the Office. The verdict below measures, on every evaluated day, the
-# share of the day's grid electricity drawn in the steps whose carbon intensity is above
-# the day's median (`high_carbon_share_pct` in the results table).
+# The thesis shows the Office. The verdict below measures the share of the evaluated grid
+# electricity drawn in the steps whose carbon intensity is above their day's median,
+# pooled over the period (`high_carbon_share_pct` in the results table).
 
 # %%
 day = X.load_shifting_day(bcfg.simulated_days)
@@ -285,9 +285,10 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 n_runs = X.run_counts(main)
 for building in buildings:
     X.record(report, X.building_claims(cis, n_runs, building, list(flat.loc[building].index)))
-    X.record(report, [X.frontier_claim(frontier[building], building), X.load_shifting_claim(cis, n_runs, building)])
+    X.record(report, [c for c in (X.frontier_claim(frontier[building], building),
+                                  X.load_shifting_claim(cis, n_runs, building)) if c is not None])
 X.record(report, X.decomposition_claims(decomposition_runs))
-X.record(report, X.system_id_claims(sysid, no_change, no_change_one_step, bcfg.pearl.system_id_minutes / 60))
+X.record(report, X.system_id_claims(sysid, bcfg.pearl.system_id_minutes / 60))
 report.value("pearl.latency_s", main[main.controller == "PEARL"]["latency_s"].mean(), thesis=X.THESIS_PEARL_LATENCY_S,
              note="per action, measured on this CPU; the thesis's laptop GPU")
 verdicts = report.claims_frame()

@@ -194,26 +194,37 @@ def test_emits_least_of_learners_needs_a_learner():
     assert not claims["b.pearl_emits_least_of_learners"].holds
 
 
-def _sysid(mv_72, rw_72, untrained, seeds=(0, 1, 2)):
+def _sysid(mv_72, rw_72, untrained, seeds=(0, 1, 2), no_change=(0.9, 1.0, 1.1), no_change_one_step=None):
+    """A system-ID frame: each run's errors at 0, 3 and 72 h (one step ahead: a tenth), and
+    its own "no change" errors (one step ahead: ``no_change_one_step``, else a tenth)."""
     rows = []
     for k, s in enumerate(seeds):
         for strategy, last in (("max_variance", mv_72), ("random_walk", rw_72)):
+            nc1 = no_change[k] / 10 if no_change_one_step is None else no_change_one_step[k]
             for h, e in ((0, untrained[k]), (3, 2.0 + 0.1 * k), (72, last[k])):
-                rows.append({"strategy": strategy, "seed": s, "hours": h, "error": e, "one_step": e / 10})
+                rows.append({"strategy": strategy, "seed": s, "hours": h, "error": e, "one_step": e / 10,
+                             "no_change": no_change[k], "no_change_one_step": nc1})
     return pd.DataFrame(rows)
 
 
 def test_system_id_claims():
     sysid = _sysid(mv_72=[0.5, 0.6, 0.55], rw_72=[1.5, 1.6, 1.4], untrained=[4.0, 4.2, 3.9])
-    claims = {c.key: c for c in X.system_id_claims(sysid, no_change=np.array([0.9, 1.0, 1.1]))}
+    claims = {c.key: c for c in X.system_id_claims(sysid)}
     assert list(claims) == ["system_id.mv_beats_rw", "system_id.mv_beats_untrained", "system_id.mv_beats_no_change",
-                            "system_id.mv_falls_with_data"]
-    assert all(c.holds for c in claims.values())
+                            "system_id.mv_falls_with_data", "system_id.mv_beats_no_change_one_step"]
+    # one step ahead at 3 h the model's 0.20-0.22 C loses to no change's 0.09-0.11 C; the rest hold
+    assert [k for k, c in claims.items() if not c.holds] == ["system_id.mv_beats_no_change_one_step"]
     assert "after 72 h" in claims["system_id.mv_beats_rw"].evidence
-    worse = {c.key: c for c in X.system_id_claims(sysid, no_change=np.array([0.3, 0.35, 0.4]))}
+    assert "After 3 h" in claims["system_id.mv_beats_no_change_one_step"].text
+    worse = {c.key: c for c in X.system_id_claims(_sysid(mv_72=[0.5, 0.6, 0.55], rw_72=[1.5, 1.6, 1.4],
+                                                         untrained=[4.0, 4.2, 3.9], no_change=(0.3, 0.35, 0.4)))}
     assert not worse["system_id.mv_beats_no_change"].holds
+    beaten = {c.key: c for c in X.system_id_claims(_sysid(mv_72=[0.5, 0.6, 0.55], rw_72=[1.5, 1.6, 1.4],
+                                                          untrained=[4.0, 4.2, 3.9],
+                                                          no_change_one_step=(0.3, 0.31, 0.33)))}
+    assert beaten["system_id.mv_beats_no_change_one_step"].holds, "0.20-0.22 C against 0.30-0.33 C, paired"
     one = _sysid(mv_72=[0.5], rw_72=[1.5], untrained=[4.0], seeds=(0,))
-    single = {c.key: c for c in X.system_id_claims(one, no_change=np.array([1.0]))}
+    single = {c.key: c for c in X.system_id_claims(one)}
     assert not any(single[k].holds for k in ("system_id.mv_beats_rw", "system_id.mv_beats_untrained",
                                              "system_id.mv_beats_no_change")), "one run: no CI, no verdict"
     assert single["system_id.mv_falls_with_data"].holds, "fewer than 3 points: the two ends' means"
@@ -221,15 +232,10 @@ def test_system_id_claims():
     rows = [{"strategy": "max_variance", "seed": s, "hours": h, "error": e + 0.01 * s}
             for s in range(3) for h, e in ((0, 4.0), (3, 1.0), (6, 1.5), (12, 2.0), (24, 2.5), (72, 0.9))]
     rows += [{"strategy": "random_walk", "seed": s, "hours": h, "error": 1.0} for s in range(3) for h in (0, 3, 72)]
-    bumpy = {c.key: c for c in X.system_id_claims(pd.DataFrame(rows), no_change=np.array([1.0, 1.0, 1.0]))}
+    bumpy = {c.key: c for c in X.system_id_claims(pd.DataFrame(rows).assign(one_step=0.1, no_change=1.0,
+                                                                           no_change_one_step=0.2))}
     assert not bumpy["system_id.mv_falls_with_data"].holds
     assert "Spearman" in bumpy["system_id.mv_falls_with_data"].evidence
-    # one step ahead, at PEARL's 3 h of commissioning: MV 0.20-0.22 C against "no change"
-    beaten = {c.key: c for c in X.system_id_claims(sysid, np.array([0.9, 1.0, 1.1]), np.array([0.3, 0.31, 0.32]))}
-    assert beaten["system_id.mv_beats_no_change_one_step"].holds
-    assert "at 3 h" in beaten["system_id.mv_beats_no_change_one_step"].evidence
-    lost = {c.key: c for c in X.system_id_claims(sysid, np.array([0.9, 1.0, 1.1]), np.array([0.05, 0.06, 0.07]))}
-    assert not lost["system_id.mv_beats_no_change_one_step"].holds
 
 
 def test_record_writes_claims_in_order(tmp_path):
@@ -252,20 +258,22 @@ def test_grid_covers_the_preset():
     bcfg = get_preset("smoke").buildings
     g = X.build_grid(bcfg, ["office_mediterranean", "mixed_use"], "mixed_use")
     controllers = [s.config.controller for s in g.building]
-    sweep = len(bcfg.frontier_setpoints) * len(bcfg.frontier_other) - 1 + len(bcfg.frontier_setpoints) - 1
-    assert len(g.building) == (2 * len(bcfg.controllers) * bcfg.runs + 2 * bcfg.oracle_runs
+    n_sp, n_flow, n_supply = len(bcfg.frontier_setpoints), len(bcfg.frontier_flows), len(bcfg.frontier_supply)
+    sweep = n_sp * n_flow * n_supply - 1 + n_sp - 1
+    once = sum(c in X.DETERMINISTIC for c in bcfg.controllers)  # Constant and the RBC: one run each
+    assert len(g.building) == (2 * (len(bcfg.controllers) - once) * bcfg.runs + 2 * once + 2 * bcfg.oracle_runs
                                + 3 * bcfg.decomposition_runs + sweep + 1)
     assert controllers.count("det_mppi") == bcfg.decomposition_runs
     assert {s.config.building for s in g.building if s.config.controller in ("prob_rs", "pearl_rw")} == {"mixed_use"}
     # the frontier: no second mid-range Constant, the AHU levels swept only where there are AHUs
-    levels = {(s.config.building, s.config.constant_setpoint, s.config.constant_other) for s in g.building
-              if s.config.controller == "constant" and s.config.seed == 0}
-    assert ("office_mediterranean", 0.5, 0.0) in levels and ("office_mediterranean", 0.5, 0.5) not in levels
-    assert ("mixed_use", -0.5, 0.5) in levels
+    levels = {(s.config.building, s.config.constant_setpoint, s.config.constant_flow) for s in g.building
+              if s.config.controller == "constant"}
+    assert ("office_mediterranean", 0.5, 0.0) in levels and ("office_mediterranean", 0.5, 1.0) not in levels
+    assert ("mixed_use", -0.5, 1.0) in levels
     sensitivity = [s.config for s in g.building if s.config.rbc_flow is not None]
     assert [(c.building, c.rbc_flow) for c in sensitivity] == [("mixed_use", 0.5)]
     assert X.label(sensitivity[0]) == "RBC, AHU flow 0.5"
-    assert X.label(dataclasses.replace(sensitivity[0], controller="constant", constant_other=0.5)) == X.SWEEP
+    assert X.label(dataclasses.replace(sensitivity[0], controller="constant", constant_flow=0.5)) == X.SWEEP
     assert [s.config.strategy for s in g.system_id] == ["max_variance"] * bcfg.system_id_runs + [
         "random_walk"] * bcfg.system_id_runs
 
@@ -296,8 +304,9 @@ def test_buildings_config_refuses_a_controller_or_climate_the_code_lacks():
     (lambda: BuildingsConfig(system_id_hours=(0,)), r"at least one above 0"),
     (lambda: BuildingsConfig(start=(30, 2)), r"start must be a \(day, month\) of 2017"),
     (lambda: BuildingsConfig(frontier_setpoints=(0.0, 1.5)), r"frontier_setpoints must be actions in \[-1, 1\]"),
-    (lambda: BuildingsConfig(frontier_other=()), r"frontier_other must be actions in \[-1, 1\]"),
-    (lambda: BuildingsConfig(rbc_sensitivity_flow=2.0), r"rbc_sensitivity_flow is a flow fraction in \[0, 1\]"),
+    (lambda: BuildingsConfig(frontier_flows=()), r"frontier_flows must be actions in \[-1, 1\]"),
+    (lambda: BuildingsConfig(rbc_sensitivity_flow=2.0), r"rbc_sensitivity_flow is a flow fraction in \[0, 1\)"),
+    (lambda: BuildingsConfig(rbc_sensitivity_flow=1.0), r"1 is the Appendix C RBC itself"),
 ])
 def test_bad_chapter5_configs_are_clear_errors(make, message):
     with pytest.raises(ValueError, match=message):
@@ -351,59 +360,67 @@ def test_comfort_metrics_cover_the_same_steps_as_emissions():
 
 # ---------------------------------------------------------------------------- frontier
 def _frontier_runs() -> pd.DataFrame:
-    """A building with three Constant levels, Random (3 runs), the RBC and PEARL (3 runs)."""
+    """A building with three Constant levels, Random (3 runs) and the RBC."""
     rows = []
     for sp, em, cp in ((-0.5, 1.0, 900.0), (0.0, 2.0, 100.0), (0.5, 3.0, 10.0)):
-        rows.append({"controller": X.SWEEP if sp else "Constant", "constant_setpoint": sp, "constant_other": 0.0,
-                     "emissions_t": em, "comfort_penalty": cp, "seed": 0})
-    rows += [{"controller": "Random", "constant_setpoint": 0.0, "constant_other": 0.0, "emissions_t": 2.5 + d,
+        rows.append({"controller": X.SWEEP if sp else "Constant", "constant_setpoint": sp, "emissions_t": em,
+                     "comfort_penalty": cp, "seed": 0})
+    rows += [{"controller": "Random", "constant_setpoint": 0.0, "emissions_t": 2.5 + d,
               "comfort_penalty": 300.0 + 10 * d, "seed": s} for s, d in enumerate((-0.1, 0.0, 0.1))]
-    rows.append({"controller": "RBC", "constant_setpoint": 0.0, "constant_other": 0.0, "emissions_t": 4.0,
-                 "comfort_penalty": 5.0, "seed": 0})
-    return pd.DataFrame(rows).assign(building="b")
+    rows.append({"controller": "RBC", "constant_setpoint": 0.0, "emissions_t": 4.0, "comfort_penalty": 5.0, "seed": 0})
+    return pd.DataFrame(rows).assign(building="b", constant_flow=0.0, constant_other=0.0)
 
 
 def _with_pearl(emissions, comfort) -> pd.DataFrame:
-    pearl = pd.DataFrame([{"controller": "PEARL", "constant_setpoint": 0.0, "constant_other": 0.0, "emissions_t": e,
-                           "comfort_penalty": c, "seed": s, "building": "b"}
+    pearl = pd.DataFrame([{"controller": "PEARL", "constant_setpoint": 0.0, "constant_flow": 0.0,
+                           "constant_other": 0.0, "emissions_t": e, "comfort_penalty": c, "seed": s, "building": "b"}
                           for s, (e, c) in enumerate(zip(emissions, comfort))])
     return pd.concat([_frontier_runs(), pearl])
 
 
 def test_frontier_points_mark_the_pareto_front_and_who_dominates():
     pts = X.frontier_points(_with_pearl([2.5, 2.6, 2.7], [50.0, 55.0, 60.0]), "b").set_index("point")
-    assert set(pts.index) == {"Constant (-0.5, +0.0)", "Constant", "Constant (+0.5, +0.0)", "Random", "RBC", "PEARL"}
+    assert set(pts.index) == {"Constant (-0.5)", "Constant", "Constant (+0.5)", "Random", "RBC", "PEARL"}
     # Random (2.5 t, 300) is dominated by the mid-range Constant (2.0 t, 100); the other constants and the RBC trade off
     assert pts.loc["Random", "dominated_by"] == "Constant" and not pts.loc["Random", "on_front"]
-    assert pts[pts.on_front].index.tolist() == ["Constant (-0.5, +0.0)", "Constant", "Constant (+0.5, +0.0)", "RBC"]
+    assert pts[pts.on_front].index.tolist() == ["Constant (-0.5)", "Constant", "Constant (+0.5)", "RBC"]
     assert pts.loc["PEARL", "learns"] and not pts.loc["PEARL", "on_front"]
     assert pts.loc["Random", "runs"] == 3 and pts.loc["Random", "emissions_low"] < 2.5 < pts.loc["Random",
                                                                                                    "emissions_high"]
+    # between its points the front is linear in comfort: (10, 3 t) -> (100, 2 t) gives 2.5 t at 55
+    assert X.front_emissions(pts.reset_index(), 55.0) == pytest.approx(2.5)
+    assert X.front_emissions(pts.reset_index(), 5000.0) == pytest.approx(1.0), "beyond its last point: flat"
+    assert np.isnan(X.front_emissions(pts.reset_index(), 1.0)), "more comfortable than any point: no front"
 
 
-def test_frontier_claim_holds_only_beyond_every_as_comfortable_point():
-    # PEARL at ~2.6 t and a penalty of ~55: the points at least as comfortable are the +0.5
-    # Constant (3 t, 10) and the RBC (4 t, 5); PEARL emits less than both
-    beyond = X.frontier_claim(X.frontier_points(_with_pearl([2.5, 2.6, 2.7], [50.0, 55.0, 60.0]), "b"), "b")
-    assert beyond.holds and beyond.decided and "Constant (+0.5, +0.0)" not in beyond.evidence.split("not beaten")[-1]
+def test_frontier_claim_holds_only_below_the_interpolated_front_and_every_as_comfortable_point():
+    # PEARL at ~2.2 t and a penalty up to ~60 (t interval): the front there is ~2.4 t, the points at least
+    # as comfortable are the +0.5 Constant (3 t, 10) and the RBC (4 t, 5)
+    beyond = X.frontier_claim(X.frontier_points(_with_pearl([2.15, 2.2, 2.25], [50.0, 55.0, 60.0]), "b"), "b")
+    assert beyond.holds and beyond.decided and "not beaten" not in beyond.evidence
+    # at ~2.6 t it beats both points but not the straight line between (10, 3 t) and (100, 2 t)
+    above_line = X.frontier_claim(X.frontier_points(_with_pearl([2.55, 2.6, 2.65], [50.0, 55.0, 60.0]), "b"), "b")
+    assert not above_line.holds and above_line.decided
     # at 3.5 t it is beaten by the +0.5 Constant, which is more comfortable and emits less
     inside = X.frontier_claim(X.frontier_points(_with_pearl([3.4, 3.5, 3.6], [50.0, 55.0, 60.0]), "b"), "b")
-    assert not inside.holds and "not beaten: Constant (+0.5, +0.0)" in inside.evidence
-    # a comfort interval that reaches up to the mid-range Constant's 100 brings it in: 2.0 t beats PEARL
-    wide = X.frontier_claim(X.frontier_points(_with_pearl([2.5, 2.6, 2.7], [20.0, 55.0, 150.0]), "b"), "b")
-    assert not wide.holds
-    once = X.frontier_claim(X.frontier_points(_with_pearl([2.5], [50.0]), "b"), "b")
+    assert not inside.holds and "not beaten: Constant (+0.5)" in inside.evidence
+    # more comfortable than every non-learning point: nothing to compare with, not decided
+    alone = X.frontier_claim(X.frontier_points(_with_pearl([9.0, 9.1, 9.2], [1.0, 1.1, 1.2]), "b"), "b")
+    assert not alone.holds and not alone.decided and "no non-learning point is as comfortable" in alone.evidence
+    once = X.frontier_claim(X.frontier_points(_with_pearl([2.2], [50.0]), "b"), "b")
     assert not once.decided, "one PEARL run: no interval, no verdict"
+    assert X.frontier_claim(X.frontier_points(_frontier_runs(), "b"), "b") is None, "no PEARL: no claim"
 
 
 def test_high_carbon_share_is_the_share_above_each_days_median():
     per_day = 4
     carbon = [100, 400, 300, 200] * 2
     kw = [1.0, 1.0, 2.0, 4.0, 0.0, 3.0, 1.0, 0.0]
-    # day 1: above the median 250 are steps 1, 2 -> 3 of 8 kW; day 2: steps 5, 6 -> 4 of 4
-    assert X.high_carbon_share(kw, carbon, 0, per_day) == pytest.approx(100 * (3 / 8 + 1.0) / 2)
-    # commissioning steps leave the first day's share to its evaluated steps: step 2 (2 kW) of 6 kW
-    assert X.high_carbon_share(kw, carbon, 2, per_day) == pytest.approx(100 * (2 / 6 + 1.0) / 2)
+    # above each day's median (250) are steps 1, 2 and 5, 6: 3 + 4 of 12 kW, pooled over the days
+    assert X.high_carbon_share(kw, carbon, 0, per_day) == pytest.approx(100 * 7 / 12)
+    # without the commissioning steps 0-1, day 1's median is over steps 2-3 (250): step 2 (2 kW) of 6, then 4 of 4
+    assert X.high_carbon_share(kw, carbon, 2, per_day) == pytest.approx(100 * 6 / 10)
+    assert np.isnan(X.high_carbon_share([0.0] * 8, carbon, 0, per_day)), "nothing drawn: no share"
     with pytest.raises(ValueError, match="equal, non-empty"):
         X.high_carbon_share(kw, carbon[:-1], 0, per_day)
 
@@ -412,11 +429,11 @@ def test_sanity_constant_holds_its_action_and_refuses_one_out_of_range():
     from thesislib.experiments import ch05_runs as BR
 
     class ThreeControls:
-        thermostats = np.array([True, True, False])
+        thermostats, flows = np.array([True, True, False, False]), np.array([False, False, True, False])
 
-    a = BR.constant_action(ThreeControls(), 0.3, -0.5)
-    np.testing.assert_allclose(a, [0.3, 0.3, -0.5])
-    c = BR.Sanity("constant", 3, seed=0, constant=a)
+    a = BR.constant_action(ThreeControls(), 0.3, 1.0, -0.5)
+    np.testing.assert_allclose(a, [0.3, 0.3, 1.0, -0.5])
+    c = BR.Sanity("constant", 4, seed=0, constant=a)
     np.testing.assert_allclose(c.act({}), a)
     assert BR.Sanity("constant", 3, seed=0).act({}).tolist() == [0.0, 0.0, 0.0], "mid-range by default"
     with pytest.raises(ValueError, match=r"3 values in \[-1, 1\]"):

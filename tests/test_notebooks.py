@@ -149,7 +149,7 @@ def test_ch05_runs_at_smoke(tmp_path, monkeypatch):
         assert (folder / f"{name}.png").stat().st_size > 1000 and (folder / f"{name}.pdf").exists()
     assert (folder / "agent_decomposition.csv").exists()
     frontier = pd.read_csv(folder / "frontier.csv")
-    assert {"Constant (-0.5, +0.5)", "RBC, AHU flow 0.5", "PEARL"} <= set(frontier.point), "the sweep and the RBC row"
+    assert {"Constant (-0.5, +1.0, +0.0)", "RBC, AHU flow 0.5", "PEARL"} <= set(frontier.point), "the sweep, the RBC row"
     assert frontier.on_front.any() and not frontier[frontier.learns].on_front.any()
     values = json.loads((folder / "values.json").read_text())
     for building in ("office_mediterranean", "mixed_use"):  # the smoke preset's buildings, always

@@ -269,7 +269,8 @@ def sac_state(model) -> dict:
     """What an sb3 SAC needs to continue to the same numbers, as plain arrays and tensors
     (no pickles): the networks' and optimisers' state dicts, the entropy coefficient, the
     replay buffer, the step counters, the last observation and every generator SAC draws
-    from (torch's, numpy's and Python's global ones and the action space's)."""
+    from (torch's, numpy's and Python's global ones, the action space's and, on a GPU,
+    CUDA's). Tested on CPU."""
     import random
 
     import torch
@@ -281,7 +282,9 @@ def sac_state(model) -> dict:
             "episode_num": int(model._episode_num), "last_obs": np.asarray(model._last_obs),
             "last_episode_starts": np.asarray(model._last_episode_starts),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                    "action_space": model.action_space.np_random}}
+                    "action_space": model.action_space.np_random,
+                    # SAC samples its actions on the model's device
+                    "cuda": torch.cuda.get_rng_state_all() if model.device.type == "cuda" else []}}
 
 
 def load_sac_state(model, state: dict) -> int:
@@ -311,4 +314,6 @@ def load_sac_state(model, state: dict) -> int:
     np.random.set_state(rng["numpy"])
     random.setstate(rng["python"])
     model.action_space._np_random = rng["action_space"]
+    if rng["cuda"]:
+        torch.cuda.set_rng_state_all(rng["cuda"])
     return int(state["periods"])

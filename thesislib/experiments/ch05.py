@@ -7,8 +7,9 @@ What is run is fixed by the preset's :class:`BuildingsConfig`:
   daily-reward figures) -- every controller of ``controllers`` in every building, ``runs``
   seeds each, and the pre-trained Oracle ``oracle_runs`` times;
 * the non-learning frontier -- Constant controllers at ``frontier_setpoints`` (and, in
-  the buildings with air handlers, ``frontier_other``), one run each, and the RBC with its
-  AHU flow at ``rbc_sensitivity_flow``: every point's emissions and comfort penalty;
+  the buildings with air handlers, every pair of ``frontier_flows`` and
+  ``frontier_supply``), one run each, and the RBC with its AHU flow at
+  ``rbc_sensitivity_flow``: every point's emissions and comfort penalty;
 * the agent decomposition (Table chapter5/agent-decomposition) -- the four cells of
   {deterministic, probabilistic} x {random shooting, MPPI}, all commissioned by the random
   walk, ``decomposition_runs`` seeds each (MPC-DNN's are the main runs), in the
@@ -31,6 +32,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 import calendar
 import dataclasses
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +48,9 @@ from ..sweep import RunSpec, grid, run_grid
 from .ch05_runs import (CONTROLLERS, DECOMPOSITION, BuildingRunConfig, SystemIDConfig, commissioning_steps,
                         run_building, system_id_curve)
 
+#: controllers whose runs do not depend on the seed (the buildings are deterministic too):
+#: run once
+DETERMINISTIC = ("constant", "rbc")
 #: the Energym buildings whose controls include air handlers (Mixed-Use: two AHUs' flow
 #: rates and supply temperatures); the frontier sweeps those controls there
 AHU_BUILDINGS = ("mixed_use",)
@@ -87,9 +92,12 @@ class BuildingsConfig:
     """Thermostat actions in [-1, 1] (16.5-25.5 C on the 16-26 C thermostats) of the
     Constant controllers that trace the non-learning frontier, one run each (they are
     deterministic)."""
-    frontier_other: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
-    """Actions in [-1, 1] on the other controls (Mixed-Use's AHU flow rates and supply
-    temperatures), swept with every thermostat action in :data:`AHU_BUILDINGS`."""
+    frontier_flows: tuple[float, ...] = (-1.0, 0.0, 1.0)
+    """Actions in [-1, 1] on the air handlers' flow rates (no flow, half, full), swept
+    with every thermostat action and supply temperature in :data:`AHU_BUILDINGS`."""
+    frontier_supply: tuple[float, ...] = (-0.5, 0.0, 0.5)
+    """Actions in [-1, 1] on the air handlers' supply temperatures (15, 20, 25 C on
+    Energym's 10-30 C; with full flow and 20 C, the RBC's own AHU setting)."""
     rbc_sensitivity_flow: float | None = 0.5
     """The RBC sensitivity row, in :data:`AHU_BUILDINGS`: the Appendix C RBC with its AHU
     flow held at this fraction of its range instead of Energym's default 1 (None: no row)."""
@@ -117,13 +125,13 @@ class BuildingsConfig:
         check_positive(owner, simulated_days=self.simulated_days, runs=self.runs, oracle_periods=self.oracle_periods,
                         decomposition_runs=self.decomposition_runs, system_id_runs=self.system_id_runs,
                         system_id_refit_every=self.system_id_refit_every)
-        for name in ("frontier_setpoints", "frontier_other"):
+        for name in ("frontier_setpoints", "frontier_flows", "frontier_supply"):
             levels = getattr(self, name)
             if not levels or any(not -1.0 <= v <= 1.0 for v in levels):
                 raise ValueError(f"{owner}.{name} must be actions in [-1, 1], not {levels}")
-        if self.rbc_sensitivity_flow is not None and not 0.0 <= self.rbc_sensitivity_flow <= 1.0:
-            raise ValueError(f"{owner}.rbc_sensitivity_flow is a flow fraction in [0, 1] (or None), "
-                             f"not {self.rbc_sensitivity_flow}")
+        if self.rbc_sensitivity_flow is not None and not 0.0 <= self.rbc_sensitivity_flow < 1.0:
+            raise ValueError(f"{owner}.rbc_sensitivity_flow is a flow fraction in [0, 1) (1 is the Appendix C RBC "
+                             f"itself) or None, not {self.rbc_sensitivity_flow}")
         if self.oracle_runs < 0:
             raise ValueError(f"{owner}.oracle_runs must be >= 0, not {self.oracle_runs}")
         for c in self.controllers:
@@ -181,8 +189,10 @@ def build_grid(bcfg, buildings: Sequence[str], decomposition_building: str, devi
     base = BuildingRunConfig(days=bcfg.simulated_days, start=bcfg.start, pearl=bcfg.pearl, ppo=bcfg.ppo,
                              sac=bcfg.sac, oracle_periods=bcfg.oracle_periods, device=device)
     buildings = list(buildings)
-    specs = grid(run_building, base, controller=list(bcfg.controllers), building=buildings,
-                 seed=list(range(bcfg.runs)))
+    stochastic = [c for c in bcfg.controllers if c not in DETERMINISTIC]
+    specs = grid(run_building, base, controller=stochastic, building=buildings, seed=list(range(bcfg.runs)))
+    specs += grid(run_building, base, controller=[c for c in bcfg.controllers if c in DETERMINISTIC],
+                  building=buildings, seed=[0])
     specs += grid(run_building, base, controller=["oracle"], building=buildings, seed=list(range(bcfg.oracle_runs)))
     specs += frontier_specs(bcfg, base, buildings)
     decomposition = [c for c in DECOMPOSITION if c not in bcfg.controllers]
@@ -197,18 +207,19 @@ def build_grid(bcfg, buildings: Sequence[str], decomposition_building: str, devi
 
 def frontier_specs(bcfg, base: BuildingRunConfig, buildings: Sequence[str]) -> list[RunSpec]:
     """The non-learning frontier's extra runs: a Constant controller at every thermostat
-    level of ``bcfg.frontier_setpoints`` (x every level of ``frontier_other`` in
-    :data:`AHU_BUILDINGS`), one run each, leaving out mid-range everywhere (the main
-    Constant runs), and the RBC sensitivity row in :data:`AHU_BUILDINGS`."""
+    level of ``bcfg.frontier_setpoints`` (x every flow of ``frontier_flows`` x every supply
+    temperature of ``frontier_supply`` in :data:`AHU_BUILDINGS`), one run each, leaving
+    out mid-range everywhere (the main Constant run), and the RBC sensitivity row in
+    :data:`AHU_BUILDINGS`."""
     specs = []
     for building in buildings:
-        others = bcfg.frontier_other if building in AHU_BUILDINGS else (0.0,)
-        for setpoint in bcfg.frontier_setpoints:
-            for other in others:
-                if (setpoint, other) != (0.0, 0.0):
-                    specs.append(RunSpec(run_building, dataclasses.replace(
-                        base, controller="constant", building=building, seed=0, constant_setpoint=float(setpoint),
-                        constant_other=float(other))))
+        ahu = building in AHU_BUILDINGS
+        for setpoint, flow, other in itertools.product(bcfg.frontier_setpoints, bcfg.frontier_flows if ahu else (0.0,),
+                                                       bcfg.frontier_supply if ahu else (0.0,)):
+            if (setpoint, flow, other) != (0.0, 0.0, 0.0):
+                specs.append(RunSpec(run_building, dataclasses.replace(
+                    base, controller="constant", building=building, seed=0, constant_setpoint=float(setpoint),
+                    constant_flow=float(flow), constant_other=float(other))))
         if building in AHU_BUILDINGS and bcfg.rbc_sensitivity_flow is not None:
             specs.append(RunSpec(run_building, dataclasses.replace(base, controller="rbc", building=building, seed=0,
                                                                    rbc_flow=float(bcfg.rbc_sensitivity_flow))))
@@ -229,7 +240,7 @@ def run_all(grid_: Grid, **sweep_kw) -> tuple[list[dict], list[dict]]:
 def label(cfg: BuildingRunConfig) -> str:
     """A run's row label: the controller's display name, :data:`SWEEP` for a Constant away
     from mid-range, "RBC, AHU flow f" for the RBC sensitivity row."""
-    if cfg.controller == "constant" and (cfg.constant_setpoint, cfg.constant_other) != (0.0, 0.0):
+    if cfg.controller == "constant" and (cfg.constant_setpoint, cfg.constant_flow, cfg.constant_other) != (0, 0, 0):
         return SWEEP
     if cfg.controller == "rbc" and cfg.rbc_flow is not None:
         return f"RBC, AHU flow {cfg.rbc_flow:g}"
@@ -238,29 +249,28 @@ def label(cfg: BuildingRunConfig) -> str:
 
 def high_carbon_share(grid_kw: Sequence[float], carbon: Sequence[float], first: int,
                       per_day: int = STEPS_PER_DAY) -> float:
-    """The load-shifting measure (%): on each day, the share of the day's evaluated grid
-    electricity drawn in the steps whose carbon intensity lies above that day's median;
-    the mean over days (steps before ``first``, the commissioning, are left out; a day
-    that draws nothing counts 0)."""
+    """The load-shifting measure (%): the share of the evaluated grid electricity drawn in
+    the high-carbon steps, those whose carbon intensity lies above their own day's median
+    (steps before ``first``, the commissioning, are left out). Pooled over the period, so
+    a day that draws nothing weighs nothing; NaN if nothing is drawn at all."""
     kw, co2 = np.asarray(grid_kw, float)[first:], np.asarray(carbon, float)[first:]
     if kw.shape != co2.shape or kw.size == 0:
         raise ValueError(f"high_carbon_share needs equal, non-empty power and carbon series after step {first}")
-    day = (np.arange(first, first + kw.size) // per_day)
-    shares = []
+    day = np.arange(first, first + kw.size) // per_day
+    high = np.zeros(kw.size, bool)
     for d in np.unique(day):
-        k, c = kw[day == d], co2[day == d]
-        total = k.sum()
-        shares.append(0.0 if total <= 0 else 100 * k[c > np.median(c)].sum() / total)
-    return float(np.mean(shares))
+        high[day == d] = co2[day == d] > np.median(co2[day == d])
+    total = kw.sum()
+    return float(100 * kw[high].sum() / total) if total > 0 else float("nan")
 
 
 def runs_frame(specs: Sequence[RunSpec], results: Sequence[Mapping]) -> pd.DataFrame:
     """One row per building run: ``controller`` (:func:`label`), ``building``, ``seed``,
-    the frontier's ``constant_setpoint`` / ``constant_other``, every result of
+    the frontier's ``constant_setpoint`` / ``constant_flow`` / ``constant_other``, every result of
     :func:`~.ch05_runs.run_building` and its ``high_carbon_share_pct``."""
     return pd.DataFrame([{"controller": label(s.config), "building": s.config.building, "seed": s.config.seed,
                           "constant_setpoint": s.config.constant_setpoint,
-                          "constant_other": s.config.constant_other, **r,
+                          "constant_flow": s.config.constant_flow, "constant_other": s.config.constant_other, **r,
                           "high_carbon_share_pct": high_carbon_share(r["grid_kw"], r["carbon_g_per_kwh"],
                                                                      commissioning_steps(s.config))}
                          for s, r in zip(specs, results)])
@@ -281,9 +291,11 @@ def frontier_runs(runs: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFram
 
 def system_id_frame(specs: Sequence[RunSpec], results: Sequence[Mapping]) -> pd.DataFrame:
     """One row per (strategy, seed, commissioning hours): the planning error over PEARL's
-    horizon (``error``) and at one step (``one_step``), degrees C."""
+    horizon (``error``) and at one step (``one_step``), and the run's "no change" errors on
+    its own held-out day (``no_change``, ``no_change_one_step``), degrees C."""
     return pd.DataFrame([{"strategy": s.config.strategy, "seed": s.config.seed, "hours": h, "error": e,
-                          "one_step": e1}
+                          "one_step": e1, "no_change": r["no_change_error_c"],
+                          "no_change_one_step": r["no_change_one_step_c"]}
                          for s, r in zip(specs, results)
                          for h, e, e1 in zip(r["hours"], r["planning_error_c"], r["one_step_error_c"])])
 
@@ -464,13 +476,14 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
         claims.append(Claim(f"{building}.pearl_beats_{other.lower().replace('-', '_').replace(' ', '_')}", holds,
                             f"PEARL earns more reward than {other}{note}", ev, RULE,
                             decided(n_runs, building, ("PEARL", other))))
-    wins = [better(cis, n_runs, building, "PEARL", o, "reward", lower=False)[0] for o in others]
+    rows = others + [c for c in controllers if c.startswith("RBC, AHU flow")]  # the sensitivity row counts here
+    wins = [better(cis, n_runs, building, "PEARL", o, "reward", lower=False)[0] for o in rows]
     claims.append(Claim(f"{building}.pearl_highest_reward", all(wins),
                         "PEARL reaches the highest reward of all controllers but the Oracle (thesis: in every "
                         "building)",
-                        "beats: " + ", ".join(o for o, w in zip(others, wins) if w) + "; does not beat: "
-                        + ", ".join(o for o, w in zip(others, wins) if not w), RULE,
-                        decided(n_runs, building, *(("PEARL", o) for o in others))))
+                        "beats: " + ", ".join(o for o, w in zip(rows, wins) if w) + "; does not beat: "
+                        + ", ".join(o for o, w in zip(rows, wins) if not w), RULE,
+                        decided(n_runs, building, *(("PEARL", o) for o in rows))))
     emissions = [better(cis, n_runs, building, "PEARL", o, "emissions_t") for o in learners]
     claims.append(Claim(f"{building}.pearl_emits_least_of_learners", bool(learners) and all(w for w, _ in emissions),
                         "PEARL emits the least of all learners (PPO, SAC, MPC-DNN; thesis: in all cases bar one)",
@@ -491,12 +504,23 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
 #: sanity baselines and the RBC (with its sensitivity row)
 NON_LEARNING = ("Constant", SWEEP, "Random", "Blind planner", "RBC")
 FRONTIER_RULE = ("PEARL lies beyond the non-learning frontier when its 95% Student-t interval of emissions lies "
-                 "below the interval of every non-learning point that may be at least as comfortable (whose "
-                 "comfort-penalty interval reaches down to PEARL's upper end or below)")
+                 "below (i) the interval of every non-learning point that may be at least as comfortable (whose "
+                 "comfort-penalty interval reaches down to PEARL's upper end or below) and (ii) the front "
+                 "interpolated linearly between its points at PEARL's upper comfort penalty; not decided when no "
+                 "non-learning point is as comfortable or PEARL ran once")
 
 
 def is_non_learning(controller: str) -> bool:
     return controller in NON_LEARNING or controller.startswith("RBC, AHU flow")
+
+
+def point_name(controller: str, setpoint: float, flow: float, other: float, building: str) -> str:
+    """A frontier point's name: the controller's, or the Constant sweep's actions
+    (thermostat, and in :data:`AHU_BUILDINGS` AHU flow and supply temperature, in [-1, 1])."""
+    if controller != SWEEP:
+        return controller
+    levels = (setpoint, flow, other) if building in AHU_BUILDINGS else (setpoint,)
+    return "Constant (" + ", ".join(f"{v:+.1f}" for v in levels) + ")"
 
 
 def frontier_points(runs: pd.DataFrame, building: str) -> pd.DataFrame:
@@ -506,13 +530,12 @@ def frontier_points(runs: pd.DataFrame, building: str) -> pd.DataFrame:
     better in one, by the means), and the first non-learning point that dominates it."""
     sub = runs[runs.building == building]
     rows = []
-    for key, g in sub.groupby(["controller", "constant_setpoint", "constant_other"], sort=False):
-        ctrl, sp, other = key
-        name = f"Constant ({sp:+.1f}, {other:+.1f})" if ctrl == SWEEP else ctrl
+    for (ctrl, sp, flow, other), g in sub.groupby(["controller", "constant_setpoint", "constant_flow",
+                                                   "constant_other"], sort=False):
         (em, em_lo, em_hi), (cp, cp_lo, cp_hi) = t_interval(g.emissions_t), t_interval(g.comfort_penalty)
-        rows.append({"point": name, "controller": ctrl, "learns": not is_non_learning(ctrl), "runs": len(g),
-                     "emissions_t": em, "emissions_low": em_lo, "emissions_high": em_hi, "comfort_penalty": cp,
-                     "comfort_low": cp_lo, "comfort_high": cp_hi})
+        rows.append({"point": point_name(ctrl, sp, flow, other, building), "controller": ctrl,
+                     "learns": not is_non_learning(ctrl), "runs": len(g), "emissions_t": em, "emissions_low": em_lo,
+                     "emissions_high": em_hi, "comfort_penalty": cp, "comfort_low": cp_lo, "comfort_high": cp_hi})
     points = pd.DataFrame(rows)
     base = points[~points.learns]
 
@@ -526,37 +549,52 @@ def frontier_points(runs: pd.DataFrame, building: str) -> pd.DataFrame:
     return points
 
 
-def frontier_claim(points: pd.DataFrame, building: str, who: str = "PEARL") -> Claim:
+def front_emissions(points: pd.DataFrame, comfort: float) -> float:
+    """The non-learning front's emissions at comfort penalty ``comfort``: linear between the
+    front's points (sorted by comfort), its least emissions beyond the least comfortable
+    one, NaN below the most comfortable one (no non-learning point is that comfortable)."""
+    front = points[points.on_front].sort_values("comfort_penalty")
+    if front.empty or not np.isfinite(comfort) or comfort < front.comfort_penalty.iloc[0]:
+        return float("nan")
+    return float(np.interp(comfort, front.comfort_penalty, front.emissions_t))
+
+
+def frontier_claim(points: pd.DataFrame, building: str, who: str = "PEARL") -> Claim | None:
     """"``who`` lies beyond the non-learning frontier" (:data:`FRONTIER_RULE`) in one building
-    (``points``: :func:`frontier_points`); not decided when ``who`` ran once."""
+    (``points``: :func:`frontier_points`); None when ``who`` was not run there."""
+    if who not in set(points.point):
+        return None
     me = points[points.point == who].iloc[0]
     base = points[~points.learns]
+    values = [me.emissions_high, me.comfort_high, *base.emissions_low, *base.comfort_low]
     rivals = base[base.comfort_low <= me.comfort_high]
     beaten = rivals.emissions_low > me.emissions_high
-    front = base[base.on_front].sort_values("comfort_penalty")
-    as_comfortable = front[front.comfort_penalty <= me.comfort_penalty]
-    least = as_comfortable.emissions_t.min() if len(as_comfortable) else float("nan")
+    at = front_emissions(points, me.comfort_high)
+    below_front = bool(np.isfinite(at) and me.emissions_high < at)
     unbeaten = ", ".join(f"{r.point} ({r.emissions_t:.3g} t, {r.comfort_penalty:.4g})"
                          for r in rivals[~beaten].itertuples())
     evidence = (f"{who}: {me.emissions_t:.3g} t [{me.emissions_low:.3g}, {me.emissions_high:.3g}], comfort penalty "
-                f"{me.comfort_penalty:.4g} [{me.comfort_low:.4g}, {me.comfort_high:.4g}]; the front's least emissions "
-                f"at {who}'s comfort or better: " + (f"{least:.3g} t" if np.isfinite(least) else "none")
+                f"{me.comfort_penalty:.4g} [{me.comfort_low:.4g}, {me.comfort_high:.4g}]; the front at {who}'s upper "
+                "comfort penalty: " + (f"{at:.3g} t" if np.isfinite(at) else "none (no non-learning point is as "
+                                                                           "comfortable)")
                 + f"; {len(rivals)} non-learning point(s) may be as comfortable"
                 + (f", not beaten: {unbeaten}" if unbeaten else ""))
     where = " (thesis: not compared; PEARL beats the RBC in Mixed-Use)" if building == "mixed_use" else ""
-    return Claim(f"{building}.{who.lower()}_beyond_frontier", bool(beaten.all()),
+    decidable = bool(me.runs >= 2 and len(rivals) and np.all(np.isfinite(values)))
+    return Claim(f"{building}.{who.lower()}_beyond_frontier", bool(decidable and beaten.all() and below_front),
                  f"{who} lies beyond the non-learning frontier: lower emissions at equal or better comfort{where}",
-                 evidence, FRONTIER_RULE, bool(me.runs >= 2))
+                 evidence, FRONTIER_RULE, decidable)
 
 
 def load_shifting_claim(cis: CIs, n_runs: Mapping, building: str) -> Claim:
-    """PEARL draws a smaller share of each day's electricity in the day's high-carbon steps
-    (above its median intensity; :func:`high_carbon_share`) than the RBC."""
+    """PEARL draws a smaller share of its electricity in the high-carbon steps (above their
+    day's median intensity; :func:`high_carbon_share`) than the RBC."""
     holds, ev = better(cis, n_runs, building, "PEARL", "RBC", "high_carbon_share_pct")
     where = "thesis: shown on one day in the Office" if building == "offices" else "thesis: shown in the Office"
     return Claim(f"{building}.pearl_load_shifts", holds,
                  f"PEARL draws less of its electricity in the high-carbon hours than the RBC ({where})",
-                 ev + " (% of each day's grid electricity in the steps above the day's median carbon intensity)",
+                 ev + " (% of the evaluated grid electricity drawn in the steps above their day's median carbon "
+                 "intensity)",
                  RULE, decided(n_runs, building, ("PEARL", "RBC")))
 
 
@@ -612,22 +650,27 @@ def _ci_text(x) -> tuple[float, float, float, str]:
     return m, lo, hi, f"{m:.2f} C [{lo:.2f}, {hi:.2f}]"
 
 
-def system_id_claims(sysid: pd.DataFrame, no_change: np.ndarray, no_change_one_step: np.ndarray | None = None,
-                     commissioning_hours: float = 3.0) -> list[Claim]:
-    """The system-ID claims: after the longest commissioning the max-variance (MV) model
-    beats the random walk, the untrained network (hour 0) and "no change" (CIs over runs;
-    one run per strategy has no CI and supports none), its error falls with data, and
-    (given ``no_change_one_step``) after PEARL's ``commissioning_hours`` it beats "no
-    change" one step ahead (:func:`one_step_claim`)."""
+PAIRED_RULE = ('95% Student-t interval over the MV runs of (model error - "no change" error), each run on its '
+               'own held-out day, lies below 0')
+
+
+def system_id_claims(sysid: pd.DataFrame, commissioning_hours: float = 3.0) -> list[Claim]:
+    """The system-ID claims (``sysid``: :func:`system_id_frame`): after the longest
+    commissioning the max-variance (MV) model beats the random walk and the untrained
+    network (hour 0; CIs over runs, one run per strategy supports none), it beats "no
+    change" over PEARL's horizon and, after PEARL's ``commissioning_hours`` (else the
+    shortest duration above 0), one step ahead (:func:`beats_no_change_claim`, paired per
+    run), and its error falls with data."""
     hours_max = int(sysid.hours.max())
     err = {k: sysid[(sysid.strategy == k) & (sysid.hours == hours_max)].error.to_numpy()
            for k in ("max_variance", "random_walk")}
     untrained = sysid[sysid.hours == 0].error.to_numpy()
-    mv, rw, un, nc = (_ci_text(x) for x in (err["max_variance"], err["random_walk"], untrained, no_change))
+    mv, rw, un = (_ci_text(x) for x in (err["max_variance"], err["random_walk"], untrained))
     several = sysid[sysid.strategy == "max_variance"].seed.nunique() >= 2
     curve = system_id_curve_table(sysid)
     mv_curve = curve[curve.strategy == "max_variance"].set_index("hours")["mean"]
     shortest = min(h for h in mv_curve.index if h > 0)
+    deployed = commissioning_hours if commissioning_hours in set(mv_curve.index) else shortest
     return [
         Claim("system_id.mv_beats_rw", bool(several and mv[2] < rw[1]),
               "Max-variance system ID gives a more accurate model than a random walk",
@@ -635,29 +678,26 @@ def system_id_claims(sysid: pd.DataFrame, no_change: np.ndarray, no_change_one_s
         Claim("system_id.mv_beats_untrained", bool(several and mv[2] < un[1]),
               "After the longest commissioning, the MV model beats the untrained network",
               f"MV {mv[3]} vs untrained (0 h, both strategies) {un[3]}", RULE),
-        Claim("system_id.mv_beats_no_change", bool(several and mv[2] < nc[1]),
-              'After the longest commissioning, the MV model beats predicting "no change"',
-              f"MV {mv[3]} vs no change {nc[3]}", RULE),
+        beats_no_change_claim(sysid, hours_max, one_step=False),
         falls_claim(sysid[(sysid.strategy == "max_variance") & (sysid.hours > 0)], mv_curve, shortest),
-    ] + ([] if no_change_one_step is None else
-         [one_step_claim(sysid, no_change_one_step,
-                         commissioning_hours if commissioning_hours in set(mv_curve.index) else shortest)])
+        beats_no_change_claim(sysid, deployed, one_step=True),
+    ]
 
 
-def one_step_claim(sysid: pd.DataFrame, no_change_one_step: np.ndarray, hours: float) -> Claim:
-    """After ``hours`` of max-variance commissioning (PEARL's own, 3 h, when the curve has
-    it) the model's one-step (10-minute) zone-temperature error lies below "no change"'s,
-    on Student-t intervals over runs; the longest commissioning is shown beside it."""
-    mv = sysid[sysid.strategy == "max_variance"]
-    at = mv[mv.hours == hours].one_step.to_numpy()
-    longest = mv[mv.hours == mv.hours.max()].one_step.to_numpy()
-    m, lo, hi, txt = _ci_text(at)
-    nm, nlo, nhi, ntxt = _ci_text(no_change_one_step)
-    several = mv.seed.nunique() >= 2
-    return Claim("system_id.mv_beats_no_change_one_step", bool(several and hi < nlo),
-                 f'After {hours:g} h of MV commissioning the model beats "no change" one step (10 min) ahead',
-                 f"one-step error: MV at {hours:g} h {txt}, at {mv.hours.max():g} h {_ci_text(longest)[3]}; "
-                 f"no change {ntxt}", RULE, several)
+def beats_no_change_claim(sysid: pd.DataFrame, hours: float, one_step: bool) -> Claim:
+    """After ``hours`` of MV commissioning the model's error (over PEARL's horizon, or one
+    10-minute step ahead) lies below that of predicting "no change" on the same held-out
+    day: a paired Student-t interval over the MV runs (:data:`PAIRED_RULE`); not decided
+    with one run."""
+    mv = sysid[(sysid.strategy == "max_variance") & (sysid.hours == hours)]
+    model, base = ("one_step", "no_change_one_step") if one_step else ("error", "no_change")
+    d, lo, hi = t_interval(mv[model] - mv[base])
+    several = len(mv) >= 2
+    what = "one step (10 min) ahead" if one_step else "over PEARL's planning horizon"
+    return Claim("system_id.mv_beats_no_change" + ("_one_step" if one_step else ""), bool(several and hi < 0),
+                 f'After {hours:g} h of MV commissioning the model beats predicting "no change" {what}',
+                 f"MV {_ci_text(mv[model])[3]} vs no change {_ci_text(mv[base])[3]}; paired difference "
+                 f"{d:.2f} C [{lo:.2f}, {hi:.2f}] over {len(mv)} run(s)", PAIRED_RULE, several)
 
 
 def falls_claim(mv: pd.DataFrame, mv_curve: pd.Series, shortest: float) -> Claim:

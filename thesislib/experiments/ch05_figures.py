@@ -103,7 +103,12 @@ def frontier_figure(points: dict[str, pd.DataFrame]) -> plt.Figure:
         ax.scatter(sweep.comfort_penalty, sweep.emissions_t, s=14, color=COLOURS["Constant sweep"],
                    label="Constant sweep", zorder=2)
         front = pts[pts.on_front].sort_values("comfort_penalty")
-        ax.step(front.comfort_penalty, front.emissions_t, where="post", color="0.3", lw=1,
+        # straight between the front's points (as the verdict's rule), then flat to the right
+        right = max(pts.comfort_penalty.max(), front.comfort_penalty.max()) * 1.2
+        c = np.concatenate([np.linspace(a, b, 50) for a, b in zip(front.comfort_penalty.iloc[:-1],
+                                                                   front.comfort_penalty.iloc[1:])]
+                           + [[front.comfort_penalty.iloc[-1], right]])
+        ax.plot(c, np.interp(c, front.comfort_penalty, front.emissions_t), color="0.3", lw=1,
                 label="non-learning front", zorder=1)
         for r in pts[pts.controller != "Constant sweep"].itertuples():
             ax.errorbar(r.comfort_penalty, r.emissions_t,

@@ -10,8 +10,8 @@ temperature and the share of days it leaves [19, 24] C, per-step HVAC power, tot
 daily reward, and the controller's latency per action.
 
 Controllers: the sanity baselines ``constant`` (every action held at one level; at
-mid-range, 0 in [-1, 1], unless ``constant_setpoint`` / ``constant_other`` say otherwise:
-the non-learning frontier sweeps them),
+mid-range, 0 in [-1, 1], unless ``constant_setpoint`` / ``constant_flow`` /
+``constant_other`` say otherwise: the non-learning frontier sweeps them),
 ``random`` (uniform in [-1, 1], seeded) and ``blind_planner`` (PEARL's MPPI search driven
 by scores that ignore the candidates), ``rbc`` (Appendix C), ``sac``, ``ppo`` and ``oracle`` (stable-baselines3,
 :mod:`thesislib.agents.model_free`), ``pearl`` and the agent-decomposition variants of
@@ -100,9 +100,12 @@ class BuildingRunConfig:
     constant_setpoint: float = 0.0
     """The ``constant`` controller's action on every thermostat, in [-1, 1] (0: mid-range,
     21 C on the 16-26 C thermostats); the non-learning frontier sweeps it."""
+    constant_flow: float = 0.0
+    """The ``constant`` controller's action on the air handlers' flow rates (Mixed-Use),
+    in [-1, 1] (-1: no flow, 1: full flow)."""
     constant_other: float = 0.0
-    """The ``constant`` controller's action on every other control (Mixed-Use's AHU flow
-    rates and supply temperatures), in [-1, 1]."""
+    """The ``constant`` controller's action on every other control (Mixed-Use's AHU supply
+    temperatures, 10-30 C), in [-1, 1]."""
     rbc_flow: float | None = None
     """The AHU flow rate (a fraction of its [0, 1] range; Mixed-Use) the RBC holds. None:
     Energym's default 1, the Appendix C RBC; 0.5 is the sensitivity row."""
@@ -201,7 +204,7 @@ def run_building(cfg: BuildingRunConfig, ctx: RunContext | None = None) -> dict:
 
     if cfg.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {cfg.controller!r}; choose from {CONTROLLERS}")
-    for name in ("constant_setpoint", "constant_other"):
+    for name in ("constant_setpoint", "constant_flow", "constant_other"):
         if not -1.0 <= getattr(cfg, name) <= 1.0:
             raise ValueError(f"BuildingRunConfig.{name} is an action in [-1, 1], not {getattr(cfg, name)}")
     seed_everything(cfg.seed)
@@ -219,7 +222,8 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
         rbc = RBC(building, cfg.rbc_flow)
     elif cfg.controller in SANITY:
         rbc = Sanity(cfg.controller, building.action_dim, cfg.seed, cfg.pearl,
-                     constant=constant_action(building, cfg.constant_setpoint, cfg.constant_other))
+                     constant=constant_action(building, cfg.constant_setpoint, cfg.constant_flow,
+                                              cfg.constant_other))
     else:
         agent = _agent(VARIANTS[cfg.controller], building, cfg.pearl, cfg.seed, cfg.device)
     infos, latency, actions = [], [], []
@@ -255,10 +259,10 @@ def _run_model_based(cfg: BuildingRunConfig, ctx: RunContext | None, building) -
     return _metrics(infos, cfg) | {"latency_s": float(np.mean(latency[evaluation]))}
 
 
-def constant_action(building, setpoint: float, other: float) -> np.ndarray:
-    """The constant controller's action: ``setpoint`` on every thermostat, ``other`` on
-    every other control (both in [-1, 1])."""
-    return np.where(building.thermostats, setpoint, other).astype(np.float32)
+def constant_action(building, setpoint: float, flow: float, other: float) -> np.ndarray:
+    """The constant controller's action: ``setpoint`` on every thermostat, ``flow`` on every
+    air-handler flow rate, ``other`` on every other control (each in [-1, 1])."""
+    return np.where(building.thermostats, setpoint, np.where(building.flows, flow, other)).astype(np.float32)
 
 
 def _replay(building, state: dict, cfg: BuildingRunConfig):
