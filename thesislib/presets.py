@@ -287,7 +287,8 @@ def _default() -> Preset:
             fb=FBConfig(**small_fb, memory_embed=64, gru_hidden=64, context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
-        # the thesis's three Energym buildings, 10 January days, 5 runs of every controller;
+        # the thesis's three Energym buildings, 10 January days, 5 runs of every stochastic
+        # controller (the deterministic RBC and Constant once);
         # the system-ID model refit after every commissioning step, as PEARL's, so its curve
         # stops at 24 h here (72 h at `full`); the Sinergym offices only at `full`
         buildings=BuildingsConfig(simulated_days=10, runs=5, climates=(), decomposition_runs=3,

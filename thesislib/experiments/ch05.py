@@ -152,6 +152,13 @@ NAMES = {"constant": "Constant", "random": "Random", "blind_planner": "Blind pla
          "pearl_rw": "PEARL[Probabilistic,MPPI]"}
 #: the label of the Constant controllers that trace the frontier away from mid-range
 SWEEP = "Constant sweep"
+#: the label's start of the RBC sensitivity rows ("RBC, AHU flow 0.5")
+RBC_ROW = "RBC, AHU flow"
+
+
+def is_rbc_row(controller: str) -> bool:
+    """Whether ``controller`` is an RBC sensitivity row (:data:`RBC_ROW`)."""
+    return controller.startswith(RBC_ROW)
 #: the main table's metrics (Chapter 5, "Results"): the comfort penalty is the reward's
 #: temperature term as a positive number, the high-carbon share the load-shifting measure
 METRICS = ("emissions_t", "infraction_days_pct", "infraction_steps_pct", "comfort_penalty", "high_carbon_share_pct",
@@ -239,11 +246,12 @@ def run_all(grid_: Grid, **sweep_kw) -> tuple[list[dict], list[dict]]:
 # --------------------------------------------------------------------------------------
 def label(cfg: BuildingRunConfig) -> str:
     """A run's row label: the controller's display name, :data:`SWEEP` for a Constant away
-    from mid-range, "RBC, AHU flow f" for the RBC sensitivity row."""
+    from mid-range, :data:`RBC_ROW` and the flow ("RBC, AHU flow 0.5") for the RBC
+    sensitivity row."""
     if cfg.controller == "constant" and (cfg.constant_setpoint, cfg.constant_flow, cfg.constant_other) != (0, 0, 0):
         return SWEEP
     if cfg.controller == "rbc" and cfg.rbc_flow is not None:
-        return f"RBC, AHU flow {cfg.rbc_flow:g}"
+        return f"{RBC_ROW} {cfg.rbc_flow:g}"
     return NAMES[cfg.controller]
 
 
@@ -280,7 +288,7 @@ def main_runs(runs: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFrame:
     """The main-results rows: ``controllers`` (config names), the Oracle and the RBC
     sensitivity row."""
     return runs[runs.controller.isin([NAMES[c] for c in (*controllers, "oracle")])
-                | runs.controller.str.startswith("RBC, AHU flow")]
+                | runs.controller.map(is_rbc_row)]
 
 
 def frontier_runs(runs: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFrame:
@@ -476,7 +484,7 @@ def building_claims(cis: CIs, n_runs: Mapping, building: str, controllers: Seque
         claims.append(Claim(f"{building}.pearl_beats_{other.lower().replace('-', '_').replace(' ', '_')}", holds,
                             f"PEARL earns more reward than {other}{note}", ev, RULE,
                             decided(n_runs, building, ("PEARL", other))))
-    rows = others + [c for c in controllers if c.startswith("RBC, AHU flow")]  # the sensitivity row counts here
+    rows = others + [c for c in controllers if is_rbc_row(c)]  # the sensitivity row counts here
     wins = [better(cis, n_runs, building, "PEARL", o, "reward", lower=False)[0] for o in rows]
     claims.append(Claim(f"{building}.pearl_highest_reward", all(wins),
                         "PEARL reaches the highest reward of all controllers but the Oracle (thesis: in every "
@@ -511,7 +519,7 @@ FRONTIER_RULE = ("PEARL lies beyond the non-learning frontier when its 95% Stude
 
 
 def is_non_learning(controller: str) -> bool:
-    return controller in NON_LEARNING or controller.startswith("RBC, AHU flow")
+    return controller in NON_LEARNING or is_rbc_row(controller)
 
 
 def point_name(controller: str, setpoint: float, flow: float, other: float, building: str) -> str:

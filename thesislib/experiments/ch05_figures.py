@@ -16,19 +16,20 @@ import pandas as pd
 from ..envs.buildings.interface import STEPS_PER_DAY, STEPS_PER_HOUR
 from ..envs.buildings.reward import T_HIGH, T_LOW
 from ..plotting import PALETTE
+from .ch05 import SWEEP, is_rbc_row
 
 #: the controllers' colours: the package's palette, greys for the sanity baselines
 COLOURS = {**PALETTE, "Constant": (0.6, 0.6, 0.6), "Random": (0.74, 0.74, 0.13),
-           "Blind planner": (0.4, 0.4, 0.4), "Constant sweep": (0.75, 0.75, 0.75)}
+           "Blind planner": (0.4, 0.4, 0.4), SWEEP: (0.75, 0.75, 0.75)}
 
 
-#: the RBC sensitivity rows ("RBC, AHU flow f"): brown, apart from the greys of the baselines
+#: the RBC sensitivity rows (:data:`.ch05.RBC_ROW`): brown, apart from the greys of the baselines
 RBC_SENSITIVITY_COLOUR = (0.55, 0.34, 0.29)
 
 
 def colour(ctrl: str):
     """A controller's colour."""
-    return RBC_SENSITIVITY_COLOUR if ctrl.startswith("RBC, AHU flow") else COLOURS[ctrl]
+    return RBC_SENSITIVITY_COLOUR if is_rbc_row(ctrl) else COLOURS[ctrl]
 
 
 def _title(building: str) -> str:
@@ -99,9 +100,8 @@ def frontier_figure(points: dict[str, pd.DataFrame]) -> plt.Figure:
     through them, every controller's mean with its 95% intervals."""
     fig, axes = plt.subplots(1, len(points), figsize=(4.8 * len(points), 4), squeeze=False, layout="constrained")
     for ax, (building, pts) in zip(axes[0], points.items()):
-        sweep = pts[pts.controller == "Constant sweep"]
-        ax.scatter(sweep.comfort_penalty, sweep.emissions_t, s=14, color=COLOURS["Constant sweep"],
-                   label="Constant sweep", zorder=2)
+        sweep = pts[pts.controller == SWEEP]
+        ax.scatter(sweep.comfort_penalty, sweep.emissions_t, s=14, color=COLOURS[SWEEP], label=SWEEP, zorder=2)
         front = pts[pts.on_front].sort_values("comfort_penalty")
         # straight between the front's points (as the verdict's rule), then flat to the right
         right = max(pts.comfort_penalty.max(), front.comfort_penalty.max()) * 1.2
@@ -110,7 +110,7 @@ def frontier_figure(points: dict[str, pd.DataFrame]) -> plt.Figure:
                            + [[front.comfort_penalty.iloc[-1], right]])
         ax.plot(c, np.interp(c, front.comfort_penalty, front.emissions_t), color="0.3", lw=1,
                 label="non-learning front", zorder=1)
-        for r in pts[pts.controller != "Constant sweep"].itertuples():
+        for r in pts[pts.controller != SWEEP].itertuples():
             ax.errorbar(r.comfort_penalty, r.emissions_t,
                         xerr=[[r.comfort_penalty - r.comfort_low], [r.comfort_high - r.comfort_penalty]],
                         yerr=[[r.emissions_t - r.emissions_low], [r.emissions_high - r.emissions_t]],

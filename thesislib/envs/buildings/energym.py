@@ -87,10 +87,15 @@ BUILDINGS = {
 }
 
 
+def is_flow(fmu_name: str) -> bool:
+    """Whether an Energym input is an air handler's flow rate (Mixed-Use's Bd_Fl_AHU<n>_sp)."""
+    return re.fullmatch(r"Bd_Fl_AHU\d_sp", fmu_name) is not None
+
+
 def control_range(fmu_name: str) -> tuple[float, float]:
     if re.fullmatch(r"Z\d+_T_Thermostat_sp", fmu_name):
         return 16.0, 26.0
-    if re.fullmatch(r"Bd_Fl_AHU\d_sp", fmu_name):
+    if is_flow(fmu_name):
         return 0.0, 1.0
     if re.fullmatch(r"Bd_T_AHU\d_sp", fmu_name):
         return 10.0, 30.0
@@ -100,7 +105,7 @@ def control_range(fmu_name: str) -> tuple[float, float]:
 def control_default(fmu_name: str) -> float:
     """Energym's default value of an input (its INPUTS_SPECS): 20 C setpoints, flow 1."""
     control_range(fmu_name)  # an unknown input is an error
-    return 1.0 if re.fullmatch(r"Bd_Fl_AHU\d_sp", fmu_name) else 20.0
+    return 1.0 if is_flow(fmu_name) else 20.0
 
 
 def _source(path: str | os.PathLike | None) -> tuple[Path, str]:
@@ -227,7 +232,7 @@ class EnergymBuilding:
         self.ranges = np.array([control_range(k) for k in self.controls])
         self.lo, self.hi = self.ranges[:, 0], self.ranges[:, 1]
         self.thermostats = np.array(["Thermostat" in k for k in self.controls])
-        self.flows = np.array([bool(re.fullmatch(r"Bd_Fl_AHU\d_sp", k)) for k in self.controls])
+        self.flows = np.array([is_flow(k) for k in self.controls])
         served = {k: thermostat_zones(objects, inputs[k]["schedule"]) for k in np.array(self.controls)[self.thermostats]}
         self.zones = sorted({z for zs in served.values() for z in zs}, key=_natural)
         self._served = [[self.zones.index(z) for z in zs] for zs in served.values()]
