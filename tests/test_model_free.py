@@ -68,9 +68,11 @@ def test_ppo_updates_once_a_day_and_sac_does_epochs_over_its_buffer():
 
 def test_pretrained_oracle_keeps_the_zone_comfortable():
     cfg = SACConfig(batch_size=64, lr=3e-3, discount=0.9, width=64, reward_scale=1.0)
-    log, latency = MF.run_oracle(ToyZone(), steps=DAY, periods=12, seed=0, sac=cfg)
+    log, latency, curve = MF.run_oracle(ToyZone(), steps=DAY, periods=12, seed=0, sac=cfg)
     T = np.array([i["zone_temperatures"][0] for i in log])
     assert len(log) == DAY and latency > 0
+    # the pre-training curve: one whole-pass reward per pass, and the learner improves on its first pass
+    assert len(curve) == 12 and np.mean(curve[-3:]) > curve[0], curve
     # from 15 C (and a pull of -0.5 C per step) the frozen policy holds the zone in [19, 24]
     assert np.mean((T[20:] >= 19) & (T[20:] <= 24)) > 0.9, T[::12]
 
@@ -85,12 +87,13 @@ def test_oracle_pretraining_resumes_after_a_kill_to_the_same_numbers(tmp_path, m
     cfg = SACConfig(batch_size=32, lr=3e-3, discount=0.9, width=32, reward_scale=1.0)
     whole_ctx = RunContext(tmp_path / "whole", "oracle", "a")
     (tmp_path / "whole").mkdir()
-    whole, _ = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=whole_ctx)
+    whole, _, whole_curve = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=whole_ctx)
     ctx = killed_after_first_checkpoint(tmp_path / "killed", lambda c: MF.run_oracle(
         ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=c), monkeypatch)
     assert ctx.resume()[1] == DAY and ctx.resume()[0]["periods"] == 1
-    resumed, _ = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=ctx)
+    resumed, _, resumed_curve = MF.run_oracle(ToyZone(), steps=DAY, periods=2, seed=0, sac=cfg, ctx=ctx)
     assert [i["reward"] for i in resumed] == [i["reward"] for i in whole]
+    assert resumed_curve == whole_curve and len(whole_curve) == 2  # the killed pass's reward came back
     state, _ = ctx.resume()  # the last pass writes no checkpoint: the run ends after it
     fresh = MF.make_sac(MF.gym_env(ToyZone(), history=cfg.history), cfg, seed=0, steps_per_day=DAY,
                         buffer_size=2 * DAY, daily=False)

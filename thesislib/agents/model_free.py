@@ -231,7 +231,9 @@ def run_online(kind: str, building, *, steps: int, steps_per_day: int, seed: int
 
 def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig, device: str = "cpu", ctx=None):
     """Pre-train SAC for ``periods`` passes over the building's period, then one frozen,
-    deterministic pass that is scored; returns its step infos and latency.
+    deterministic pass that is scored; returns its step infos, its latency and the
+    pre-training curve: each pass's unscaled reward, summed over the whole period (the
+    exploring, learning policy's; the scored pass's own sum is comparable).
 
     With a :class:`thesislib.results.RunContext` the pre-training checkpoints after every
     pass (:func:`sac_state`) and a killed run resumes from its last one to the same
@@ -239,14 +241,18 @@ def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig,
     env = gym_env(building, history=sac.history, reward_scale=sac.reward_scale)
     model = make_sac(env, sac, seed=seed, steps_per_day=steps, buffer_size=periods * steps, daily=False,
                      device=device)
-    done = 0
+    done, curve = 0, []
     resumed = ctx.resume() if ctx is not None else None
     if resumed is not None:
         done = load_sac_state(model, resumed[0])
+        curve = [float(r) for r in resumed[0]["pretrain_rewards"]]
     for period in range(done, periods):
+        env.log = []
         model.learn(total_timesteps=steps, reset_num_timesteps=period == 0)
+        curve.append(float(sum(i["reward"] for i in env.log[:steps])))
         if ctx is not None and period + 1 < periods:
-            ctx.checkpoint(sac_state(model) | {"periods": period + 1}, (period + 1) * steps)
+            ctx.checkpoint(sac_state(model) | {"periods": period + 1, "pretrain_rewards": np.array(curve)},
+                           (period + 1) * steps)
     log: list[dict] = []
     env.log = log  # only the deployment pass is scored
     obs, _ = env.reset(seed=seed)
@@ -258,7 +264,7 @@ def run_oracle(building, *, steps: int, periods: int, seed: int, sac: SACConfig,
         obs, _, term, trunc, _ = env.step(action)
         finished = term or trunc
     env.close()
-    return log, float(np.mean(latency))
+    return log, float(np.mean(latency)), curve
 
 
 #: the replay buffer's arrays (stable-baselines3's ReplayBuffer)

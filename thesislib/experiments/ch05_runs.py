@@ -336,15 +336,17 @@ def _run_model_free(cfg: BuildingRunConfig, ctx: RunContext | None) -> dict:
 
     steps = cfg.days * STEPS_PER_DAY
     with _building(cfg.building, cfg.days, cfg.start, cfg.seed, ctx) as building:
+        extra = {}
         if cfg.controller == "oracle":
-            infos, latency = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
-                                        sac=oracle_config(cfg.building), device=cfg.device, ctx=ctx)
+            infos, latency, curve = run_oracle(building, steps=steps, periods=cfg.oracle_periods, seed=cfg.seed,
+                                               sac=oracle_config(cfg.building), device=cfg.device, ctx=ctx)
+            extra["pretrain_rewards"] = curve  # whole-period sums, as sum(daily_reward)
         else:
             infos, latency = run_online(cfg.controller, building, steps=steps, steps_per_day=STEPS_PER_DAY,
                                         seed=cfg.seed, ppo=cfg.ppo, sac=cfg.sac, device=cfg.device)
     if len(infos) != steps:
         raise RuntimeError(f"{cfg.controller} logged {len(infos)} of {steps} steps")
-    return _metrics(infos, cfg) | {"latency_s": latency}
+    return _metrics(infos, cfg) | {"latency_s": latency} | extra
 
 
 # ========================================================================== system ID
