@@ -164,6 +164,26 @@ display(thesis_reported(chapter=5, artefact="table:chapter5/results").pivot_tabl
     index=["setting", "method"], columns="metric", values="value"))
 
 # %% [markdown]
+# ## The Oracle's pre-training
+#
+# The Oracle must beat Random and Constant to mean anything; where it does not, its
+# pre-training curve says which part falls short. Each pass over the period is the
+# exploring, learning SAC's reward summed over the whole period; the last row is the
+# frozen, deterministic pass that is scored, on the same basis (commissioning day
+# included, unlike the results table).
+
+# %%
+oracle_curves = {b: X.oracle_pretraining(runs, b) for b in buildings}
+oracle_table = pd.concat(oracle_curves, names=["building", "row"]).reset_index(level="row", drop=True)
+if not oracle_table.empty:
+    display(oracle_table.reset_index().pivot_table(index=["pass", "deployed"], columns="building", values="reward"))
+    report.table(oracle_table.round(1), "oracle_pretraining", caption="The Oracle's whole-period reward per "
+                 "pre-training pass (mean over its runs) and in its scored deterministic pass (deployed)")
+    for b, c in oracle_curves.items():
+        for _, row in c.iterrows():
+            report.value(f"{b}.oracle.{'deployed' if row['deployed'] else 'pass_%d' % row['pass']}", row["reward"])
+
+# %% [markdown]
 # ## Figure and table: the non-learning frontier
 #
 # Every controller's emissions against its comfort penalty (the reward's temperature term,
@@ -274,7 +294,8 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 # no higher than the RBC's (no slack). "PEARL emits the least of all learners" and
 # "PEARL reaches the highest reward" are checked against every learner (PPO, SAC,
 # MPC-DNN) and the sanity baselines with the same rule; the Oracle is pre-trained and
-# not a learner here. "PEARL lies beyond the non-learning frontier" holds when PEARL's
+# not a learner here. "The Oracle beats Random and Constant" (its sanity check) needs its
+# reward's interval above Random's and its mean above Constant's (both run once). "PEARL lies beyond the non-learning frontier" holds when PEARL's
 # emissions interval lies below that of every non-learning point that may be at least as
 # comfortable (whose comfort-penalty interval reaches PEARL's upper end or below); "PEARL
 # load-shifts" when its high-carbon share's interval lies below the RBC's. The
@@ -285,7 +306,8 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 n_runs = X.run_counts(main)
 for building in buildings:
     X.record(report, X.building_claims(cis, n_runs, building, list(flat.loc[building].index)))
-    X.record(report, [c for c in (X.frontier_claim(frontier[building], building),
+    X.record(report, [c for c in (X.oracle_sanity_claim(cis, n_runs, runs, building),
+                                  X.frontier_claim(frontier[building], building),
                                   X.load_shifting_claim(cis, n_runs, building)) if c is not None])
 X.record(report, X.decomposition_claims(decomposition_runs))
 X.record(report, X.system_id_claims(sysid, bcfg.pearl.system_id_minutes / 60))

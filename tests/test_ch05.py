@@ -120,6 +120,44 @@ def test_oracle_daily_reward_averages_its_runs_after_day_one():
     assert X.oracle_daily_reward(runs, "b") == pytest.approx(-5.0)
 
 
+def _oracle_runs(curve, deployed_days, random_days=((-3.0, -3.0), (-5.0, -5.0)), constant_days=(-4.0, -4.0)):
+    rows = [{"building": "b", "controller": "Oracle", "seed": 0, "daily_reward": list(deployed_days),
+             "pretrain_rewards": list(curve)}]
+    rows += [{"building": "b", "controller": "Random", "seed": i, "daily_reward": list(d)}
+             for i, d in enumerate(random_days)]
+    rows.append({"building": "b", "controller": "Constant", "seed": 0, "daily_reward": list(constant_days)})
+    return pd.DataFrame(rows)
+
+
+def test_oracle_pretraining_curve_and_its_cause():
+    runs = _oracle_runs([-20.0, -12.0, -9.0], (-6.0, -6.0))
+    curve = X.oracle_pretraining(runs, "b")
+    assert curve["pass"].tolist() == [1, 2, 3, 4] and curve.deployed.tolist() == [False] * 3 + [True]
+    assert curve.reward.tolist() == [-20.0, -12.0, -9.0, -12.0]  # the deployed pass: its whole-period sum
+    assert X.whole_period_reward(runs, "b", "Random") == -8.0 and X.whole_period_reward(runs, "b", "Constant") == -8.0
+    assert "too little pre-training" in X.oracle_cause(curve, -8.0, -8.0)  # no pass reached -8
+    learnt = X.oracle_pretraining(_oracle_runs([-20.0, -7.0, -6.0], (-6.0, -6.0)), "b")
+    assert "deterministic deployment does not" in X.oracle_cause(learnt, -8.0, -8.0)
+    assert "pass 3" in X.oracle_cause(learnt, -8.0, -8.0)
+    assert "clears both" in X.oracle_cause(learnt, -13.0, -13.0)
+    assert X.oracle_pretraining(runs[runs.controller != "Oracle"], "b").empty
+
+
+def test_oracle_sanity_claim_needs_random_beaten_by_the_rule_and_constant_by_value():
+    runs = _oracle_runs([-20.0, -7.0, -6.0], (-2.0, -2.0))
+    n = {("b", "Oracle"): 1, ("b", "Random"): 2, ("b", "Constant"): 1}
+    cis = {("b", "Oracle", "reward"): (-4.0, -4.0, -4.0), ("b", "Random", "reward"): (-8.0, -9.0, -7.0),
+           ("b", "Constant", "reward"): (-8.0, -8.0, -8.0)}
+    claim = X.oracle_sanity_claim(cis, n, runs, "b")
+    assert claim.holds and claim.decided and "clears both" in claim.evidence
+    below_constant = cis | {("b", "Constant", "reward"): (-3.0, -3.0, -3.0)}
+    assert not X.oracle_sanity_claim(below_constant, n, runs, "b").holds
+    overlapping = cis | {("b", "Random", "reward"): (-6.0, -9.0, -3.5)}
+    assert not X.oracle_sanity_claim(overlapping, n, runs, "b").holds
+    assert not X.oracle_sanity_claim(cis, n | {("b", "Random"): 1}, runs, "b").decided
+    assert X.oracle_sanity_claim(cis, {k: v for k, v in n.items() if k[1] != "Oracle"}, runs, "b") is None
+
+
 def test_load_shifting_day_is_the_middle_of_the_period():
     assert [X.load_shifting_day(d) for d in (1, 2, 10, 365)] == [0, 1, 5, 182]
 

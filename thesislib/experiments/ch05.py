@@ -385,6 +385,63 @@ def oracle_daily_reward(runs: pd.DataFrame, building: str) -> float:
     return float(np.mean([mean_daily_reward(d) for d in oracle.daily_reward]))
 
 
+def whole_period_reward(runs: pd.DataFrame, building: str, controller: str) -> float:
+    """A controller's reward summed over the whole period (commissioning day included),
+    mean over its runs: the basis the Oracle's pre-training passes are recorded on."""
+    sub = runs[(runs.building == building) & (runs.controller == controller)]
+    return float(np.mean([np.sum(d) for d in sub.daily_reward])) if len(sub) else float("nan")
+
+
+def oracle_pretraining(runs: pd.DataFrame, building: str) -> pd.DataFrame:
+    """The Oracle's pre-training curve in ``building``: one row per pass (``pass``, from 1)
+    with the exploring, learning policy's whole-period reward, mean over the Oracle's runs,
+    and the scored deterministic pass as ``pass`` = ``passes + 1`` (``deployed`` True).
+    Empty when no Oracle ran there."""
+    sub = runs[(runs.building == building) & (runs.controller == "Oracle")]
+    if sub.empty:
+        return pd.DataFrame(columns=["pass", "reward", "deployed"])
+    curves = np.array([list(c) for c in sub.pretrain_rewards], float)
+    rows = [{"pass": i + 1, "reward": float(r), "deployed": False} for i, r in enumerate(curves.mean(0))]
+    rows.append({"pass": len(rows) + 1, "reward": whole_period_reward(runs, building, "Oracle"), "deployed": True})
+    return pd.DataFrame(rows)
+
+
+def oracle_cause(curve: pd.DataFrame, random: float, constant: float) -> str:
+    """Which part of the Oracle falls short of the better of Random and Constant (each a
+    whole-period reward), read from its pre-training ``curve`` (:func:`oracle_pretraining`)."""
+    passes, deployed = curve[~curve.deployed].reward, float(curve[curve.deployed].reward.iloc[0])
+    bar = max(random, constant)
+    best = int(curve[~curve.deployed].reward.idxmax())
+    head = (f"pre-training passes: first {passes.iloc[0]:.4g}, best {passes.max():.4g} (pass {best + 1}), last "
+            f"{passes.iloc[-1]:.4g}; the scored deterministic pass {deployed:.4g}; Random {random:.4g}, Constant "
+            f"{constant:.4g} (whole-period sums)")
+    if deployed >= bar:
+        return head + ": the Oracle clears both"
+    if passes.max() < bar:
+        return head + ": no pass of the pre-training reached the better baseline: too little pre-training"
+    return head + (": the exploring policy reached the better baseline during pre-training but its deterministic "
+                   "deployment does not")
+
+
+def oracle_sanity_claim(cis: CIs, n_runs: Mapping, runs: pd.DataFrame, building: str) -> Claim | None:
+    """"The Oracle beats Random and Constant" (the issue's sanity check of the Oracle): its
+    reward's interval above Random's (:func:`better`) and its mean above Constant's (both
+    run once where Constant is deterministic: compared by value); the evidence names the
+    cause when it fails (:func:`oracle_cause`). None when no Oracle ran in ``building``."""
+    if ("Oracle" not in [c for b, c in n_runs.keys() if b == building]
+            or (building, "Oracle", "reward") not in cis):
+        return None
+    beats_random, ev = better(cis, n_runs, building, "Oracle", "Random", "reward", lower=False)
+    oracle, constant = cis[(building, "Oracle", "reward")][0], cis[(building, "Constant", "reward")][0]
+    cause = oracle_cause(oracle_pretraining(runs, building), whole_period_reward(runs, building, "Random"),
+                         whole_period_reward(runs, building, "Constant"))
+    return Claim(f"{building}.oracle_sanity", beats_random and oracle > constant,
+                 "The pre-trained Oracle earns more reward than Random and Constant (a sanity check of the Oracle)",
+                 f"{ev}; Oracle {oracle:.4g} vs Constant {constant:.4g}; {cause}",
+                 RULE + " (against Random; against Constant, run once, by the means)",
+                 decided(n_runs, building, ("Oracle", "Random")))
+
+
 def decomposition_values(decomposition: pd.DataFrame, reference: pd.DataFrame) -> dict[str, tuple[float, float | None]]:
     """``decomposition.{network}.{RS|MPPI}`` -> (ours, the thesis's or None), the thesis's
     from ``reference`` (rows of ``thesis_reported`` with ``method`` "PEARL[network,planner]")."""
