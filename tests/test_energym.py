@@ -274,3 +274,28 @@ def test_mixed_use_scores_its_eight_controlled_zones_and_keeps_energyms_bounds(t
     with EnergymBuilding("offices", days=1, energym_dir=ENERGYM, workdir=tmp_path / "o") as b:
         assert len(b.comfort) == len(b.zones) == 14, "one thermostat per Offices zone: every zone"
         assert b.thermostats.all() and not b.flows.any() and "offices" not in AHU_BUILDINGS
+
+
+def test_fan_efficiency_curves_get_the_floor_energyplus_needs():
+    """A Fan:OnOff efficiency-ratio curve below 0.01 ends an EnergyPlus run (the Offices'
+    y = x curve did, on some action sequences); the edit floors only such curves, once."""
+    from thesislib.envs.buildings.energym import FAN_EFFICIENCY_RATIO_FLOOR, floor_fan_efficiency_curves
+
+    fan = T.IdfObject("Fan:OnOff", ["F", "sched", "_power", "_eff"],
+                      ["Name", "Availability Schedule Name", "Fan Power Ratio Function of Speed Ratio Curve Name",
+                       "Fan Efficiency Ratio Function of Speed Ratio Curve Name"])
+    eff = T.IdfObject("Curve:Linear", ["_eff", "0", "1", "0", "1"],
+                      ["Name", "Coefficient1 Constant", "Coefficient2 x", "Minimum Value of x", "Maximum Value of x"])
+    power = T.IdfObject("Curve:Linear", ["_power", "0", "1", "0", "1"], list(eff.names))
+    high = T.IdfObject("Curve:Cubic", ["_eff2", "1", "0", "0", "0", "0", "1", "0.2"],
+                       ["Name", "c1", "c2", "c3", "c4", "Minimum Value of x", "Maximum Value of x",
+                        "Minimum Curve Output"])
+    fan2 = T.IdfObject("Fan:OnOff", ["G", "s", "_power", "_eff2"], list(fan.names))
+    report = T.TransitionReport()
+    floor_fan_efficiency_curves([fan, fan2, eff, power, high], report)
+    assert eff.values[5] == f"{FAN_EFFICIENCY_RATIO_FLOOR:g}" and eff.names[5] == "Minimum Curve Output"
+    assert power.values == ["_power", "0", "1", "0", "1"], "the power-ratio curve is left alone"
+    assert high.values[7] == "0.2", "a curve already floored higher is left alone"
+    assert len(report.edits) == 1 and "_eff" in report.edits[0]
+    floor_fan_efficiency_curves([fan, eff], report)
+    assert len(eff.values) == 6 and len(report.edits) == 1, "applying it again changes nothing"

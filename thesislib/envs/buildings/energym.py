@@ -158,9 +158,43 @@ def _set_fields(obj: IdfObject, **fields: str) -> None:
         obj.values[idx[0]] = value
 
 
+#: EnergyPlus ends a run with a fatal error when a Fan:OnOff's efficiency-ratio curve
+#: returns less than this. The Offices' curve is y = x of the speed ratio, so a fan coil
+#: that barely runs (some action sequences reach it) ended 3 of 15 ten-day runs.
+FAN_EFFICIENCY_RATIO_FLOOR = 0.01
+
+
+def floor_fan_efficiency_curves(objects: list[IdfObject], report: TransitionReport) -> None:
+    """Give every curve named as a Fan:OnOff's "efficiency ratio function of speed ratio"
+    a minimum output of :data:`FAN_EFFICIENCY_RATIO_FLOOR` (where it has none or a lower
+    one). Below the floor the fan's power (design power x power ratio / efficiency ratio)
+    is a fraction of a tiny flow's, so the change is that small; the run no longer stops."""
+    field = "fan efficiency ratio function of speed ratio curve name"
+    names = {o.values[i].lower() for o in objects if o.type.lower() == "fan:onoff"
+             for i, n in enumerate(o.names) if n and n.lower() == field and i < len(o.values) and o.values[i]}
+    for obj in objects:
+        if not obj.type.lower().startswith("curve:") or obj.name.lower() not in names:
+            continue
+        fields = [n.lower() if n else "" for n in obj.names]
+        if "maximum value of x" not in fields:
+            raise ValueError(f"{obj.type} {obj.name}: no 'Maximum Value of x' field to place a minimum output after")
+        i = fields.index("maximum value of x") + 1
+        while len(obj.values) <= i:
+            obj.values.append("")
+            obj.names.append(None)
+        current = obj.values[i].strip()
+        if current and float(current) >= FAN_EFFICIENCY_RATIO_FLOOR:
+            continue
+        obj.values[i], obj.names[i] = f"{FAN_EFFICIENCY_RATIO_FLOOR:g}", "Minimum Curve Output"
+        report.edits.append(f"{obj.type} {obj.name}: minimum curve output {FAN_EFFICIENCY_RATIO_FLOOR:g} (a fan "
+                            "efficiency ratio below it ends the run with a fatal error)")
+
+
 def prepare(objects: list[IdfObject], *, start: tuple[int, int], days: int, report: TransitionReport
             ) -> list[IdfObject]:
-    """Run period, 10-minute timesteps, no sizing-period runs, the Mixed-Use VRF fix."""
+    """Run period, 10-minute timesteps, no sizing-period runs, the Mixed-Use VRF fix and
+    the fan efficiency-ratio floor (:func:`floor_fan_efficiency_curves`)."""
+    floor_fan_efficiency_curves(objects, report)
     day, month = start
     end = np.datetime64(f"2017-{month:02d}-{day:02d}") + np.timedelta64(days - 1, "D")
     if str(end)[:4] != "2017":
