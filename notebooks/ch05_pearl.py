@@ -261,12 +261,16 @@ decomposition_runs = X.decomposition_runs(runs, decomposition_building)
 decomposition = X.decomposition_table(runs, decomposition_building)
 oracle_daily = X.oracle_daily_reward(runs, decomposition_building)
 report.value("decomposition.Oracle", oracle_daily, thesis=X.THESIS_ORACLE_DAILY)
-display(decomposition)
 print(f"Oracle: {oracle_daily:.4g}")
-report.table(decomposition, "agent_decomposition", caption=f"Mean daily reward, {decomposition_building}")
 ref = thesis_reported(chapter=5, artefact="table:chapter5/agent-decomposition")
-for key, (ours, thesis) in X.decomposition_values(decomposition, ref).items():
-    report.value(key, ours, thesis=thesis)
+if bcfg.decomposition_runs == 0:
+    print(f"The decomposition is not run at the {preset.name!r} preset (decomposition_runs = 0); `long` and "
+          "`full` run it.")
+else:
+    display(decomposition)
+    report.table(decomposition, "agent_decomposition", caption=f"Mean daily reward, {decomposition_building}")
+    for key, (ours, thesis) in X.decomposition_values(decomposition, ref).items():
+        report.value(key, ours, thesis=thesis)
 if decomposition.shape == (2, 2):
     for effect, (est, low, high) in X.decomposition_contrasts(decomposition_runs).items():
         report.value(f"decomposition.effect.{effect}", est, note=f"95% Welch interval [{low:.4g}, {high:.4g}]")
@@ -309,7 +313,8 @@ for building in buildings:
     X.record(report, [c for c in (X.oracle_sanity_claim(cis, n_runs, runs, building),
                                   X.frontier_claim(frontier[building], building),
                                   X.load_shifting_claim(cis, n_runs, building)) if c is not None])
-X.record(report, X.decomposition_claims(decomposition_runs))
+X.record(report, X.decomposition_claims(decomposition_runs) if bcfg.decomposition_runs
+         else X.decomposition_not_run(preset.name))
 X.record(report, X.system_id_claims(sysid, bcfg.pearl.system_id_minutes / 60))
 report.value("pearl.latency_s", main[main.controller == "PEARL"]["latency_s"].mean(), thesis=X.THESIS_PEARL_LATENCY_S,
              note="per action, measured on this CPU; the thesis's laptop GPU")

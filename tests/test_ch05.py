@@ -112,6 +112,18 @@ def test_decomposition_claims_decide_on_welch_intervals_of_the_contrasts():
     close = _decomposition_runs({**cells, "PEARL[Deterministic,MPPI]": -9.8})  # MPPI ~ RS with the det. network
     assert not {k.key: k for k in X.decomposition_claims(close)}["decomposition.mppi_beats_rs"].holds
     assert X.decomposition_claims(dec[dec.network == "Probabilistic"]) == [], "no verdict without all four cells"
+    left_out = X.decomposition_not_run("default")
+    assert [k.key for k in left_out] == list(claims) and not any(k.decided or k.holds for k in left_out)
+    assert [k.text for k in left_out] == [k.text for k in claims.values()] and "'default'" in left_out[0].evidence
+
+
+def test_a_preset_may_run_no_decomposition():
+    bcfg = dataclasses.replace(get_preset("smoke").buildings, decomposition_runs=0)
+    g = X.build_grid(bcfg, ["mixed_use"], "mixed_use")
+    assert not {"det_mppi", "prob_rs", "pearl_rw"} & {s.config.controller for s in g.building}
+    assert "mpc_dnn" in {s.config.controller for s in g.building}, "MPC-DNN is a main controller still"
+    with pytest.raises(ValueError, match="decomposition_runs must be >= 0"):
+        dataclasses.replace(bcfg, decomposition_runs=-1)
 
 
 def test_oracle_daily_reward_averages_its_runs_after_day_one():

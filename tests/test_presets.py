@@ -62,7 +62,8 @@ def test_sizes_grow_from_smoke_to_full():
 
 def test_long_is_default_with_walker_trained_longer():
     """`long` changes only what it says: walker's updates in Chapters 3-4 and Chapter 5's
-    system-ID curve; every maze run is `default`'s own (the same runs, shared in the cache)."""
+    period, decomposition and system-ID curve; every maze run is `default`'s own (the same
+    runs, shared in the cache)."""
     from thesislib.experiments import ch03, ch04
 
     d, long = get_preset("default"), get_preset("long")
@@ -70,7 +71,10 @@ def test_long_is_default_with_walker_trained_longer():
     assert (long.partial.fb.learning_steps, long.partial.fb.eval_every) == (30_000, 3_000)
     assert long.buildings.runs == d.buildings.runs == 5
     assert (long.buildings.system_id_hours, d.buildings.system_id_hours) == ((0, 3, 6, 12, 24, 48, 72), (0, 3, 6, 12, 24))
-    assert dataclasses.replace(long.buildings, system_id_hours=d.buildings.system_id_hours, system_id_runs=3) == d.buildings
+    assert (long.buildings.simulated_days, d.buildings.simulated_days) == (10, 4)
+    assert (long.buildings.decomposition_runs, d.buildings.decomposition_runs) == (3, 0)
+    assert dataclasses.replace(long.buildings, system_id_hours=d.buildings.system_id_hours, system_id_runs=3,
+                               simulated_days=4, decomposition_runs=0) == d.buildings
     assert dataclasses.replace(long.conservative, domain_budgets=()) == d.conservative
     src = {dom: ch03.DataSource(dom, "rnd", "/nowhere", "tag", 100_000, True) for dom in ("walker", "point_mass_maze")}
     maze_d = ch03.make_runs(d, "vcfb", src["point_mass_maze"], transitions=100_000, device="cpu")

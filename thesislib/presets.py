@@ -6,8 +6,9 @@ One preset fixes how large every experiment of every chapter is.
 * ``default`` is the largest size at which each chapter notebook finishes within about an
   hour on a 2-core CPU. At this size Chapters 3 and 4's agents do not yet learn enough to
   decide the thesis's claims there (docs/learning_budget.md); the notebooks say so.
-* ``long``    is ``default`` with the updates walker needs to learn (Chapters 3-4) and 5
-  building runs (Chapter 5): overnight on a 2-core CPU (README, "Presets").
+* ``long``    is ``default`` with the updates walker needs to learn (Chapters 3-4) and
+  Chapter 5's 10 days, agent decomposition and 72-hour system-ID curve: overnight on a
+  2-core CPU (README, "Presets").
 * ``full``    carries the thesis's own hyperparameters (Appendix C tables) and is meant
   for GPUs, spread over many machines with :mod:`thesislib.sweep`.
 
@@ -287,11 +288,13 @@ def _default() -> Preset:
             fb=FBConfig(**small_fb, memory_embed=64, gru_hidden=64, context_length=4, context_length_backward=2,
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
-        # the thesis's three Energym buildings, 10 January days, 5 runs of every stochastic
-        # controller (the deterministic RBC and Constant once);
+        # the thesis's three Energym buildings, 5 runs of every stochastic controller (the
+        # deterministic RBC and Constant once), 4 January days: a 10-day PEARL run took
+        # 729 s of one core (0.46 s per action, both cores busy), so the 10 days and the
+        # decomposition's 9 MPPI runs of `long` take an estimated 3.5 h (docs/ch05.md, "Cost");
         # the system-ID model refit after every commissioning step, as PEARL's, so its curve
-        # stops at 24 h here (72 h at `full`); the Sinergym offices only at `full`
-        buildings=BuildingsConfig(simulated_days=10, runs=5, climates=(), decomposition_runs=3,
+        # stops at 24 h here (72 h at `long`/`full`); the Sinergym offices only at `full`
+        buildings=BuildingsConfig(simulated_days=4, runs=5, climates=(), decomposition_runs=0,
                                   system_id_hours=(0, 3, 6, 12, 24), system_id_runs=3, system_id_refit_every=1),
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments, one
         # update every 4 environment steps (URLB: 1024 wide, lr 1e-4, one environment, one
@@ -313,16 +316,19 @@ def _long() -> Preset:
     (not at 10k or 20k), so every walker run of Chapters 3 and 4 trains 30k updates,
     evaluated every 3k. The maze keeps `default`'s 8k: there the small configuration peaks at
     10-20k updates and then loses its goal, and no budget this CPU affords reached a far goal
-    (the best evaluation step is what a run reports). Chapter 5 adds the system-ID curve's
-    48 and 72 hours (the thesis's seven durations) and 5 system-ID runs."""
+    (the best evaluation step is what a run reports). Chapter 5 runs 10 days instead of 4,
+    the agent decomposition (3 runs per cell), the system-ID curve's 48 and 72 hours (the
+    thesis's seven durations) and 5 system-ID runs."""
     d = _default()
     steps, every = WALKER_STEPS_LONG
     conservative = dataclasses.replace(d.conservative, domain_budgets=(("walker", steps, every),))
     partial = dataclasses.replace(d.partial, fb=dataclasses.replace(d.partial.fb, learning_steps=steps,
                                                                      eval_every=every))
-    buildings = dataclasses.replace(d.buildings, system_id_runs=5, system_id_hours=(0, 3, 6, 12, 24, 48, 72))
+    buildings = dataclasses.replace(d.buildings, simulated_days=10, decomposition_runs=3, system_id_runs=5,
+                                    system_id_hours=(0, 3, 6, 12, 24, 48, 72))
     return dataclasses.replace(d, name="long", description="overnight on a 2-core CPU: default's grids, walker trained "
-                               "30k updates, the 72-hour system-ID curve", conservative=conservative, partial=partial,
+                               "30k updates, Chapter 5 over 10 days with the decomposition and the 72-hour "
+                               "system-ID curve", conservative=conservative, partial=partial,
                                buildings=buildings)
 
 

@@ -87,7 +87,8 @@ class BuildingsConfig:
     decomposition_runs: int = 3
     """Seeds of each agent-decomposition cell other than MPC-DNN (whose cell is its main
     runs): PEARL[Deterministic,MPPI], PEARL[Probabilistic,RS] and PEARL commissioned by the
-    random walk."""
+    random walk. 0 runs no decomposition (its claims are then recorded not decided): its
+    9 MPPI runs at 3 seeds cost as much as 9 of PEARL's main runs."""
     frontier_setpoints: tuple[float, ...] = (-0.9, -0.6, -0.3, 0.0, 0.3, 0.6, 0.9)
     """Thermostat actions in [-1, 1] (16.5-25.5 C on the 16-26 C thermostats) of the
     Constant controllers that trace the non-learning frontier, one run each (they are
@@ -123,8 +124,10 @@ class BuildingsConfig:
     def __post_init__(self) -> None:
         owner = "BuildingsConfig"
         check_positive(owner, simulated_days=self.simulated_days, runs=self.runs, oracle_periods=self.oracle_periods,
-                        decomposition_runs=self.decomposition_runs, system_id_runs=self.system_id_runs,
-                        system_id_refit_every=self.system_id_refit_every)
+                        system_id_runs=self.system_id_runs, system_id_refit_every=self.system_id_refit_every)
+        if self.decomposition_runs < 0:
+            raise ValueError(f"{owner}.decomposition_runs must be >= 0 (0: no decomposition), not "
+                             f"{self.decomposition_runs}")
         for name in ("frontier_setpoints", "frontier_flows", "frontier_supply"):
             levels = getattr(self, name)
             if not levels or any(not -1.0 <= v <= 1.0 for v in levels):
@@ -683,6 +686,18 @@ def decomposition_contrasts(dec: pd.DataFrame) -> dict[str, tuple[float, float, 
     return out
 
 
+MATTERS_MORE = "The planner (MPPI vs RS) matters more than the network (probabilistic vs deterministic)"
+MPPI_BEATS_RS = "MPPI beats random shooting with either network"
+
+
+def decomposition_not_run(preset: str) -> list[Claim]:
+    """The decomposition's claims, not decided, for a preset that runs no decomposition
+    (``decomposition_runs = 0``)."""
+    why = f"not run at the {preset!r} preset (decomposition_runs = 0): the `long` and `full` presets run it"
+    return [Claim("decomposition.mppi_matters_more", False, MATTERS_MORE, why, CONTRAST_RULE, False),
+            Claim("decomposition.mppi_beats_rs", False, MPPI_BEATS_RS, why, CONTRAST_RULE, False)]
+
+
 def decomposition_claims(dec: pd.DataFrame) -> list[Claim]:
     """Which matters more, the planner or the network, decided on the Welch intervals of
     their contrasts (``dec``: :func:`decomposition_runs`; none unless all four cells ran;
@@ -696,15 +711,13 @@ def decomposition_claims(dec: pd.DataFrame) -> list[Claim]:
     near = lambda lo, hi: 0.0 if lo <= 0 <= hi else min(abs(lo), abs(hi))  # noqa: E731
     planner_near, network_far = near(*c["planner"][1:]), max(abs(c["network"][1]), abs(c["network"][2]))
     runs_text = ", ".join(f"{n[:4]}./{p.split()[0]} {k}" for (n, p), k in per_cell.items())
-    return [Claim("decomposition.mppi_matters_more", planner_near > network_far,
-                  "The planner (MPPI vs RS) matters more than the network (probabilistic vs deterministic)",
+    return [Claim("decomposition.mppi_matters_more", planner_near > network_far, MATTERS_MORE,
                   f"MPPI - RS {text('planner')}, probabilistic - deterministic {text('network')} mean daily reward "
                   f"(runs per cell: {runs_text})",
                   f"{CONTRAST_RULE}: holds if the planner effect's interval lies farther from 0 than every point "
                   "of the network effect's", enough),
             Claim("decomposition.mppi_beats_rs",
-                  all(c[f"planner.{n}"][1] > 0 for n in ("Deterministic", "Probabilistic")),
-                  "MPPI beats random shooting with either network",
+                  all(c[f"planner.{n}"][1] > 0 for n in ("Deterministic", "Probabilistic")), MPPI_BEATS_RS,
                   f"MPPI - RS: deterministic {text('planner.Deterministic')}, probabilistic "
                   f"{text('planner.Probabilistic')}",
                   f"{CONTRAST_RULE}: holds if the interval of MPPI - RS lies above 0 with both networks", enough)]
