@@ -1,20 +1,21 @@
 """Estimate the `long` preset's wall time from the measured runs of `default`.
 
 `long` is `default` with every walker run of Chapters 3 and 4 trained 30k updates
-instead of 8k (evaluated every 3k instead of every 2k), and Chapter 5's system-ID curve
-run to 72 h with 5 runs (``thesislib/presets.py``). This script reads the wall times that the cached `default`
+instead of 8k (evaluated every 3k instead of every 2k), and Chapter 5 over 10 days
+instead of 4 with the agent decomposition and the system-ID curve to 72 h with 5 runs
+(``thesislib/presets.py``). This script reads the wall times that the cached `default`
 runs recorded (``result.json``'s ``wall_time_s``), scales each walker training run by the
 ratio of updates, and scales a chapter's measured regeneration time by the ratio of its
 summed run times, long over default::
 
     .venv/bin/python benchmarks/estimate_long.py --results results \\
-        --wall-min 2=8.1 3=96 4=<Chapter 4's minutes> 5=37.4 --out benchmarks/results/long-estimate.json
+        --wall-min 2=8.1 3=96 4=87.6 5=<Chapter 5's minutes> --out benchmarks/results/long-estimate.json
 
 The ratio of updates bounds the training cost from above (evaluations grow by 10/4, not
 30/8), and the runs that `long` shares with `default` (the maze, the collections) count
-once in both, so Chapters 3-4's estimates bound the compute from above; Chapter 5's
-counts only its controller runs, so it bounds that chapter from below. None is a
-measurement.
+once in both, so Chapters 3-4's estimates bound the compute from above. Chapter 5's
+scales each controller's recorded cost per simulated day to `long`'s 10 days and grid
+(:func:`chapter5_ratio`). None is a measurement.
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ _DEFAULT, _LONG = get_preset("default"), get_preset("long")
 DEFAULT_STEPS, LONG_STEPS = _DEFAULT.partial.fb.learning_steps, WALKER_STEPS_LONG[0]
 #: the domain whose runs `long` trains longer (its Chapter 3 budget's domain)
 (LONG_DOMAIN,) = {domain for domain, _, _ in _LONG.conservative.domain_budgets}
-DEFAULT_BUILDING_RUNS, LONG_BUILDING_RUNS = _DEFAULT.buildings.runs, _LONG.buildings.runs
 
 
 def _find(config, key):
@@ -47,16 +47,16 @@ def _find(config, key):
     return None
 
 
-def latest_runs(folder: Path) -> list[dict]:
+def latest_runs(folder: Path, fields: tuple[str, ...] = ("domain", "steps")) -> list[dict]:
     """The finished runs of ``folder`` made by its most recent code (the fingerprint of the
-    newest ``result.json``): older fingerprints are cache entries no request reads."""
+    newest ``result.json``), each with its config's ``fields`` and its wall time: older
+    fingerprints are cache entries no request reads."""
     by_code: dict[str, list[dict]] = defaultdict(list)
     newest: dict[str, float] = {}
     for result in folder.glob("*/result.json"):
         r = json.loads(result.read_text())
         config = json.loads((result.parent / "config.json").read_text())["config"]
-        by_code[r["code"]].append({"domain": _find(config, "domain"), "steps": _find(config, "steps"),
-                                   "wall_time_s": float(r["wall_time_s"])})
+        by_code[r["code"]].append({**{f: _find(config, f) for f in fields}, "wall_time_s": float(r["wall_time_s"])})
         newest[r["code"]] = max(newest.get(r["code"], 0.0), result.stat().st_mtime)
     if not by_code:
         raise SystemExit(f"no finished runs under {folder}: regenerate the chapter at `default` first")
@@ -74,6 +74,52 @@ def compute_ratio(runs: list[dict], domain: str = LONG_DOMAIN, steps_from: int =
     return before, after, after / before
 
 
+#: Chapter 5's run folders: the building runs and the system-ID curves
+CH5_RUNS = "thesislib.experiments.ch05_runs.run_building"
+CH5_SYSID = "thesislib.experiments.ch05_runs.system_id_curve"
+#: the decomposition's cells plan as PEARL does: each costs a PEARL run
+MPPI_VARIANTS = ("det_mppi", "prob_rs", "pearl_rw")
+
+
+def chapter5_ratio(results: Path) -> tuple[float, float, float, str]:
+    """(default's summed run time, long's estimate, their ratio, the basis) for Chapter 5.
+
+    Each (controller, building) costs its recorded seconds per simulated day, taken from
+    runs of `long`'s period where the cache holds them and else from `default`'s, times
+    `long`'s days, over every run of `long`'s grid (a decomposition cell at PEARL's cost).
+    The system-ID curves scale by their longest commissioning and their number of runs."""
+    from thesislib.experiments import ch05
+
+    runs = latest_runs(results / CH5_RUNS, ("controller", "building", "days"))
+    bd, bl = _DEFAULT.buildings, _LONG.buildings
+    per_day: dict[tuple[str, str], float] = {}
+    for key in {(r["controller"], r["building"]) for r in runs}:
+        mine = [r for r in runs if (r["controller"], r["building"]) == key]
+        at = [r for r in mine if r["days"] == bl.simulated_days] or [r for r in mine if r["days"] == bd.simulated_days]
+        if at:
+            per_day[key] = sum(r["wall_time_s"] for r in at) / len(at) / at[0]["days"]
+    before = sum(r["wall_time_s"] for r in runs if r["days"] == bd.simulated_days)
+    if not before:
+        raise SystemExit(f"no Chapter 5 runs of {bd.simulated_days} days under {results / CH5_RUNS}: regenerate "
+                         "the chapter at `default` first")
+    after = 0.0
+    grid = ch05.build_grid(bl, bl.buildings, bl.decomposition_building)
+    for spec in grid.building:
+        key = ("pearl" if spec.config.controller in MPPI_VARIANTS else spec.config.controller, spec.config.building)
+        if key not in per_day:
+            raise SystemExit(f"no recorded Chapter 5 run of {key[0]} in {key[1]}: regenerate the chapter at "
+                             "`default` first")
+        after += per_day[key] * bl.simulated_days
+    sysid = sum(r["wall_time_s"] for r in latest_runs(results / CH5_SYSID, ()))
+    sysid_scale = (max(bl.system_id_hours) / max(bd.system_id_hours)) * (bl.system_id_runs / bd.system_id_runs)
+    basis = (f"{len(grid.building)} building runs of {bl.simulated_days} days at the recorded cost per day "
+             f"({sum(r['days'] == bl.simulated_days for r in runs)} runs of that length recorded, the rest from "
+             f"the {bd.simulated_days}-day runs) and the system-ID curves x {sysid_scale:.3g}; the "
+             f"{bd.simulated_days}-day grid summed {(before + sysid) / 3600:.2f} h")
+    before, after = before + sysid, after + sysid * sysid_scale
+    return before, after, after / before, basis
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=Path, default=Path("results"))
@@ -89,9 +135,7 @@ def main(argv=None) -> int:
             before, after, ratio = compute_ratio(runs)
             basis = f"{len(runs)} runs, summed {before / 3600:.2f} h at default, {after / 3600:.2f} h at long"
         elif chapter == 5:
-            ratio = LONG_BUILDING_RUNS / DEFAULT_BUILDING_RUNS
-            basis = (f"controller runs {DEFAULT_BUILDING_RUNS} -> {LONG_BUILDING_RUNS} (linear); long's longer "
-                     "system-ID curve (to 72 h, more runs) is not counted, so this part is a lower bound")
+            _, _, ratio, basis = chapter5_ratio(args.results)
         else:
             ratio, basis = 1.0, "unchanged"
         out["chapters"][chapter] = {"default_min": minutes, "ratio": round(ratio, 3),

@@ -39,11 +39,60 @@ def test_walker_runs_scale_by_the_updates_and_old_code_is_ignored(est, tmp_path,
     assert sorted(r["wall_time_s"] for r in runs) == [100.0, 300.0]
     before, after, ratio = est.compute_ratio(runs, steps_from=8_000, steps_to=30_000)
     assert (before, after) == (400.0, 100.0 * 30_000 / 8_000 + 300.0)
+    _ch05_runs(est, tmp_path)
     assert est.main(["--results", str(tmp_path), "--wall-min", "3=60", "5=10", "2=8"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["chapters"]["3"]["long_min"] == pytest.approx(60 * ratio, abs=0.05)
-    assert out["chapters"]["5"]["ratio"] == pytest.approx(est.LONG_BUILDING_RUNS / est.DEFAULT_BUILDING_RUNS)
+    assert out["chapters"]["5"]["ratio"] == pytest.approx(est.chapter5_ratio(tmp_path)[2], abs=5e-4)
     assert out["chapters"]["2"]["long_min"] == 8
+
+
+def _ch05_runs(est, root: Path, per_day: float = 10.0, sysid: float = 60.0) -> int:
+    """One default-length run of every (controller, building) at ``per_day`` s a day; returns their number."""
+    from thesislib.presets import get_preset
+
+    b = get_preset("default").buildings
+    keys = [(c, bld) for c in (*b.controllers, "oracle") for bld in b.buildings]
+    for i, (c, bld) in enumerate(keys):
+        d = root / est.CH5_RUNS / f"r{i}"
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"config": {"controller": c, "building": bld,
+                                                              "days": b.simulated_days}}))
+        (d / "result.json").write_text(json.dumps({"code": "x", "wall_time_s": per_day * b.simulated_days}))
+    d = root / est.CH5_SYSID / "s0"
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"config": {"strategy": "max_variance"}}))
+    (d / "result.json").write_text(json.dumps({"code": "y", "wall_time_s": sysid}))
+    return len(keys)
+
+
+def test_chapter5_scales_each_controllers_cost_per_day_to_longs_grid(est, tmp_path):
+    from thesislib.experiments import ch05
+    from thesislib.presets import get_preset
+
+    n = _ch05_runs(est, tmp_path)
+    d, long = get_preset("default").buildings, get_preset("long").buildings
+    before, after, ratio, basis = est.chapter5_ratio(tmp_path)
+    runs_long = len(ch05.build_grid(long, long.buildings, long.decomposition_building).building)
+    scale = (max(long.system_id_hours) / max(d.system_id_hours)) * (long.system_id_runs / d.system_id_runs)
+    assert before == pytest.approx(n * 10.0 * d.simulated_days + 60.0)
+    assert after == pytest.approx(runs_long * 10.0 * long.simulated_days + 60.0 * scale)
+    assert ratio == pytest.approx(after / before) and f"{runs_long} building runs" in basis
+    # a recorded run of long's own length wins over the scaled default one
+    r = tmp_path / est.CH5_RUNS / "r_long"
+    r.mkdir()
+    (r / "config.json").write_text(json.dumps({"config": {"controller": "pearl", "building": "offices",
+                                                          "days": long.simulated_days}}))
+    (r / "result.json").write_text(json.dumps({"code": "x", "wall_time_s": 5.0 * long.simulated_days}))
+    pearl_offices = sum(s.config.building == "offices" and s.config.controller in ("pearl", *est.MPPI_VARIANTS)
+                        for s in ch05.build_grid(long, long.buildings, long.decomposition_building).building)
+    assert est.chapter5_ratio(tmp_path)[1] == pytest.approx(after - pearl_offices * 5.0 * long.simulated_days)
+
+
+def test_chapter5_without_its_runs_says_what_to_do(est, tmp_path):
+    (tmp_path / est.CH5_RUNS).mkdir(parents=True)
+    with pytest.raises(SystemExit, match="regenerate the chapter at `default` first"):
+        est.chapter5_ratio(tmp_path)
 
 
 def test_without_default_runs_it_says_what_to_do(est, tmp_path):
