@@ -77,45 +77,65 @@ def compute_ratio(runs: list[dict], domain: str = LONG_DOMAIN, steps_from: int =
 #: Chapter 5's run folders: the building runs and the system-ID curves
 CH5_RUNS = "thesislib.experiments.ch05_runs.run_building"
 CH5_SYSID = "thesislib.experiments.ch05_runs.system_id_curve"
-#: the decomposition's cells plan as PEARL does: each costs a PEARL run
-MPPI_VARIANTS = ("det_mppi", "prob_rs", "pearl_rw")
+#: the decomposition's cells, charged at a PEARL run's cost: PEARL commissioned by the
+#: random walk costs that; the deterministic-MPPI and random-shooting cells cost less
+#: (one network and particle; one evaluation instead of 5 MPPI iterations), so their
+#: share of the estimate is an upper bound
+DECOMPOSITION_VARIANTS = ("det_mppi", "prob_rs", "pearl_rw")
+
+
+def _grid_cost(bcfg, per_day: dict[tuple[str, str], float]) -> tuple[float, int]:
+    """(seconds, runs) of every building run of ``bcfg``'s grid at ``per_day`` s a simulated day."""
+    from thesislib.experiments import ch05
+
+    specs = ch05.build_grid(bcfg, bcfg.buildings, bcfg.decomposition_building).building
+    total = 0.0
+    for spec in specs:
+        key = ("pearl" if spec.config.controller in DECOMPOSITION_VARIANTS else spec.config.controller,
+               spec.config.building)
+        if key not in per_day:
+            raise SystemExit(f"no recorded Chapter 5 run of {key[0]} in {key[1]}: regenerate the chapter at "
+                             "`default` first")
+        total += per_day[key] * bcfg.simulated_days
+    return total, len(specs)
 
 
 def chapter5_ratio(results: Path) -> tuple[float, float, float, str]:
     """(default's summed run time, long's estimate, their ratio, the basis) for Chapter 5.
 
-    Each (controller, building) costs its recorded seconds per simulated day, taken from
-    runs of `long`'s period where the cache holds them and else from `default`'s, times
-    `long`'s days, over every run of `long`'s grid (a decomposition cell at PEARL's cost).
-    The system-ID curves scale by their longest commissioning and their number of runs."""
-    from thesislib.experiments import ch05
-
+    Each (controller, building) costs its recorded seconds per simulated day: for `long`,
+    from runs of `long`'s period where the cache holds them, else from `default`'s. Both
+    presets' grids are summed at those costs (a decomposition cell at PEARL's, an upper
+    bound: :data:`DECOMPOSITION_VARIANTS`), and `default`'s system-ID curves scale by their
+    longest commissioning and their number of runs. Costs that grow with the data (SAC's
+    daily epochs over its whole buffer, the models' refits) grow faster than the period,
+    and fixed ones (EnergyPlus's start) do not grow at all, so where a cost is scaled
+    rather than recorded the estimate has no bound direction."""
     runs = latest_runs(results / CH5_RUNS, ("controller", "building", "days"))
     bd, bl = _DEFAULT.buildings, _LONG.buildings
-    per_day: dict[tuple[str, str], float] = {}
-    for key in {(r["controller"], r["building"]) for r in runs}:
-        mine = [r for r in runs if (r["controller"], r["building"]) == key]
-        at = [r for r in mine if r["days"] == bl.simulated_days] or [r for r in mine if r["days"] == bd.simulated_days]
-        if at:
-            per_day[key] = sum(r["wall_time_s"] for r in at) / len(at) / at[0]["days"]
-    before = sum(r["wall_time_s"] for r in runs if r["days"] == bd.simulated_days)
-    if not before:
+
+    def per_day(days: int) -> dict[tuple[str, str], float]:
+        out: dict[tuple[str, str], list[float]] = defaultdict(list)
+        for r in runs:
+            if r["days"] == days:
+                out[(r["controller"], r["building"])].append(r["wall_time_s"] / days)
+        return {k: sum(v) / len(v) for k, v in out.items()}
+
+    at_default = per_day(bd.simulated_days)
+    if not at_default:
         raise SystemExit(f"no Chapter 5 runs of {bd.simulated_days} days under {results / CH5_RUNS}: regenerate "
                          "the chapter at `default` first")
-    after = 0.0
-    grid = ch05.build_grid(bl, bl.buildings, bl.decomposition_building)
-    for spec in grid.building:
-        key = ("pearl" if spec.config.controller in MPPI_VARIANTS else spec.config.controller, spec.config.building)
-        if key not in per_day:
-            raise SystemExit(f"no recorded Chapter 5 run of {key[0]} in {key[1]}: regenerate the chapter at "
-                             "`default` first")
-        after += per_day[key] * bl.simulated_days
-    sysid = sum(r["wall_time_s"] for r in latest_runs(results / CH5_SYSID, ()))
+    at_long = {**at_default, **per_day(bl.simulated_days)}
+    before, n_default = _grid_cost(bd, at_default)
+    after, n_long = _grid_cost(bl, at_long)
+    sysid = sum(r["wall_time_s"] for r in latest_runs(results / CH5_SYSID, ("hours",))
+                if list(r["hours"] or ()) == list(bd.system_id_hours))
     sysid_scale = (max(bl.system_id_hours) / max(bd.system_id_hours)) * (bl.system_id_runs / bd.system_id_runs)
-    basis = (f"{len(grid.building)} building runs of {bl.simulated_days} days at the recorded cost per day "
-             f"({sum(r['days'] == bl.simulated_days for r in runs)} runs of that length recorded, the rest from "
-             f"the {bd.simulated_days}-day runs) and the system-ID curves x {sysid_scale:.3g}; the "
-             f"{bd.simulated_days}-day grid summed {(before + sysid) / 3600:.2f} h")
+    recorded = sum(k in per_day(bl.simulated_days) for k in at_long)
+    basis = (f"{n_long} building runs of {bl.simulated_days} days against default's {n_default} of "
+             f"{bd.simulated_days}, at each controller's recorded cost per day ({recorded} of {len(at_long)} "
+             f"controller-building pairs recorded at {bl.simulated_days} days, the rest scaled from "
+             f"{bd.simulated_days}), and the system-ID curves x {sysid_scale:.3g}")
     before, after = before + sysid, after + sysid * sysid_scale
     return before, after, after / before, basis
 

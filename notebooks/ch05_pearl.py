@@ -288,8 +288,8 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 # ## Verdicts
 #
 # At `smoke` (2 days, a tiny PEARL) the comparison means nothing; it only exercises the
-# code. At `default` the period is the preset's January days (10), so the verdicts speak
-# of these buildings and this period only, not of the thesis's year.
+# code. At `default` the period is the preset's January days (4; `long` runs 10), so the
+# verdicts speak of these buildings and this period only, not of the thesis's year.
 #
 # **Rule.** "A is better than B" holds only when the 95% Student-t intervals of their means
 # over runs do not overlap, in the claimed direction; overlapping CIs, or a single run of
@@ -299,7 +299,8 @@ report.figure(FIG.daily_reward_figure(main, buildings), "daily_reward")
 # "PEARL reaches the highest reward" are checked against every learner (PPO, SAC,
 # MPC-DNN) and the sanity baselines with the same rule; the Oracle is pre-trained and
 # not a learner here. "The Oracle beats Random and Constant" (its sanity check) needs its
-# reward's interval above Random's and its mean above Constant's (both run once). "PEARL lies beyond the non-learning frontier" holds when PEARL's
+# reward above both by the same rule, except that where the Oracle and Constant both ran
+# once their means are compared. "PEARL lies beyond the non-learning frontier" holds when PEARL's
 # emissions interval lies below that of every non-learning point that may be at least as
 # comfortable (whose comfort-penalty interval reaches PEARL's upper end or below); "PEARL
 # load-shifts" when its high-carbon share's interval lies below the RBC's. The

@@ -152,7 +152,11 @@ def test_oracle_pretraining_curve_and_its_cause():
     assert "deterministic deployment does not" in X.oracle_cause(learnt, -8.0, -8.0)
     assert "pass 3" in X.oracle_cause(learnt, -8.0, -8.0)
     assert "clears both" in X.oracle_cause(learnt, -13.0, -13.0)
+    assert "not by the rule" in X.oracle_cause(learnt, -13.0, -13.0, holds=False)
     assert X.oracle_pretraining(runs[runs.controller != "Oracle"], "b").empty
+    # the best pass is found by position, whatever the frame's index (e.g. the notebook's building labels)
+    shifted = learnt.set_axis(["b"] * len(learnt)).assign(deployed=learnt.deployed.astype(object).to_numpy())
+    assert "best -6 (pass 3)" in X.oracle_cause(shifted, -8.0, -8.0)
 
 
 def test_oracle_sanity_claim_needs_random_beaten_by_the_rule_and_constant_by_value():
@@ -161,13 +165,21 @@ def test_oracle_sanity_claim_needs_random_beaten_by_the_rule_and_constant_by_val
     cis = {("b", "Oracle", "reward"): (-4.0, -4.0, -4.0), ("b", "Random", "reward"): (-8.0, -9.0, -7.0),
            ("b", "Constant", "reward"): (-8.0, -8.0, -8.0)}
     claim = X.oracle_sanity_claim(cis, n, runs, "b")
-    assert claim.holds and claim.decided and "clears both" in claim.evidence
+    assert claim.holds and claim.decided and "clears both" in claim.evidence and "by value" in claim.evidence
     below_constant = cis | {("b", "Constant", "reward"): (-3.0, -3.0, -3.0)}
-    assert not X.oracle_sanity_claim(below_constant, n, runs, "b").holds
+    failed = X.oracle_sanity_claim(below_constant, n, runs, "b")
+    assert not failed.holds and "not by the rule" in failed.evidence, "the evidence agrees with the verdict"
     overlapping = cis | {("b", "Random", "reward"): (-6.0, -9.0, -3.5)}
     assert not X.oracle_sanity_claim(overlapping, n, runs, "b").holds
     assert not X.oracle_sanity_claim(cis, n | {("b", "Random"): 1}, runs, "b").decided
+    # with several Oracle runs Constant is compared by the rule: an interval reaching Constant does not beat it
+    several = n | {("b", "Oracle"): 3}
+    wide = cis | {("b", "Oracle", "reward"): (-4.0, -8.5, 0.5)}
+    assert X.oracle_sanity_claim(cis, several, runs, "b").holds
+    assert not X.oracle_sanity_claim(wide, several, runs, "b").holds
     assert X.oracle_sanity_claim(cis, {k: v for k, v in n.items() if k[1] != "Oracle"}, runs, "b") is None
+    no_constant = {k: v for k, v in cis.items() if k[1] != "Constant"}
+    assert X.oracle_sanity_claim(no_constant, n, runs, "b") is None, "a building without Constant: no claim"
 
 
 def test_load_shifting_day_is_the_middle_of_the_period():

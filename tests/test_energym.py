@@ -299,3 +299,16 @@ def test_fan_efficiency_curves_get_the_floor_energyplus_needs():
     assert len(report.edits) == 1 and "_eff" in report.edits[0]
     floor_fan_efficiency_curves([fan, eff], report)
     assert len(eff.values) == 6 and len(report.edits) == 1, "applying it again changes nothing"
+
+
+def test_only_the_offices_fan_curve_is_floored_in_the_shipped_buildings():
+    from thesislib.envs.buildings.energym import floor_fan_efficiency_curves
+
+    edits = {}
+    for name in BUILDINGS:
+        objects, report, _ = T.transition(building_files(name, None)[0])
+        before = len(report.edits)
+        floor_fan_efficiency_curves(objects, report)
+        edits[name] = report.edits[before:]
+    assert [len(edits[n]) for n in ("mixed_use", "offices", "seminar_centre")] == [0, 1, 0], edits
+    assert "_Fan_Efficiency_inF_Flow" in edits["offices"][0]

@@ -59,10 +59,11 @@ def _ch05_runs(est, root: Path, per_day: float = 10.0, sysid: float = 60.0) -> i
         (d / "config.json").write_text(json.dumps({"config": {"controller": c, "building": bld,
                                                               "days": b.simulated_days}}))
         (d / "result.json").write_text(json.dumps({"code": "x", "wall_time_s": per_day * b.simulated_days}))
-    d = root / est.CH5_SYSID / "s0"
-    d.mkdir(parents=True)
-    (d / "config.json").write_text(json.dumps({"config": {"strategy": "max_variance"}}))
-    (d / "result.json").write_text(json.dumps({"code": "y", "wall_time_s": sysid}))
+    for name, hours, wall in (("s0", b.system_id_hours, sysid), ("s_other", (0, 1), 9_999.0)):
+        d = root / est.CH5_SYSID / name
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"config": {"strategy": "max_variance", "hours": list(hours)}}))
+        (d / "result.json").write_text(json.dumps({"code": "y", "wall_time_s": wall}))
     return len(keys)
 
 
@@ -70,12 +71,14 @@ def test_chapter5_scales_each_controllers_cost_per_day_to_longs_grid(est, tmp_pa
     from thesislib.experiments import ch05
     from thesislib.presets import get_preset
 
-    n = _ch05_runs(est, tmp_path)
+    _ch05_runs(est, tmp_path)
     d, long = get_preset("default").buildings, get_preset("long").buildings
     before, after, ratio, basis = est.chapter5_ratio(tmp_path)
+    runs_default = len(ch05.build_grid(d, d.buildings, d.decomposition_building).building)
     runs_long = len(ch05.build_grid(long, long.buildings, long.decomposition_building).building)
     scale = (max(long.system_id_hours) / max(d.system_id_hours)) * (long.system_id_runs / d.system_id_runs)
-    assert before == pytest.approx(n * 10.0 * d.simulated_days + 60.0)
+    # both grids at 10 s a simulated day; only the system-ID runs of default's curve count (not "s_other")
+    assert before == pytest.approx(runs_default * 10.0 * d.simulated_days + 60.0)
     assert after == pytest.approx(runs_long * 10.0 * long.simulated_days + 60.0 * scale)
     assert ratio == pytest.approx(after / before) and f"{runs_long} building runs" in basis
     # a recorded run of long's own length wins over the scaled default one
@@ -84,14 +87,28 @@ def test_chapter5_scales_each_controllers_cost_per_day_to_longs_grid(est, tmp_pa
     (r / "config.json").write_text(json.dumps({"config": {"controller": "pearl", "building": "offices",
                                                           "days": long.simulated_days}}))
     (r / "result.json").write_text(json.dumps({"code": "x", "wall_time_s": 5.0 * long.simulated_days}))
-    pearl_offices = sum(s.config.building == "offices" and s.config.controller in ("pearl", *est.MPPI_VARIANTS)
+    pearl_offices = sum(s.config.building == "offices" and s.config.controller in ("pearl", *est.DECOMPOSITION_VARIANTS)
                         for s in ch05.build_grid(long, long.buildings, long.decomposition_building).building)
     assert est.chapter5_ratio(tmp_path)[1] == pytest.approx(after - pearl_offices * 5.0 * long.simulated_days)
 
 
 def test_chapter5_without_its_runs_says_what_to_do(est, tmp_path):
     (tmp_path / est.CH5_RUNS).mkdir(parents=True)
-    with pytest.raises(SystemExit, match="regenerate the chapter at `default` first"):
+    with pytest.raises(SystemExit, match="no finished runs under"):
+        est.chapter5_ratio(tmp_path)
+    _ch05_runs(est, tmp_path)
+    for f in (tmp_path / est.CH5_RUNS).glob("*/config.json"):  # runs of another length only
+        f.write_text(f.read_text().replace('"days": 4', '"days": 3'))
+    with pytest.raises(SystemExit, match="no Chapter 5 runs of 4 days"):
+        est.chapter5_ratio(tmp_path)
+
+
+def test_chapter5_names_a_controller_without_a_recorded_run(est, tmp_path):
+    _ch05_runs(est, tmp_path)
+    for f in (tmp_path / est.CH5_RUNS).glob("*/config.json"):
+        if '"controller": "oracle", "building": "offices"' in f.read_text():
+            f.write_text(f.read_text().replace('"controller": "oracle"', '"controller": "nobody"'))
+    with pytest.raises(SystemExit, match="no recorded Chapter 5 run of oracle in offices"):
         est.chapter5_ratio(tmp_path)
 
 

@@ -291,7 +291,7 @@ def _default() -> Preset:
         # the thesis's three Energym buildings, 5 runs of every stochastic controller (the
         # deterministic RBC and Constant once), 4 January days: a 10-day PEARL run took
         # 729 s of one core (0.46 s per action, both cores busy), so the 10 days and the
-        # decomposition's 9 MPPI runs of `long` take an estimated 3.5 h (docs/ch05.md, "Cost");
+        # decomposition of `long` take an estimated 3 h or more (docs/ch05.md, "Cost");
         # the system-ID model refit after every commissioning step, as PEARL's, so its curve
         # stops at 24 h here (72 h at `long`/`full`); the Sinergym offices only at `full`
         buildings=BuildingsConfig(simulated_days=4, runs=5, climates=(), decomposition_runs=0,

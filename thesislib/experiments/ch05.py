@@ -87,8 +87,8 @@ class BuildingsConfig:
     decomposition_runs: int = 3
     """Seeds of each agent-decomposition cell other than MPC-DNN (whose cell is its main
     runs): PEARL[Deterministic,MPPI], PEARL[Probabilistic,RS] and PEARL commissioned by the
-    random walk. 0 runs no decomposition (its claims are then recorded not decided): its
-    9 MPPI runs at 3 seeds cost as much as 9 of PEARL's main runs."""
+    random walk. 0 runs no decomposition (its claims are then recorded not decided): at 3
+    seeds its 9 runs plan as PEARL's 15 main runs do, 3 of them at PEARL's own cost."""
     frontier_setpoints: tuple[float, ...] = (-0.9, -0.6, -0.3, 0.0, 0.3, 0.6, 0.9)
     """Thermostat actions in [-1, 1] (16.5-25.5 C on the 16-26 C thermostats) of the
     Constant controllers that trace the non-learning frontier, one run each (they are
@@ -409,16 +409,21 @@ def oracle_pretraining(runs: pd.DataFrame, building: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def oracle_cause(curve: pd.DataFrame, random: float, constant: float) -> str:
+def oracle_cause(curve: pd.DataFrame, random: float, constant: float, holds: bool | None = None) -> str:
     """Which part of the Oracle falls short of the better of Random and Constant (each a
-    whole-period reward), read from its pre-training ``curve`` (:func:`oracle_pretraining`)."""
-    passes, deployed = curve[~curve.deployed].reward, float(curve[curve.deployed].reward.iloc[0])
+    whole-period reward), read from its pre-training ``curve`` (:func:`oracle_pretraining`);
+    ``holds``: the sanity claim's verdict, when the whole-period means and the rule disagree."""
+    deployed_rows = curve.deployed.to_numpy(bool)  # by position: the index may be anything
+    rewards = curve.reward.to_numpy(float)
+    passes, deployed = rewards[~deployed_rows], float(rewards[deployed_rows][0])
     bar = max(random, constant)
-    best = int(curve[~curve.deployed].reward.idxmax())
-    head = (f"pre-training passes: first {passes.iloc[0]:.4g}, best {passes.max():.4g} (pass {best + 1}), last "
-            f"{passes.iloc[-1]:.4g}; the scored deterministic pass {deployed:.4g}; Random {random:.4g}, Constant "
+    head = (f"pre-training passes: first {passes[0]:.4g}, best {passes.max():.4g} (pass {int(passes.argmax()) + 1}), "
+            f"last {passes[-1]:.4g}; the scored deterministic pass {deployed:.4g}; Random {random:.4g}, Constant "
             f"{constant:.4g} (whole-period sums)")
     if deployed >= bar:
+        if holds is False:
+            return head + (": the Oracle clears both by these means, but not by the rule (the evaluation period's "
+                           "intervals)")
         return head + ": the Oracle clears both"
     if passes.max() < bar:
         return head + ": no pass of the pre-training reached the better baseline: too little pre-training"
@@ -426,23 +431,32 @@ def oracle_cause(curve: pd.DataFrame, random: float, constant: float) -> str:
                    "deployment does not")
 
 
+ORACLE_RULE = (RULE + " (against Random and Constant; where the Oracle and Constant both ran once, against Constant "
+               "by the means)")
+
+
 def oracle_sanity_claim(cis: CIs, n_runs: Mapping, runs: pd.DataFrame, building: str) -> Claim | None:
     """"The Oracle beats Random and Constant" (the issue's sanity check of the Oracle): its
-    reward's interval above Random's (:func:`better`) and its mean above Constant's (both
-    run once where Constant is deterministic: compared by value); the evidence names the
-    cause when it fails (:func:`oracle_cause`). None when no Oracle ran in ``building``."""
-    if ("Oracle" not in [c for b, c in n_runs.keys() if b == building]
-            or (building, "Oracle", "reward") not in cis):
+    reward above each by :func:`better`, except that where the Oracle and the deterministic
+    Constant both ran once they are compared by value; decided when the comparison with
+    Random is. The evidence names the cause when it fails (:func:`oracle_cause`). None when
+    the Oracle, Random or Constant did not run in ``building``."""
+    if any(n_runs.get((building, c), 0) < 1 or (building, c, "reward") not in cis
+           for c in ("Oracle", "Random", "Constant")):
         return None
-    beats_random, ev = better(cis, n_runs, building, "Oracle", "Random", "reward", lower=False)
-    oracle, constant = cis[(building, "Oracle", "reward")][0], cis[(building, "Constant", "reward")][0]
+    beats_random, ev_random = better(cis, n_runs, building, "Oracle", "Random", "reward", lower=False)
+    if decided(n_runs, building, ("Oracle", "Constant")):
+        beats_constant, ev_constant = better(cis, n_runs, building, "Oracle", "Constant", "reward", lower=False)
+    else:
+        oracle, constant = cis[(building, "Oracle", "reward")][0], cis[(building, "Constant", "reward")][0]
+        beats_constant = oracle > constant
+        ev_constant = f"Oracle {oracle:.4g} vs Constant {constant:.4g} (one run each: by value)"
+    holds = bool(beats_random and beats_constant)
     cause = oracle_cause(oracle_pretraining(runs, building), whole_period_reward(runs, building, "Random"),
-                         whole_period_reward(runs, building, "Constant"))
-    return Claim(f"{building}.oracle_sanity", beats_random and oracle > constant,
+                         whole_period_reward(runs, building, "Constant"), holds)
+    return Claim(f"{building}.oracle_sanity", holds,
                  "The pre-trained Oracle earns more reward than Random and Constant (a sanity check of the Oracle)",
-                 f"{ev}; Oracle {oracle:.4g} vs Constant {constant:.4g}; {cause}",
-                 RULE + " (against Random; against Constant, run once, by the means)",
-                 decided(n_runs, building, ("Oracle", "Random")))
+                 f"{ev_random}; {ev_constant}; {cause}", ORACLE_RULE, decided(n_runs, building, ("Oracle", "Random")))
 
 
 def decomposition_values(decomposition: pd.DataFrame, reference: pd.DataFrame) -> dict[str, tuple[float, float | None]]:
