@@ -125,13 +125,14 @@ def chapter5_ratio(results: Path) -> tuple[float, float, float, str]:
     if not at_default:
         raise SystemExit(f"no Chapter 5 runs of {bd.simulated_days} days under {results / CH5_RUNS}: regenerate "
                          "the chapter at `default` first")
-    at_long = {**at_default, **per_day(bl.simulated_days)}
+    recorded_long = per_day(bl.simulated_days)
+    at_long = {**at_default, **recorded_long}
     before, n_default = _grid_cost(bd, at_default)
     after, n_long = _grid_cost(bl, at_long)
     sysid = sum(r["wall_time_s"] for r in latest_runs(results / CH5_SYSID, ("hours",))
                 if list(r["hours"] or ()) == list(bd.system_id_hours))
     sysid_scale = (max(bl.system_id_hours) / max(bd.system_id_hours)) * (bl.system_id_runs / bd.system_id_runs)
-    recorded = sum(k in per_day(bl.simulated_days) for k in at_long)
+    recorded = sum(k in recorded_long for k in at_long)
     basis = (f"{n_long} building runs of {bl.simulated_days} days against default's {n_default} of "
              f"{bd.simulated_days}, at each controller's recorded cost per day ({recorded} of {len(at_long)} "
              f"controller-building pairs recorded at {bl.simulated_days} days, the rest scaled from "
