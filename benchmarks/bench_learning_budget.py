@@ -18,8 +18,9 @@ to ``--out`` (default ``benchmarks/results/learning_budget/``) after every evalu
 its checkpoint to ``--work``, so an interrupted study resumes where it stopped and keeps
 what it has. Then it reports, per configuration, the first budget (updates) at which
 
-* (a) FB beats uniform-random and zero actions on walker (the sanity rule of the
-  notebooks: the 95% CI of P(FB > baseline) over seeds x tasks lies above 1/2);
+* (a) FB (and every other method trained on walker) beats uniform-random and zero
+  actions there (the sanity rule of the notebooks: the 95% CI of P(method > baseline)
+  over seeds x tasks lies above 1/2);
 * (b) a maze goal beyond the start room is reached by at least 2 of the 3 seeds
   (``REACHED``: a task score of at least 100 of 1,000);
 * (c) VC-FB's and FB's scores separate on maze RND 100k (the CI of P(VC-FB > FB) excludes 1/2),
@@ -134,15 +135,18 @@ def findings(curves: dict[tuple[str, str, str], dict], baselines: dict | None) -
     out = {}
     for config in sorted({c for c, _, _ in curves}):
         f = {}
-        fb_w = curves.get((config, "walker_rnd", "fb"))
-        if fb_w and baselines is not None:
-            first = None
-            for step, s in zip(fb_w["eval_steps"], np.asarray(fb_w["scores"])):
-                ok = [beats(s, baselines[p])[0] for p in ("random", "zero")]
-                if all(ok):
+        for (cf, ds, m), c in sorted(curves.items()):
+            if cf != config or ds != "walker_rnd" or baselines is None:
+                continue
+            first, evidence = None, []
+            for step, s in zip(c["eval_steps"], np.asarray(c["scores"])):
+                pois = {p: beats(s, baselines[p]) for p in ("random", "zero")}
+                evidence.append([step, *pois["random"][1], *pois["zero"][1]])
+                if first is None and all(ok for ok, _ in pois.values()):
                     first = step
-                    break
-            f["a_fb_beats_sanity_on_walker"] = first
+            # FB's key keeps the name the study's first summary used
+            f["a_fb_beats_sanity_on_walker" if m == "fb" else f"a_beats_sanity_on_walker.{m}"] = first
+            f[f"a_evidence_step_P_random_P_zero.{m}"] = evidence
         for ds in ("maze_rnd", "maze_uniform"):
             for m in ("fb", "vcfb"):
                 c = curves.get((config, ds, m))
@@ -186,7 +190,7 @@ def plot(curves: dict, path: Path) -> None:
     for i, cf in enumerate(configs):
         for j, ds in enumerate(datasets):
             ax = axes[i][j]
-            for m in ("fb", "vcfb"):
+            for m in sorted({k[2] for k in curves if k[:2] == (cf, ds)}):
                 c = curves.get((cf, ds, m))
                 if not c or not c["scores"]:
                     continue

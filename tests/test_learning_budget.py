@@ -46,12 +46,17 @@ def test_rules_find_the_first_budget_of_each_finding():
     walker_tasks = ["walker_stand", "walker_walk", "walker_run", "walker_flip"]
     low, high = np.full((seeds, t), 10.0), np.full((seeds, t), 500.0)
     fbw = _curve([10_000, 20_000], [low, high], walker_tasks)
-    curves = {("cfg", "maze_rnd", "fb"): fb, ("cfg", "maze_rnd", "vcfb"): vc, ("cfg", "walker_rnd", "fb"): fbw}
+    mcw = _curve([10_000, 20_000], [high, low], walker_tasks)  # passes at 10k only
+    curves = {("cfg", "maze_rnd", "fb"): fb, ("cfg", "maze_rnd", "vcfb"): vc, ("cfg", "walker_rnd", "fb"): fbw,
+              ("cfg", "walker_rnd", "mcfb"): mcw}
     base = {"random": np.full((seeds, t), 50.0), "zero": np.full((seeds, t), 20.0)}
     f = lb.findings(curves, base)["cfg"]
     assert f["b_far_goal_by_2_of_3_seeds.maze_rnd.fb"] == 20_000
     assert f["c_vcfb_fb_separate_on_maze_rnd"] == 20_000
     assert f["a_fb_beats_sanity_on_walker"] == 20_000  # 10 < 50 at 10k; 500 beats both at 20k
+    assert f["a_beats_sanity_on_walker.mcfb"] == 10_000
+    ev = f["a_evidence_step_P_random_P_zero.mcfb"]
+    assert [e[0] for e in ev] == [10_000, 20_000] and ev[0][2] > 0.5 and ev[1][3] < 0.5  # CI low / high
     never = lb.findings({("cfg", "maze_rnd", "fb"): _curve([10_000], [s1])}, None)["cfg"]
     assert never["b_far_goal_by_2_of_3_seeds.maze_rnd.fb"] is None
 
