@@ -261,6 +261,8 @@ def main(argv=None) -> int:
                "workers": args.workers, "reached_threshold": REACHED,
                "configs": {c: dataclasses.asdict(CONFIGS[c]) for c in args.configs},
                "findings": findings(curves, baselines)}
+    if baselines is not None:  # the sanity baselines' task means (of seeds x evaluations x episodes)
+        summary["walker_baselines_task_means"] = {p: np.asarray(v).mean(0).tolist() for p, v in baselines.items()}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     plot(curves, out / "curves.png")
     print(json.dumps(summary["findings"], indent=1))
