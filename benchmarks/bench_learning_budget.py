@@ -49,6 +49,10 @@ from thesislib.presets import FBConfig, get_preset  # noqa: E402
 CONFIGS: dict[str, FBConfig] = {
     # today's `default` Chapter 3 networks and optimiser
     "default": dataclasses.replace(get_preset("default").conservative.fb, engine="compiled"),
+    # `default` with the thesis's code's two hidden layers in the actor head
+    # (``actor_hidden_layers: 2``; `default` has one): an architecture question of the parity
+    "default_actor2": dataclasses.replace(get_preset("default").conservative.fb, engine="compiled",
+                                          actor_hidden=(64, 64)),
     # the thesis's optimiser settings (Appendix C) at widths this CPU affords
     "thesis_opt": FBConfig(engine="compiled", forward_hidden=(256, 256), backward_hidden=(256, 256, 256),
                            preprocessor_hidden=(256,), preprocessor_out=256, actor_hidden=(256,),

@@ -18,7 +18,9 @@ its network or its training. Each is scored on the zone temperatures (degrees C)
   (high here too: the model underfits; low here, high held out: it does not generalise);
 * ``sensitivity``: the change of the ensemble-mean prediction of each comfort zone's next
   temperature per +1 C of that zone's current temperature in the input, averaged over the
-  held-out starts ("no change" has 1): whether the prediction depends on its input at all.
+  held-out starts ("no change" has 1): whether the prediction depends on its input at all;
+* ``final_loss``: the training loss of the last refit on PEARL's schedule (before the extra
+  passes of ``fit_to_convergence``).
 
 And the inputs themselves: the share of each input group's normalised range [-1, 1] that
 the commissioning data span, and the share of held-out zone temperatures outside the range
