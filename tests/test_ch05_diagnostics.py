@@ -4,32 +4,21 @@ against what they must be by construction."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _script(name):
-    sys.path.insert(0, str(BENCH))
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from fixtures.scripts import benchmark_script
 
 
 def test_saturation_counts_actions_at_the_bounds():
-    ob = _script("bench_oracle_hparams")
+    ob = benchmark_script("bench_oracle_hparams")
     assert ob.saturation(np.array([[1.0, -1.0], [0.0, 0.995]])) == 0.75
 
 
 def test_sysid_diagnostic_runs_resumes_and_sees_the_change_model_follow_its_input(tmp_path):
-    sd = _script("bench_sysid_one_step")
+    sd = benchmark_script("bench_sysid_one_step")
     out = tmp_path / "sysid.json"
     argv = ["--preset", "smoke", "--hours", "1", "--seeds", "1", "--out", str(out)]
     assert sd.main(argv) == 0
@@ -52,7 +41,7 @@ def test_sysid_diagnostic_runs_resumes_and_sees_the_change_model_follow_its_inpu
 
 
 def test_oracle_diagnostic_records_every_pass(tmp_path):
-    ob = _script("bench_oracle_hparams")
+    ob = benchmark_script("bench_oracle_hparams")
     out = tmp_path / "oracle.json"
     assert ob.main(["--building", "offices", "--days", "1", "--periods", "1", "--variants", "tuned",
                     "--out", str(out)]) == 0

@@ -3,23 +3,12 @@ whole study end to end at a toy size (data the package's own code writes), resum
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _script(name):
-    sys.path.insert(0, str(BENCH))
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from fixtures.scripts import benchmark_script
 
 
 MAZE = ["point_mass_maze_reach_top_left", "point_mass_maze_reach_top_right", "point_mass_maze_reach_bottom_left",
@@ -32,7 +21,7 @@ def _curve(steps, scores, tasks=MAZE):
 
 
 def test_rules_find_the_first_budget_of_each_finding():
-    lb = _script("bench_learning_budget")
+    lb = benchmark_script("bench_learning_budget")
     seeds, t = 3, 4
     zero = np.zeros((seeds, t))
     # (b): at 20k two seeds reach the bottom-left goal (>= 100); at 10k only one does
@@ -62,7 +51,7 @@ def test_rules_find_the_first_budget_of_each_finding():
 
 
 def test_study_runs_end_to_end_and_resumes(tmp_path, capsys):
-    lb = _script("bench_learning_budget")
+    lb = benchmark_script("bench_learning_budget")
     out, work = tmp_path / "out", tmp_path / "work"
     argv = ["--configs", "tiny", "--datasets", "maze_uniform", "--workers", "1", "--max-updates", "20",
             "--eval-every", "10", "--max-episode-steps", "20", "--uniform-episodes", "8", "--core-hours", "1",
@@ -81,6 +70,6 @@ def test_study_runs_end_to_end_and_resumes(tmp_path, capsys):
 
 
 def test_study_says_what_it_needs_without_data(tmp_path, capsys):
-    lb = _script("bench_learning_budget")
+    lb = benchmark_script("bench_learning_budget")
     assert lb.main(["--datasets", "maze_rnd", "--root", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "point_mass_maze/rnd/buffer" in capsys.readouterr().err
