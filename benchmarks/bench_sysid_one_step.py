@@ -22,6 +22,9 @@ its network or its training. Each is scored on the zone temperatures (degrees C)
 * ``final_loss``: the training loss of the last refit on PEARL's schedule (before the extra
   passes of ``fit_to_convergence``).
 
+``history_0``'s error windows start 2 steps earlier than the other variants' and "no
+change"'s, which begin after the history h = 2 (every 6th step either way).
+
 And the inputs themselves: the share of each input group's normalised range [-1, 1] that
 the commissioning data span, and the share of held-out zone temperatures outside the range
 seen in commissioning. The result is written after every (seed, variant), and a rerun

@@ -148,10 +148,13 @@ def test_oracle_pretraining_curve_and_its_cause():
     assert curve.reward.tolist() == [-20.0, -12.0, -9.0, -12.0]  # the deployed pass: its whole-period sum
     assert X.whole_period_reward(runs, "b", "Random") == -8.0 and X.whole_period_reward(runs, "b", "Constant") == -8.0
     assert "too little pre-training" in X.oracle_cause(curve, -8.0, -8.0)  # no pass reached -8
-    # a curve that ends below its start and below Random collapsed: more passes would not help
+    # a curve that ends more than twice as bad as it started collapsed, whatever Random scores
     collapsed = X.oracle_pretraining(_oracle_runs([-9.0, -14.0, -34.0], (-34.0, -34.0)), "b")
     assert "collapsed" in X.oracle_cause(collapsed, -9.5, -6.7)
-    assert "collapsed" not in X.oracle_cause(collapsed, -40.0, -6.7), "not below Random: not a collapse"
+    assert "collapsed" in X.oracle_cause(collapsed, -40.0, -6.7)
+    # a curve that dips below its start while it learns (the Seminar Centre at Adam 3e-4) did not
+    dipping = X.oracle_pretraining(_oracle_runs([-9.5, -9.6, -12.4, -10.9, -13.0], (-9.0, -9.0)), "b")
+    assert "too little pre-training" in X.oracle_cause(dipping, -9.46, -6.74)
     learnt = X.oracle_pretraining(_oracle_runs([-20.0, -7.0, -6.0], (-6.0, -6.0)), "b")
     assert "deterministic deployment does not" in X.oracle_cause(learnt, -8.0, -8.0)
     assert "pass 3" in X.oracle_cause(learnt, -8.0, -8.0)

@@ -314,7 +314,7 @@ def _long() -> Preset:
     The learning-budget study (docs/learning_budget.md) measured FB at `default`'s
     configuration first beating uniform-random and zero actions on walker at 30k updates
     (not at 10k or 20k), so every walker run of Chapters 3 and 4 trains 30k updates,
-    evaluated every 3k. A rerun on the current walker collection did not repeat FB's pass
+    evaluated every 3k. A rerun on the same data did not repeat FB's pass
     and saw VC-FB and MC-FB beat random actions at no budget to 30k: 30k is the largest
     walker budget measured, not one known to decide the walker claims. The maze keeps `default`'s 8k: there the small configuration peaks at
     10-20k updates and then loses its goal, and no budget this CPU affords reached a far goal

@@ -412,7 +412,8 @@ def oracle_pretraining(runs: pd.DataFrame, building: str) -> pd.DataFrame:
 def oracle_cause(curve: pd.DataFrame, random: float, constant: float, holds: bool | None = None) -> str:
     """Which part of the Oracle falls short of the better of Random and Constant (each a
     whole-period reward), read from its pre-training ``curve`` (:func:`oracle_pretraining`):
-    a collapse (the last pass below the first and below Random), too little pre-training
+    a collapse (the last pass more than twice as bad as the first: a curve that falls far
+    below where it started, not one that dips while it learns), too little pre-training
     (no pass reached the better baseline), or a deployment that loses what exploring found;
     ``holds``: the sanity claim's verdict, when the whole-period means and the rule disagree."""
     deployed_rows = curve.deployed.to_numpy(bool)  # by position: the index may be anything
@@ -427,9 +428,9 @@ def oracle_cause(curve: pd.DataFrame, random: float, constant: float, holds: boo
             return head + (": the Oracle clears both by these means, but not by the rule (the evaluation period's "
                            "intervals)")
         return head + ": the Oracle clears both"
-    if passes.max() < bar and passes[-1] < min(passes[0], random):
-        return head + (": the pre-training collapsed (its last pass is below its first and below Random), so more "
-                       "passes would not help: its settings diverge here")
+    if passes.max() < bar and passes[-1] < passes[0] - abs(passes[0]):
+        return head + (": the pre-training collapsed (its last pass is more than twice as bad as its first, "
+                       "exploring one): its settings diverge here, and more passes are unlikely to help")
     if passes.max() < bar:
         return head + ": no pass of the pre-training reached the better baseline: too little pre-training"
     return head + (": the exploring policy reached the better baseline during pre-training but its deterministic "
