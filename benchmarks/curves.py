@@ -52,7 +52,7 @@ def train_curve(method: str, domain: str, data, cfg, *, seeds: int, budget_s: fl
             rng.bit_generator.state = s
         curve = saved["curve"]
     if curve["complete"]:
-        return _finish(curve)
+        return _finish(curve | {"engine": agent.engine})
     evaluator = Evaluator({t: task_labels(data, t, 10_000) for t in tasks}, agent.S, eval_episodes,
                           max_steps=max_episode_steps)
     step, spent0 = curve["updates"], curve["spent_s"]
