@@ -139,9 +139,9 @@ def findings(curves: dict[tuple[str, str, str], dict], baselines: dict | None) -
     out = {}
     for config in sorted({c for c, _, _ in curves}):
         f = {}
-        for (cf, ds, m), c in sorted(curves.items()):
-            if cf != config or ds != "walker_rnd" or baselines is None:
-                continue
+        walker = [] if baselines is None else [(m, c) for (cf, ds, m), c in sorted(curves.items())
+                                                if (cf, ds) == (config, "walker_rnd")]
+        for m, c in walker:
             first, evidence = None, []
             for step, s in zip(c["eval_steps"], np.asarray(c["scores"])):
                 pois = {p: beats(s, baselines[p]) for p in ("random", "zero")}

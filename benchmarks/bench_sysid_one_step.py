@@ -125,7 +125,7 @@ def one_seed(args, seed: int, done: dict, write) -> None:
     from thesislib.agents.pearl import fit_ensemble, persistence_error
     from thesislib.experiments.ch05_runs import VARIANTS as AGENTS
     from thesislib.experiments.ch05_runs import _agent, _building
-    from thesislib.envs.buildings.interface import STEPS_PER_DAY, STEPS_PER_HOUR
+    from thesislib.envs.buildings.interface import CONTROL_STEP_MINUTES, STEPS_PER_DAY, STEPS_PER_HOUR
     from thesislib.presets import get_preset
     from thesislib.utils import seed_everything
 
@@ -137,11 +137,10 @@ def one_seed(args, seed: int, done: dict, write) -> None:
     t0 = time.perf_counter()
     with _building(args.building, days, (1, 1), seed, None) as building:
         recorder = _agent(AGENTS["pearl"] | {"system_id": args.strategy}, building,
-                          dataclasses.replace(pearl, system_id_minutes=steps * 10), seed)
+                          dataclasses.replace(pearl, system_id_minutes=steps * CONTROL_STEP_MINUTES), seed)
         c_obs, c_act, h_obs, h_act = record(building, recorder, steps)
         zones = list(building.layout["zone_temperatures"])  # the comfort zones' temperature columns
-        key = str(seed)
-        entry = done.setdefault(key, {"variants": {}})
+        entry = done.setdefault(str(seed), {"variants": {}})
         entry["record_s"] = time.perf_counter() - t0
         horizon = recorder.planner.cfg.horizon
         entry["no_change_one_step"] = persistence_error(h_obs, horizon=1, dims=zones, history=pearl.history)
@@ -153,13 +152,13 @@ def one_seed(args, seed: int, done: dict, write) -> None:
             if name in entry["variants"]:
                 continue
             t1 = time.perf_counter()
-            cfg = dataclasses.replace(pearl, system_id="random_walk", **change)  # refed, not exploring
-            agent = _agent(AGENTS["pearl"] | {"system_id": "random_walk"} | change, building, cfg, seed)
+            # fed the recorded transitions, not exploring: the commissioning policy is never used
+            agent = _agent(AGENTS["pearl"] | {"system_id": "random_walk"} | change, building, pearl, seed)
             for t in range(steps):
                 agent.observe(c_obs[t], c_act[t], c_obs[t + 1], refit=True)
             if extra:
                 fit_ensemble(agent.model, np.array(agent.X), np.array(agent.Y), epochs=extra,
-                             batch_size=cfg.minibatch, rng=agent.rng, optimizer=agent.opt,
+                             batch_size=agent.cfg.minibatch, rng=agent.rng, optimizer=agent.opt,
                              deterministic=agent.deterministic)
             err = lambda o, a, hz: agent.open_loop_error(o, a, horizon=hz, dims=zones, seed=10_000 * seed)  # noqa: E731
             entry["variants"][name] = {

@@ -314,11 +314,12 @@ def _long() -> Preset:
     The learning-budget study (docs/learning_budget.md) measured FB at `default`'s
     configuration first beating uniform-random and zero actions on walker at 30k updates
     (not at 10k or 20k), so every walker run of Chapters 3 and 4 trains 30k updates,
-    evaluated every 3k. A rerun on the same data did not repeat FB's pass
-    and saw VC-FB and MC-FB beat random actions at no budget to 30k: 30k is the largest
-    walker budget measured, not one known to decide the walker claims. The maze keeps `default`'s 8k: there the small configuration peaks at
-    10-20k updates and then loses its goal, and no budget this CPU affords reached a far goal
-    (the best evaluation step is what a run reports). Chapter 5 runs 10 days instead of 4,
+    evaluated every 3k. A rerun on the same data did not repeat FB's pass and saw VC-FB and
+    MC-FB beat random actions at no budget to 30k: 30k is the largest walker budget
+    measured, not one known to decide the walker claims. The maze keeps `default`'s 8k:
+    there the small configuration peaks at 10-20k updates and then loses its goal, and no
+    budget this CPU affords reached a far goal (the best evaluation step is what a run
+    reports). Chapter 5 runs 10 days instead of 4,
     the agent decomposition (3 runs per cell), the system-ID curve's 48 and 72 hours (the
     thesis's seven durations) and 5 system-ID runs."""
     d = _default()
