@@ -57,7 +57,7 @@ VARIANTS: dict[str, tuple[dict, int]] = {
 def record(building, agent, steps: int):
     """Commission ``agent`` for ``steps`` steps (refit after each), then run the RBC to the
     end of the period: (commissioning observations, actions, held-out observations, actions)."""
-    from thesislib.experiments.ch05_runs import RBC
+    from thesislib.experiments.ch05_runs import rbc_holdout
 
     obs, info = building.reset()
     c_obs, c_act = [obs], []
@@ -67,15 +67,8 @@ def record(building, agent, steps: int):
         agent.observe(c_obs[-1], a, obs, refit=True)
         c_obs.append(obs)
         c_act.append(a)
-    rbc = RBC(building)
-    h_obs, h_act, done = [obs], [], False
-    while not done:
-        a = rbc.act(info)
-        obs, _, term, trunc, info = building.step(a)
-        h_obs.append(obs)
-        h_act.append(a)
-        done = term or trunc
-    return tuple(np.array(v, np.float32) for v in (c_obs, c_act, h_obs, h_act))
+    h_obs, h_act = rbc_holdout(building, obs, info, np.float32)
+    return np.array(c_obs, np.float32), np.array(c_act, np.float32), h_obs, h_act
 
 
 def sensitivity(agent, observations: np.ndarray, actions: np.ndarray, comfort: list[int], every: int = 6) -> float:

@@ -72,9 +72,9 @@ def test_long_is_default_with_walker_trained_longer():
     assert long.buildings.runs == d.buildings.runs == 5
     assert (long.buildings.system_id_hours, d.buildings.system_id_hours) == ((0, 3, 6, 12, 24, 48, 72), (0, 3, 6, 12, 24))
     assert (long.buildings.simulated_days, d.buildings.simulated_days) == (10, 4)
-    assert (long.buildings.decomposition_runs, d.buildings.decomposition_runs) == (3, 0)
+    assert long.buildings.decomposition_runs == d.buildings.decomposition_runs == 3
     assert dataclasses.replace(long.buildings, system_id_hours=d.buildings.system_id_hours, system_id_runs=3,
-                               simulated_days=4, decomposition_runs=0) == d.buildings
+                               simulated_days=4) == d.buildings
     assert dataclasses.replace(long.conservative, domain_budgets=()) == d.conservative
     src = {dom: ch03.DataSource(dom, "rnd", "/nowhere", "tag", 100_000, True) for dom in ("walker", "point_mass_maze")}
     maze_d = ch03.make_runs(d, "vcfb", src["point_mass_maze"], transitions=100_000, device="cpu")

@@ -7,8 +7,8 @@ One preset fixes how large every experiment of every chapter is.
   hour on a 2-core CPU. At this size Chapters 3 and 4's agents do not yet learn enough to
   decide the thesis's claims there (docs/learning_budget.md); the notebooks say so.
 * ``long``    is ``default`` with the updates walker needs to learn (Chapters 3-4) and
-  Chapter 5's 10 days, agent decomposition and 72-hour system-ID curve: overnight on a
-  2-core CPU (README, "Presets").
+  Chapter 5's 10 days and 72-hour system-ID curve: overnight on a 2-core CPU (README,
+  "Presets").
 * ``full``    carries the thesis's own hyperparameters (Appendix C tables) and is meant
   for GPUs, spread over many machines with :mod:`thesislib.sweep`.
 
@@ -290,11 +290,12 @@ def _default() -> Preset:
         ),
         # the thesis's three Energym buildings, 5 runs of every stochastic controller (the
         # deterministic RBC and Constant once), 4 January days: a 10-day PEARL run took
-        # 729 s of one core (0.46 s per action, both cores busy), so the 10 days and the
-        # decomposition of `long` take an estimated 3 h or more (docs/ch05.md, "Cost");
+        # 729 s of one core (0.46 s per action, both cores busy), so the 10 days of `long`
+        # take an estimated 3 h or more (docs/ch05.md, "Cost"); the decomposition's 3 runs
+        # per cell in Mixed-Use (the thesis's building for it) fit the 4 days;
         # the system-ID model refit after every commissioning step, as PEARL's, so its curve
         # stops at 24 h here (72 h at `long`/`full`); the Sinergym offices only at `full`
-        buildings=BuildingsConfig(simulated_days=4, runs=5, climates=(), decomposition_runs=0,
+        buildings=BuildingsConfig(simulated_days=4, runs=5, climates=(), decomposition_runs=3,
                                   system_id_hours=(0, 3, 6, 12, 24), system_id_runs=3, system_id_refit_every=1),
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments, one
         # update every 4 environment steps (URLB: 1024 wide, lr 1e-4, one environment, one
@@ -319,9 +320,9 @@ def _long() -> Preset:
     measured, not one known to decide the walker claims. The maze keeps `default`'s 8k:
     there the small configuration peaks at 10-20k updates and then loses its goal, and no
     budget this CPU affords reached a far goal (the best evaluation step is what a run
-    reports). Chapter 5 runs 10 days instead of 4,
-    the agent decomposition (3 runs per cell), the system-ID curve's 48 and 72 hours (the
-    thesis's seven durations) and 5 system-ID runs."""
+    reports). Chapter 5 runs 10 days instead of 4 (the agent decomposition too, 3 runs
+    per cell as at `default`), the system-ID curve's 48 and 72 hours (the thesis's seven
+    durations) and 5 system-ID runs."""
     d = _default()
     steps, every = WALKER_STEPS_LONG
     conservative = dataclasses.replace(d.conservative, domain_budgets=(("walker", steps, every),))

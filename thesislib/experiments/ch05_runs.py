@@ -393,6 +393,20 @@ def system_id_curve(cfg: SystemIDConfig, ctx: RunContext | None = None) -> dict:
         return _system_id(cfg, building, steps)
 
 
+def rbc_holdout(building, obs, info, dtype=None) -> tuple[np.ndarray, np.ndarray]:
+    """Run the RBC from (``obs``, ``info``) to the end of the building's period: the
+    held-out trajectory as (observations, one more than the actions; actions)."""
+    rbc = RBC(building)
+    hold_obs, hold_act, done = [obs], [], False
+    while not done:
+        a = rbc.act(info)
+        obs, _, term, trunc, info = building.step(a)
+        hold_obs.append(obs)
+        hold_act.append(a)
+        done = term or trunc
+    return np.array(hold_obs, dtype), np.array(hold_act, dtype)
+
+
 def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
     pearl = dataclasses.replace(cfg.pearl, system_id_minutes=max(1, steps) * CONTROL_STEP_MINUTES)
     agent = _agent(VARIANTS["pearl"] | {"system_id": cfg.strategy}, building, pearl, cfg.seed, cfg.device)
@@ -409,19 +423,10 @@ def _system_id(cfg: SystemIDConfig, building, steps: int) -> dict:
         next_obs, *_, info = building.step(action)
         agent.observe(obs, action, next_obs, refit=(t + 1) % cfg.refit_every == 0)
         obs = next_obs
-    rbc = RBC(building)
-    hold_obs, hold_act = [obs], []
-    done = False
-    while not done:
-        a = rbc.act(info)
-        obs, _, term, trunc, info = building.step(a)
-        hold_obs.append(obs)
-        hold_act.append(a)
-        done = term or trunc
+    hold_obs, hold_act = rbc_holdout(building, obs, info)
     from ..agents.pearl import persistence_error
 
     horizon, dims = agent.planner.cfg.horizon, building.layout["zone_temperatures"]
-    hold_obs, hold_act = np.array(hold_obs), np.array(hold_act)
     errors, one_step = {}, {}
     for h, state in snapshots.items():
         agent.model.load_state_dict(state)
