@@ -53,6 +53,11 @@ CONFIGS: dict[str, FBConfig] = {
     # (``actor_hidden_layers: 2``; `default` has one): an architecture question of the parity
     "default_actor2": dataclasses.replace(get_preset("default").conservative.fb, engine="compiled",
                                           actor_hidden=(64, 64)),
+    # `default` with the thesis's code's architecture throughout: two hidden layers in the
+    # actor head and LayerNorm -> Tanh there only (plain ReLU preprocessors and B), the
+    # other architecture question of the parity (``FBModelConfig.input_norm``)
+    "reference_arch": dataclasses.replace(get_preset("default").conservative.fb, engine="compiled",
+                                          actor_hidden=(64, 64), input_norm="reference"),
     # the thesis's optimiser settings (Appendix C) at widths this CPU affords
     "thesis_opt": FBConfig(engine="compiled", forward_hidden=(256, 256), backward_hidden=(256, 256, 256),
                            preprocessor_hidden=(256,), preprocessor_out=256, actor_hidden=(256,),

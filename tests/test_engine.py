@@ -65,7 +65,7 @@ def test_compiled_updates_match_eager_updates(method):
 
 
 @pytest.mark.parametrize("method,changes", [("mcfb", {}), ("dvcfb", {}), ("vcfb", {"penalty_samples": "reference"}),
-                                            ("vcfb", {"grad_clip": None})])
+                                            ("vcfb", {"grad_clip": None}), ("fb", {"input_norm": "reference"})])
 def test_the_pure_step_uncompiled_matches_eager_updates(method, changes):
     """The engine's pure function itself (no compiler) against autograd + torch.optim."""
     torch.set_num_threads(1)

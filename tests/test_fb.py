@@ -221,6 +221,28 @@ def test_bad_names_and_dimensions_raise_clear_errors():
         FB(5, 2, cfg, conservative="optimistic")
 
 
+def test_input_norm_places_layernorm_as_the_thesis_or_its_code_and_changes_nothing_else():
+    """``input_norm``: the thesis's LayerNorm -> Tanh opens F's and the actor's preprocessors
+    and B; the reference's opens only the actor's head. The weights are drawn alike."""
+    cfg = get_preset("smoke").fb
+    thesis = make("fb", 5, 2, cfg, seeds=(0,))
+    ref = make("fb", 5, 2, dataclasses.replace(cfg, input_norm="reference"), seeds=(0,))
+    inputs = lambda a: [a.F.sa, a.F.sz, a.B.net, a.actor.s, a.actor.sz]  # noqa: E731
+    assert all(m.norm is not None for m in inputs(thesis)) and thesis.actor.head.norm is None
+    assert all(m.norm is None for m in inputs(ref)) and ref.actor.head.norm is not None
+    weights = lambda a: {n: p for n, p in a.nets.named_parameters() if ".norm." not in n}  # noqa: E731
+    wt, wr = weights(thesis), weights(ref)
+    assert wt.keys() == wr.keys()
+    assert all(torch.equal(wt[n], wr[n]) for n in wt)
+    b = fixed_batch()
+    obs, z = b["obs"][0], thesis.infer_task_from_goal(torch.randn(5))
+    assert not torch.allclose(thesis.act(obs, z), ref.act(obs, z))  # the placement is in the forward pass
+    m = ref.update(b, 0)
+    assert all(math.isfinite(v) for v in m.values())
+    with pytest.raises(AgentConfigError, match="input_norm must be one of"):
+        make("fb", 5, 2, dataclasses.replace(cfg, input_norm="everywhere"))
+
+
 def test_maze_config_uses_its_own_d_and_discount():
     cfg = for_domain(get_preset("full").fb, "point_mass_maze")
     assert (cfg.d, cfg.discount) == (100, 0.99)

@@ -49,7 +49,7 @@ class FBModelConfig:
     forward_hidden: tuple[int, ...] = (1024, 1024)
     """Hidden layers of F after its two preprocessors."""
     backward_hidden: tuple[int, ...] = (256, 256, 256)
-    """Hidden layers of B (its first block Linear -> LayerNorm -> Tanh)."""
+    """Hidden layers of B (its first block Linear -> LayerNorm -> Tanh; see ``input_norm``)."""
     preprocessor_hidden: tuple[int, ...] = (1024, 1024)
     """Hidden layers of the (s, a) and (s, z) preprocessors of F and the actor."""
     preprocessor_out: int = 512
@@ -59,6 +59,13 @@ class FBModelConfig:
     depth ("a third feedforward MLP"); its code uses two hidden layers of 1024
     (``actor_hidden_layers: 2``), which the defaults (and `full`) take. The `default`
     grids' small configurations keep one (docs/thesis_settings.md)."""
+    input_norm: str = "thesis"
+    """Where Linear -> LayerNorm -> Tanh stands. ``"thesis"`` (Appendix C, "Misc.": "in
+    the first layer of all MLPs to standardise the inputs"): the first block of every
+    network that reads raw inputs, i.e. F's and the actor's preprocessors and B.
+    ``"reference"``: as the thesis's code (``zero-shot-rl``), those are plain ReLU
+    networks and only the actor's head, which reads the preprocessors' features, starts
+    with LayerNorm -> Tanh (docs/learning_budget.md, "Parity")."""
 
 
 @dataclass(frozen=True)
@@ -152,6 +159,18 @@ class EpisodeMemory:
     window: torch.Tensor | None = None
 
 
+INPUT_NORMS = ("thesis", "reference")
+
+
+def _norms(cfg) -> tuple[bool, bool]:
+    """(input networks start with LayerNorm -> Tanh, the actor's head does), from
+    ``cfg.input_norm`` (:class:`FBModelConfig`)."""
+    where = getattr(cfg, "input_norm", "thesis")
+    if where not in INPUT_NORMS:
+        raise AgentConfigError(f"input_norm must be one of {INPUT_NORMS}, not {where!r}")
+    return where == "thesis", where == "reference"
+
+
 class ForwardNet(nn.Module):
     """``F(s, a, z)``: preprocessors of ``(s, a)`` and ``(s, z)`` -> twin heads -> ``S x 2 x n x d``.
 
@@ -163,7 +182,7 @@ class ForwardNet(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, d: int, cfg, gens, device, *, memory: str | None = None,
                  context: int = 1):
         super().__init__()
-        pre = dict(input_norm=True, output_activation="relu", device=device)
+        pre = dict(input_norm=_norms(cfg)[0], output_activation="relu", device=device)
         self.memory = memory
         if memory is None:
             self.sa = StackedMLP(obs_dim + action_dim, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
@@ -208,7 +227,7 @@ class BackwardNet(nn.Module):
         if memory is not None:
             self.memory = encoder_for(memory, obs_dim + action_dim, cfg, gens, device, context=context)
             in_dim = cfg.preprocessor_out
-        self.net = StackedMLP(in_dim, cfg.backward_hidden, d, gens, input_norm=True, device=device)
+        self.net = StackedMLP(in_dim, cfg.backward_hidden, d, gens, input_norm=_norms(cfg)[0], device=device)
         self.radius = math.sqrt(d)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -227,7 +246,8 @@ class Actor(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, d: int, cfg, gens, device, *, memory: str | None = None,
                  context: int = 1):
         super().__init__()
-        pre = dict(input_norm=True, output_activation="relu", device=device)
+        inputs, head = _norms(cfg)
+        pre = dict(input_norm=inputs, output_activation="relu", device=device)
         self.memory = memory
         if memory is None:
             self.s = StackedMLP(obs_dim, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
@@ -235,7 +255,7 @@ class Actor(nn.Module):
             self.s = encoder_for(memory, obs_dim + action_dim, cfg, gens, device, context=context)
         self.sz = StackedMLP(obs_dim + d, cfg.preprocessor_hidden, cfg.preprocessor_out, gens, **pre)
         self.head = StackedMLP(2 * cfg.preprocessor_out, cfg.actor_hidden, action_dim, gens,
-                               input_norm=False, output_activation="tanh", device=device)
+                               input_norm=head, output_activation="tanh", device=device)
 
     def from_embedding(self, h_s: torch.Tensor, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """π from a precomputed ``s`` (or memory) embedding and the latest observation."""
@@ -320,6 +340,7 @@ class FB(StackedAgent):
             raise AgentConfigError(f"conservative must be one of {CONSERVATIVE}, not {conservative!r}")
         if cfg.penalty_samples not in ("thesis", "reference"):
             raise AgentConfigError(f"penalty_samples must be 'thesis' or 'reference', not {cfg.penalty_samples!r}")
+        _norms(cfg)
         self.cfg, self.conservative, self.d = cfg, conservative, int(cfg.d)
         self._setup_memory(memory)
         g, dev = self.generators, self.device
