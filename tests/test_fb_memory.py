@@ -312,6 +312,62 @@ def test_rollouts_carry_memory_per_environment():
         np.testing.assert_allclose(fake.actions[t], ref, atol=1e-6)
 
 
+class _ToyEnv:
+    """A dm_env-like environment of ``T`` steps: its observation depends on its seed, its
+    step and its last action, and its reward on the action, so returns follow every action."""
+
+    def __init__(self, seed: int, T: int):
+        self.seed, self.T = seed, T
+
+    def _obs(self, a):
+        g = np.random.default_rng([self.seed, self.t])
+        return {"x": (g.standard_normal(OBS) + 0.5 * np.resize(a, OBS)).astype(np.float32)}
+
+    def reset(self):
+        import dm_env
+
+        self.t = 0
+        return dm_env.restart(self._obs(np.zeros(ACT)))
+
+    def step(self, a):
+        import dm_env
+
+        self.t += 1
+        r = float(np.sin(3 * a).sum())
+        return (dm_env.truncation if self.t == self.T else dm_env.transition)(r, self._obs(a))
+
+
+@pytest.mark.parametrize("memory", ["gru", "stack"])
+def test_every_task_at_once_carries_memory_like_the_per_task_rollouts(memory):
+    """FB-M on all tasks in one act_step per environment step (rollout_tasks) gives each
+    task's per-task returns, also when one task's episodes end before the others'."""
+    from thesislib.evaluation import EnvBatch, rollout_tasks
+
+    S, E = 2, 3
+    agent = make("fbm" if memory == "gru" else "fb_stack", OBS, ACT, cfg_for(memory), seeds=(0, 1))
+    assert agent.recurrent and agent.batched_tasks
+    lengths = {"a": 7, "b": 4, "c": 7}
+
+    def batches():
+        out = {}
+        for k, (t, T) in enumerate(lengths.items()):
+            out[t] = EnvBatch.__new__(EnvBatch)
+            out[t].task, out[t].envs = t, [_ToyEnv(100 * k + i, T) for i in range(S * E)]
+        return out
+
+    g = torch.Generator().manual_seed(0)
+    zs = {t: torch.randn(S, agent.d, generator=g) for t in lengths}
+    calls, act_step = [], agent.act_step
+    agent.act_step = lambda o, z, m, eval=True: calls.append(tuple(o.shape)) or act_step(o, z, m, eval=eval)
+    together = rollout_tasks(agent, zs, batches(), E)
+    assert calls == [(S, 3 * E, OBS)] * 7  # one call per step for every task, rows kept to the end
+    apart = {t: rollout_returns(agent, zs[t], b, E) for t, b in batches().items()}
+    for t in lengths:
+        assert together[t].shape == (S, E)
+        np.testing.assert_allclose(together[t], apart[t], rtol=1e-5, atol=1e-5)
+    assert not np.allclose(together["a"], together["c"])
+
+
 def test_trajectory_task_inference_recovers_a_history_dependent_reward():
     """The reward depends on what was seen 5 steps earlier; every labelled trajectory ends in
     the same observation. FB-M's B reads the history, so the inferred z ranks the rewarded
@@ -494,3 +550,18 @@ def test_maze_tasks_reach_a_memory_b_as_reward_labelled_windows(tmp_path):
     assert z.shape[-1] == cfg.d and torch.isfinite(z).all()
     with pytest.raises(ValueError, match="reward-labelled trajectories"):
         plain.infer(agent)
+
+
+def test_the_walker_evaluation_benchmark_times_both_paths_and_they_agree(tmp_path):
+    """benchmarks/bench_evaluation.py --memory: FB-M on walker's tasks, every task at once
+    against one at a time, on fresh environments of the same seeds."""
+    import json
+
+    from fixtures.scripts import benchmark_script
+
+    bench = benchmark_script("bench_evaluation")
+    out = tmp_path / "e.json"
+    assert bench.main(["--memory", "gru", "--episodes", "1", "--max-steps", "5", "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["all_tasks_at_once_s"] > 0 and r["one_task_at_a_time_s"] > 0
+    assert r["max_abs_return_difference"] < 1e-4

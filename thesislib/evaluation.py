@@ -123,17 +123,23 @@ def rollout_returns(agent, tasks_z: torch.Tensor, env_batch: EnvBatch, episodes:
 
 def rollout_tasks(agent, tasks_z: dict, batches: dict[str, EnvBatch], episodes: int,
                   max_steps: int | None = None) -> dict[str, np.ndarray]:
-    """``{task: S x episodes}`` returns of a memory-free zero-shot agent on every task at
-    once: all seeds x rollouts x tasks step in lock-step and the actor is called once per
+    """``{task: S x episodes}`` returns of a zero-shot agent on every task at once: all
+    seeds x rollouts x tasks step in lock-step and the actor is called once per
     environment step on the ``S x (tasks x episodes)`` observations (each task's rows with
     its own z, or a :class:`GoalDirection` evaluated on them). The same environments and
     actions as one :func:`rollout_returns` per task, with a quarter of the actor calls on a
     4-task domain; the actor's batched matmuls may differ from the per-task ones in the
-    last bits."""
+    last bits.
+
+    A recurrent agent (FB-M, ``agent.recurrent``) carries one memory for all those rows
+    (:meth:`start_episode` / :meth:`act_step`). Its rows keep their places to the end: a
+    task whose episodes have ended is fed its last observation and its actions are
+    dropped, so the other rows' memories are those of their own episodes."""
     S, tasks = agent.S, list(tasks_z)
     for t in tasks:
         if len(batches[t].envs) != S * episodes:
             raise ValueError(f"{t}: {len(batches[t].envs)} environments, need seeds x episodes = {S * episodes}")
+    memory = agent.start_episode(len(tasks) * episodes) if getattr(agent, "recurrent", False) else None
     steps = {t: [e.reset() for e in batches[t].envs] for t in tasks}
     returns = {t: np.zeros(S * episodes) for t in tasks}
     n = 0
@@ -141,12 +147,17 @@ def rollout_tasks(agent, tasks_z: dict, batches: dict[str, EnvBatch], episodes: 
         active = [t for t in tasks if not steps[t][0].last()]
         if not active:
             break
+        fed = active if memory is None else tasks
         obs = {t: torch.as_tensor(np.stack([flatten(s.observation) for s in steps[t]]).astype(np.float32),
-                                  device=agent.device).reshape(S, episodes, -1) for t in active}
+                                  device=agent.device).reshape(S, episodes, -1) for t in fed}
         z = torch.cat([tasks_z[t](obs[t]) if isinstance(tasks_z[t], GoalDirection)
-                       else agent.task_tensor(tasks_z[t], episodes) for t in active], 1)
-        act = agent.act(torch.cat([obs[t] for t in active], 1), z, eval=True).float().cpu().numpy()
-        for k, t in enumerate(active):
+                       else agent.task_tensor(tasks_z[t], episodes) for t in fed], 1)
+        o = torch.cat([obs[t] for t in fed], 1)
+        act = (agent.act(o, z, eval=True) if memory is None else agent.act_step(o, z, memory, eval=True))
+        act = act.float().cpu().numpy()
+        for k, t in enumerate(fed):
+            if t not in active:
+                continue
             a = act[:, k * episodes:(k + 1) * episodes].reshape(S * episodes, -1).astype(np.float64)
             steps[t] = [e.step(x) for e, x in zip(batches[t].envs, a)]
             returns[t] += [s.reward or 0.0 for s in steps[t]]
@@ -211,8 +222,8 @@ class Evaluator:
 
     def __call__(self, agent) -> dict[str, np.ndarray]:
         zs = {task: self.labels[task].infer(agent) for task in self.tasks}
-        if getattr(agent, "batched_tasks", False) and not getattr(agent, "recurrent", False):
-            # FB and USF: one actor call per environment step for every task (rollout_tasks)
+        if getattr(agent, "batched_tasks", False):
+            # FB, FB-M and USF: one actor call per environment step for every task (rollout_tasks)
             return rollout_tasks(agent, zs, self._batches, self.episodes, self.max_steps)
         return {task: rollout_returns(agent, zs[task], self._batches[task], self.episodes, self.max_steps)
                 for task in self.tasks}

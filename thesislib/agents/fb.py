@@ -325,7 +325,7 @@ class FB(StackedAgent):
     tasks from reward-labelled trajectories when B has memory (``needs_trajectories``).
     """
 
-    #: evaluated on every task at once (:func:`thesislib.evaluation.rollout_tasks`) unless recurrent
+    #: evaluated on every task at once (:func:`thesislib.evaluation.rollout_tasks`), with memory too
     batched_tasks = True
 
     _modules = ("F", "B", "actor", "F_target", "B_target")
