@@ -112,9 +112,9 @@ def test_decomposition_claims_decide_on_welch_intervals_of_the_contrasts():
     close = _decomposition_runs({**cells, "PEARL[Deterministic,MPPI]": -9.8})  # MPPI ~ RS with the det. network
     assert not {k.key: k for k in X.decomposition_claims(close)}["decomposition.mppi_beats_rs"].holds
     assert X.decomposition_claims(dec[dec.network == "Probabilistic"]) == [], "no verdict without all four cells"
-    left_out = X.decomposition_not_run("default")
+    left_out = X.decomposition_not_run("mine")
     assert [k.key for k in left_out] == list(claims) and not any(k.decided or k.holds for k in left_out)
-    assert [k.text for k in left_out] == [k.text for k in claims.values()] and "'default'" in left_out[0].evidence
+    assert [k.text for k in left_out] == [k.text for k in claims.values()] and "'mine'" in left_out[0].evidence
 
 
 def test_a_preset_may_run_no_decomposition():

@@ -62,7 +62,7 @@ def test_sizes_grow_from_smoke_to_full():
 
 def test_long_is_default_with_walker_trained_longer():
     """`long` changes only what it says: walker's updates in Chapters 3-4 and Chapter 5's
-    period, decomposition and system-ID curve; every maze run is `default`'s own (the same
+    period and system-ID curve; every maze run is `default`'s own (the same
     runs, shared in the cache)."""
     from thesislib.experiments import ch03, ch04
 

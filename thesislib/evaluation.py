@@ -8,7 +8,7 @@ where that curve is highest; aggregation over tasks, domains and datasets is by 
 
 Rollouts step many environments in lock-step and query the policy once per step on
 the whole batch of observations: every seed x every rollout of a task, and for the
-memory-free zero-shot agents (FB, USF) of every task at once.
+zero-shot agents (FB, FB-M, USF) of every task at once.
 """
 
 from __future__ import annotations

@@ -328,10 +328,10 @@ def _long() -> Preset:
     conservative = dataclasses.replace(d.conservative, domain_budgets=(("walker", steps, every),))
     partial = dataclasses.replace(d.partial, fb=dataclasses.replace(d.partial.fb, learning_steps=steps,
                                                                      eval_every=every))
-    buildings = dataclasses.replace(d.buildings, simulated_days=10, decomposition_runs=3, system_id_runs=5,
+    buildings = dataclasses.replace(d.buildings, simulated_days=10, system_id_runs=5,
                                     system_id_hours=(0, 3, 6, 12, 24, 48, 72))
     return dataclasses.replace(d, name="long", description="overnight on a 2-core CPU: default's grids, walker trained "
-                               "30k updates, Chapter 5 over 10 days with the decomposition and the 72-hour "
+                               "30k updates, Chapter 5 over 10 days with the 72-hour "
                                "system-ID curve", conservative=conservative, partial=partial,
                                buildings=buildings)
 

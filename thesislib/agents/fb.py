@@ -65,7 +65,9 @@ class FBModelConfig:
     network that reads raw inputs, i.e. F's and the actor's preprocessors and B.
     ``"reference"``: as the thesis's code (``zero-shot-rl``), those are plain ReLU
     networks and only the actor's head, which reads the preprocessors' features, starts
-    with LayerNorm -> Tanh (docs/learning_budget.md, "Parity")."""
+    with LayerNorm -> Tanh (docs/learning_budget.md, "Parity"). Memory encoders (FB-M)
+    and HILP's features keep their own LayerNorm -> Tanh either way (SPEC). A head with
+    no hidden layer has no first block, so no norm."""
 
 
 @dataclass(frozen=True)

@@ -713,7 +713,7 @@ MPPI_BEATS_RS = "MPPI beats random shooting with either network"
 def decomposition_not_run(preset: str) -> list[Claim]:
     """The decomposition's claims, not decided, for a preset that runs no decomposition
     (``decomposition_runs = 0``)."""
-    why = f"not run at the {preset!r} preset (decomposition_runs = 0): the `long` and `full` presets run it"
+    why = f"not run at the {preset!r} preset (decomposition_runs = 0): `default`, `long` and `full` run it"
     return [Claim("decomposition.mppi_matters_more", False, MATTERS_MORE, why, CONTRAST_RULE, False),
             Claim("decomposition.mppi_beats_rs", False, MPPI_BEATS_RS, why, CONTRAST_RULE, False)]
 
