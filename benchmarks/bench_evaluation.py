@@ -81,20 +81,18 @@ def main(argv=None) -> int:
 def recurrent(args) -> int:
     import torch
 
-    from thesislib import agents
+    from thesislib import agents, envs
     from thesislib import evaluation as E
+    from thesislib.envs.wrappers import obs_dim
     from thesislib.presets import get_preset
     from thesislib.training import domain_tasks
 
     torch.set_num_threads(1)
     cfg = dataclasses.replace(get_preset("default").partial.fb, memory=args.memory, memory_route="all")
     tasks = domain_tasks("walker")
-    probe = E.EnvBatch(tasks[0], 1)
-    step = probe.envs[0].reset()
-    obs_dim = len(E.flatten(step.observation))
-    action_dim = probe.envs[0].action_spec().shape[0]
-    probe.close()
-    agent = agents.make("fbm" if args.memory != "stack" else "fb_stack", obs_dim, action_dim, cfg, seeds=(0, 1, 2))
+    probe = envs.make(tasks[0])
+    dims = obs_dim(probe), probe.action_spec().shape[0]
+    agent = agents.make("fbm" if args.memory != "stack" else "fb_stack", *dims, cfg, seeds=(0, 1, 2))
     g = torch.Generator().manual_seed(0)
     zs = {t: torch.nn.functional.normalize(torch.randn(agent.S, agent.d, generator=g), dim=-1) * agent.d ** 0.5
           for t in tasks}
