@@ -1,11 +1,20 @@
 """PEARL planning latency at the thesis's planner sizes (Chapter 5, "Performance").
 
     .venv/bin/python benchmarks/bench_pearl_latency.py [--obs-dim 40] [--action-dim 12] [--repeats 10]
+    .venv/bin/python benchmarks/bench_pearl_latency.py --engines [--threads 1] [--out FILE]
 
 25 candidates x 10 particles x 5 MPPI iterations over a 300-minute horizon (30 steps of
 10 minutes) through a 5-member ensemble of 200-wide tanh networks (5 layers), inputs the
 current and 2 previous observations plus the action. Reports the FLOPs of one planning
 step, the latency per action, and the floor that this machine's matmul rate implies.
+
+``--engines`` times the agent itself instead: :meth:`PEARL.act` after commissioning, on
+the eager and the compiled planning engine (``PEARLConfig.engine``) in one process at the
+Mixed-Use building's sizes (34 observations, 12 actions), with the thesis's planner and
+ensemble, and writes ``benchmarks/results/pearl-latency-cpu.json``: each engine's median
+and minimum latency per action, the compiled engine's first-action time (compilation),
+and the largest difference between the two engines' planned returns on the same
+candidates and noise.
 
 ``--year`` adds the wall time of a full-year PEARL run, *estimated* from measured parts
 (a year of 52,560 steps is ~13 h here, too long to run as a benchmark): the planning
@@ -17,13 +26,16 @@ several dataset sizes and interpolated linearly in the number of transitions.
 from __future__ import annotations
 
 import argparse
+import json
+import platform
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from thesislib.agents.pearl import (MPPIPlanner, PlannerConfig, ProbabilisticEnsemble, ensemble_step, fit_ensemble,
-                                    planner_flops)
+from thesislib.agents.pearl import (PEARL, MPPIPlanner, PEARLConfig, PlannerConfig, ProbabilisticEnsemble,
+                                    ensemble_step, fit_ensemble, planner_flops)
 
 
 def matmul_rate(n: int = 512, repeats: int = 20) -> float:
@@ -41,7 +53,13 @@ def main() -> None:
     ap.add_argument("--action-dim", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--year", action="store_true", help="estimate a full-year run's wall time")
+    ap.add_argument("--engines", action="store_true", help="time PEARL.act on the eager and compiled engines")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for --engines (a Chapter 5 worker: 1)")
+    ap.add_argument("--out", default="benchmarks/results/pearl-latency-cpu.json")
     args = ap.parse_args()
+    if args.engines:
+        engines(args)
+        return
     d_in = 3 * args.obs_dim + args.action_dim
     model = ProbabilisticEnsemble(d_in, args.obs_dim, members=5, layers=5, width=200)
     cfg = PlannerConfig(horizon=30, candidates=25, particles=10, iterations=5)
@@ -71,6 +89,66 @@ def main() -> None:
           f"(thesis: ~870 ms on a laptop GPU; target here <= 250 ms)")
     if args.year:
         year_estimate(model, d_in, args.obs_dim, float(np.median(times)))
+
+
+def _commissioned(engine: str, obs_dim: int, action_dim: int) -> PEARL:
+    """A PEARL agent at the thesis's sizes, fitted on a commissioning period of random
+    transitions of a stable linear system, past commissioning (it plans for return)."""
+    cfg = PEARLConfig(engine=engine)
+    agent = PEARL(obs_dim, action_dim, lambda s, a: -(s ** 2).sum(-1) - 0.1 * (a ** 2).sum(-1), cfg, seed=0)
+    rng = np.random.default_rng(0)
+    A = rng.uniform(-1, 1, (action_dim, obs_dim)).astype(np.float32) * 0.2
+    s = np.zeros(obs_dim, np.float32)
+    for t in range(agent.commissioning_steps):
+        a = rng.uniform(-1, 1, action_dim).astype(np.float32)
+        s2 = np.clip(0.8 * s + a @ A, -1, 1).astype(np.float32)
+        agent.observe(s, a, s2, refit=t == agent.commissioning_steps - 1)
+        s = s2
+    return agent
+
+
+def engines(args) -> None:
+    torch.set_num_threads(args.threads)
+    obs_dim, action_dim = 34, 12  # Mixed-Use
+    s = np.full(obs_dim, 0.1, np.float32)
+    rows, agents = {}, {}
+    for engine in ("eager", "compiled"):
+        agent = agents[engine] = _commissioned(engine, obs_dim, action_dim)
+        start = time.perf_counter()
+        agent.act(s)
+        first = time.perf_counter() - start
+        times = []
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            agent.act(s)
+            times.append(time.perf_counter() - start)
+        rows[engine] = {"first_action_s": first, "median_s": float(np.median(times)), "min_s": float(min(times))}
+        print(engine, {k: round(v, 3) for k, v in rows[engine].items()}, flush=True)
+    cfg = agents["eager"].planner.cfg
+    U = torch.rand(cfg.candidates, cfg.horizon, action_dim, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    s0 = torch.as_tensor(agents["eager"].state(s))
+    G = {}
+    with torch.no_grad():
+        for engine, agent in agents.items():
+            G[engine] = agent.planner.rollout(agent._step_fn(torch.Generator().manual_seed(2)),
+                                              agent._planning_reward, s0, U)
+    flops = planner_flops(cfg, agents["eager"].model.d_in, obs_dim, layers=5, width=200)
+    rate = matmul_rate()
+    result = {"device": platform.processor() or platform.machine(), "threads": args.threads,
+              "torch": torch.__version__, "obs_dim": obs_dim, "action_dim": action_dim,
+              "planner": {"horizon": cfg.horizon, "candidates": cfg.candidates, "particles": cfg.particles,
+                          "iterations": cfg.iterations},
+              "gflop_per_action": flops / 1e9, "matmul_gflops": rate / 1e9, "floor_s": flops / rate,
+              "engines": rows, "speedup_median": rows["eager"]["median_s"] / rows["compiled"]["median_s"],
+              "max_return_difference": float((G["eager"] - G["compiled"]).abs().max()),
+              "max_return_magnitude": float(G["eager"].abs().max())}
+    print(f"compiled is {result['speedup_median']:.2f}x eager; floor {result['floor_s'] * 1e3:.0f} ms per action; "
+          f"returns differ by at most {result['max_return_difference']:.2e} "
+          f"(of {result['max_return_magnitude']:.2e})")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}")
 
 
 def year_estimate(model, d_in: int, obs_dim: int, plan_s: float, days: int = 365) -> None:

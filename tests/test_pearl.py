@@ -651,3 +651,85 @@ def test_pearl_plans_with_the_configured_temperature_and_rejects_a_negative_one(
     assert agent.planner.settings.tau == 0.5
     with pytest.raises(ValueError, match="temperature"):
         PEARLConfig(temperature=-1.0)
+
+
+def test_fast_tanh_is_tanh_and_so_is_its_gradient():
+    x = torch.linspace(-12, 12, 10_001, requires_grad=True)
+    y = P.tanh(x)
+    np.testing.assert_allclose(y.detach(), torch.tanh(x).detach(), atol=2.5e-7, rtol=0)
+    (g,) = torch.autograd.grad(y.sum(), x)
+    np.testing.assert_allclose(g, 1 - torch.tanh(x).detach() ** 2, atol=5e-7, rtol=0)
+    model = P.ProbabilisticEnsemble(3, 2, members=2, layers=2, width=8)
+    assert isinstance(model.act, P.Tanh), "tanh hidden layers use the fast form"
+
+
+def _planning_pair(engine_b="compiled", **kw):
+    """Two agents with the same seed and data, on the eager and on ``engine_b``'s engine."""
+    torch.set_num_threads(1)
+    agents = [P.PEARL(2, 2, lambda s, a: -((s - 0.3) ** 2).sum(-1), _tiny_cfg(engine=e, **kw), seed=4)
+              for e in ("eager", engine_b)]
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        s, a = rng.uniform(-1, 1, 2).astype(np.float32), rng.uniform(-1, 1, 2).astype(np.float32)
+        for agent in agents:
+            agent.observe(s, a, (0.7 * s + 0.3 * a).astype(np.float32))
+    return agents
+
+
+@pytest.mark.parametrize("probabilistic", [True, False])
+def test_compiled_planner_step_and_returns_agree_with_eager(probabilistic):
+    """The compiled particle step and reward give the eager engine's states and returns
+    (fp32, within 1e-5) from the same model, noise generator state and candidates."""
+    kw = {} if probabilistic else dict(probabilistic=False, system_id="random_walk", planner="random_shooting")
+    eager, compiled = _planning_pair(**kw)
+    for name, p in eager.model.state_dict().items():
+        torch.testing.assert_close(p, compiled.model.state_dict()[name], rtol=0, atol=0)
+    M = 1 if not probabilistic else 4
+    U = torch.rand(8, 3, 2, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    s0 = torch.as_tensor(eager.state(np.array([0.2, -0.4], np.float32)))
+    G = []
+    for agent in (eager, compiled):
+        gen = torch.Generator().manual_seed(7)
+        with torch.no_grad():
+            G.append(agent.planner.rollout(agent._step_fn(gen), agent._planning_reward, s0, U))
+    assert G[0].shape == (8, M)
+    torch.testing.assert_close(G[1], G[0], rtol=1e-5, atol=1e-5)
+    assert isinstance(compiled._engine()[0], P._Compiled) and compiled._engine()[0].compiled is not None
+    assert not isinstance(eager._engine()[0], P._Compiled)
+
+
+def test_compiled_planner_falls_back_to_eager_with_one_warning(monkeypatch):
+    """Where compilation fails, the agent warns once and plans eagerly: its actions are the
+    eager agent's exactly."""
+    def broken(fn, **kw):
+        def call(*args):
+            raise RuntimeError("no C++ compiler\nsecond line")
+        return call
+
+    monkeypatch.setattr(torch, "compile", broken)
+    eager, fallback = _planning_pair()
+    s = np.array([0.1, 0.2], np.float32)
+    with pytest.warns(RuntimeWarning, match="compiled planner is unavailable .*no C\\+\\+ compiler.*planning eagerly"):
+        a_fallback = fallback.act(s)
+    np.testing.assert_array_equal(a_fallback, eager.act(s))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no second warning
+        np.testing.assert_array_equal(fallback.act(s), eager.act(s))
+
+
+def test_an_input_error_is_raised_not_taken_for_a_compiler_failure():
+    _, compiled = _planning_pair()
+    step = compiled._step_fn(torch.Generator().manual_seed(0))
+    with pytest.raises(RuntimeError):
+        step(torch.zeros(2, 4, 5), torch.zeros(2, 4, 2))  # a state of the wrong width
+    assert compiled._engine()[0].compiled is not None, "a bad input does not switch the engine off"
+
+
+def test_engine_eager_environment_variable_and_bad_engine(monkeypatch):
+    monkeypatch.setenv("THESISLIB_ENGINE", "eager")
+    _, forced = _planning_pair()
+    assert not isinstance(forced._engine()[0], P._Compiled)
+    with pytest.raises(ValueError, match="PEARLConfig.engine must be one of"):
+        PEARLConfig(engine="jit")

@@ -92,3 +92,9 @@ def test_a_domain_budget_must_evaluate_within_its_steps():
 
     with pytest.raises(ValueError, match="walker needs 0 < eval_every <= learning steps, not 5000 and 100"):
         ConservativeConfig(domain_budgets=(("walker", 100, 5_000),))
+
+
+def test_pearl_plans_on_the_compiled_engine_at_default_long_and_full_and_eagerly_at_smoke():
+    for name in ("default", "long", "full"):
+        assert get_preset(name).buildings.pearl.engine == "compiled", name
+    assert get_preset("smoke").buildings.pearl.engine == "eager"

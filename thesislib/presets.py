@@ -289,14 +289,14 @@ def _default() -> Preset:
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
         # the thesis's three Energym buildings, 5 runs of every stochastic controller (the
-        # deterministic RBC and Constant once), 4 January days: a 10-day PEARL run took
-        # 729 s of one core (0.46 s per action, both cores busy), so the 10 days of `long`
-        # take an estimated 3 h or more (docs/ch05.md, "Cost"); the decomposition's 3 runs
+        # deterministic RBC and Constant once), 4 January days, the thesis's planner sizes on
+        # the compiled planning engine (docs/ch05.md, "Cost"); the decomposition's 3 runs
         # per cell in Mixed-Use (the thesis's building for it) fit the 4 days;
         # the system-ID model refit after every commissioning step, as PEARL's, so its curve
         # stops at 24 h here (72 h at `long`/`full`); the Sinergym offices only at `full`
         buildings=BuildingsConfig(simulated_days=4, runs=5, climates=(), decomposition_runs=3,
-                                  system_id_hours=(0, 3, 6, 12, 24), system_id_runs=3, system_id_refit_every=1),
+                                  system_id_hours=(0, 3, 6, 12, 24), system_id_runs=3, system_id_refit_every=1,
+                                  pearl=PEARLConfig(engine="compiled")),
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments, one
         # update every 4 environment steps (URLB: 1024 wide, lr 1e-4, one environment, one
         # update every 2); why: docs/agents.md "Datasets" and docs/ch03.md
@@ -355,7 +355,7 @@ def _full() -> Preset:
         fb=FBConfig(engine="compiled"),
         offline=OfflineBaselineConfig(engine="compiled"),
         partial=PartialObservabilityConfig(),
-        buildings=BuildingsConfig(),
+        buildings=BuildingsConfig(pearl=PEARLConfig(engine="compiled")),
         # URLB's explorer: 1024 wide, batch 1024, one update every 2 environment steps
         datasets=DatasetsConfig(episodes=5_000, explore_hidden=1024, explore_batch=1024, explore_update_every=2),
         seeds=(0, 1, 2, 3, 4),

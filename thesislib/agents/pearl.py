@@ -28,6 +28,8 @@ agent's seed (so they are the same on every device) and are then moved to the de
 from __future__ import annotations
 
 import math
+import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -44,6 +46,7 @@ from .baselines import random_walk
 
 Planner = Literal["mppi", "random_shooting"]
 SystemID = Literal["max_variance", "random_walk"]
+Engine = Literal["eager", "compiled"]
 
 
 @dataclass(frozen=True)
@@ -108,9 +111,18 @@ class PEARLConfig:
     """Largest step of the random walk per control step, in the [-1, 1] action scale."""
     discount: float = 1.0
     """gamma of the planned return sum_t gamma^t r_t over the horizon (Appendix C: 1)."""
+    engine: Engine = "eager"
+    """How the planner's particle step runs: "eager" (the reference) or "compiled" (the
+    step and the reward compiled with ``torch.compile``, once per agent and batch shape;
+    the `default`, `long` and `full` presets). The noise is drawn eagerly from the same
+    generators either way, so the two engines plan with the same random numbers and
+    differ only by floating-point rounding. Where compilation fails the agent warns once
+    and plans eagerly; ``THESISLIB_ENGINE=eager`` forces eager without a warning
+    (measured: docs/ch05.md, "Cost")."""
 
     def __post_init__(self) -> None:
         owner = "PEARLConfig"
+        check_choice(owner, "engine", self.engine, ("eager", "compiled"))
         check_choice(owner, "activation", self.activation, ACTIVATION_CLASSES)
         check_choice(owner, "planner", self.planner, ("mppi", "random_shooting"))
         check_choice(owner, "system_id", self.system_id, ("max_variance", "random_walk"))
@@ -148,6 +160,21 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+def tanh(x: torch.Tensor) -> torch.Tensor:
+    """tanh computed as ``2 sigmoid(2x) - 1``: the same function (within 2e-7 in float32),
+    measured 2.5-2.7x faster than ``torch.tanh`` on a (5, 50, 200) batch on one CPU thread,
+    eager and compiled (docs/ch05.md, "Cost"). It is most of the ensemble's elementwise
+    work in planning."""
+    return 2 * torch.sigmoid(2 * x) - 1
+
+
+class Tanh(nn.Module):
+    """:func:`tanh` as a module (the ensemble's hidden activation for "tanh")."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return tanh(x)
+
+
 def soft_clamp(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
     """Smoothly keep ``x`` within (low, high) (PETS's log-variance bounds)."""
     x = high - nn.functional.softplus(high - x)
@@ -177,7 +204,7 @@ class ProbabilisticEnsemble(nn.Module):
         self.hidden = nn.ModuleList([EnsembleLinear(members, a, b, generator=generator)
                                      for a, b in zip(dims[:-1], dims[1:])])
         self.head = EnsembleLinear(members, dims[-1], 2 * d_out, generator=generator)
-        self.act = activation()
+        self.act = Tanh() if activation is nn.Tanh else activation()
         self.max_logvar = nn.Parameter(torch.full((d_out,), 0.5))
         self.min_logvar = nn.Parameter(torch.full((d_out,), -10.0))
         for name, d, bounds in (("x", d_in, x_bounds), ("y", d_out, y_bounds)):
@@ -208,7 +235,7 @@ class ProbabilisticEnsemble(nn.Module):
             h = self.act(layer(h))
         mean, logvar = self.head(h).chunk(2, dim=-1)
         if self.bounded:
-            mean = torch.tanh(mean)
+            mean = tanh(mean)
         return mean, soft_clamp(logvar, self.min_logvar, self.max_logvar)
 
     def sample(self, x: torch.Tensor, gen: torch.Generator | None = None, *, deterministic: bool = False,
@@ -390,30 +417,44 @@ class MPPIPlanner:
                            .to(U.device))
 
 
+def particle_noise(model: ProbabilisticEnsemble, U: int, M: int, gen: torch.Generator, *,
+                   common_noise: bool = True) -> torch.Tensor:
+    """The standard-normal noise of one particle step, ``(K, U M/K, d)`` in the member-major
+    layout :func:`ensemble_advance` takes. ``common_noise``: particle m draws the same noise
+    for every candidate (common random numbers), so that candidates are compared on the
+    same sampled futures and their return differences come from their actions, not from
+    sampling noise. Each candidate's particles are still a trajectory-sampling estimate;
+    only the comparison between candidates is less noisy."""
+    K, d = model.members, model.d_out
+    if common_noise:
+        return (torch.randn(K, 1, M // K, d, generator=gen, device=gen.device).to(model.device)
+                .expand(K, U, M // K, d).reshape(K, U * (M // K), d))
+    return torch.randn(K, U * (M // K), d, generator=gen, device=gen.device).to(model.device)
+
+
+def ensemble_advance(model: ProbabilisticEnsemble, x: torch.Tensor, eps: torch.Tensor | None) -> torch.Tensor:
+    """The pure part of a particle step: inputs ``x`` ``(U, M, d_in)``, particle m of every
+    candidate advanced by member ``m % K`` in one batched forward pass, with the noise
+    ``eps`` of :func:`particle_noise` (None: the means, a deterministic network) ->
+    ``(U, M, d_out)`` raw next values."""
+    U, M, _ = x.shape
+    K, d = model.members, model.d_out
+    xk = x.view(U, M // K, K, -1).permute(2, 0, 1, 3).reshape(K, U * (M // K), -1)
+    out = model.sample(xk, deterministic=eps is None, eps=eps)  # K x (U M/K) x d
+    return out.view(K, U, M // K, d).permute(1, 2, 0, 3).reshape(U, M, d)
+
+
 def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch.Generator, *,
                   deterministic: bool = False, common_noise: bool = True):
-    """A ``step_fn`` for :class:`MPPIPlanner`: particle m of every candidate is advanced by
-    ensemble member ``m % K``, all members in one batched forward pass.
-
-    ``common_noise``: particle m draws the same Gaussian noise for every candidate (common
-    random numbers), so that candidates are compared on the same sampled futures and
-    their return differences come from their actions, not from sampling noise. Each
-    candidate's particles are still a trajectory-sampling estimate; only the comparison
-    between candidates is less noisy."""
+    """A ``step_fn`` for :class:`MPPIPlanner`: :func:`ensemble_advance` of ``make_input(s,
+    a)`` with the noise of :func:`particle_noise` (see there for ``common_noise``)."""
 
     def step(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         U, M, _ = s.shape
-        K, d = model.members, model.d_out
-        if M % K:
-            raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({K})")
-        x = make_input(s, a)  # U x M x d_in
-        xk = x.view(U, M // K, K, -1).permute(2, 0, 1, 3).reshape(K, U * (M // K), -1)
-        eps = None
-        if common_noise and not deterministic:
-            eps = (torch.randn(K, 1, M // K, d, generator=gen, device=x.device)
-                   .expand(K, U, M // K, d).reshape(K, U * (M // K), d))
-        out = model.sample(xk, gen, deterministic=deterministic, eps=eps)  # K x (U M/K) x d
-        return out.view(K, U, M // K, d).permute(1, 2, 0, 3).reshape(U, M, d)
+        if M % model.members:
+            raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({model.members})")
+        eps = None if deterministic else particle_noise(model, U, M, gen, common_noise=common_noise)
+        return ensemble_advance(model, make_input(s, a), eps)
 
     return step
 
@@ -423,6 +464,34 @@ def planner_flops(cfg: PlannerConfig, d_in: int, d_out: int, layers: int, width:
     dims = [d_in] + [width] * (layers - 1) + [2 * d_out]
     per_sample = sum(2 * a * b for a, b in zip(dims[:-1], dims[1:]))
     return float(per_sample * cfg.candidates * cfg.particles * cfg.horizon * cfg.iterations)
+
+
+class _Compiled:
+    """``fn`` through ``torch.compile`` (inductor, static shapes: one compilation per batch
+    shape). If the compiled call fails where the eager one succeeds, it warns once and runs
+    ``fn`` eagerly from then on; an error that eager ``fn`` raises too is raised as is."""
+
+    def __init__(self, fn: Callable):
+        import torch._dynamo
+
+        cfg = torch._dynamo.config
+        for name in ("recompile_limit", "cache_size_limit"):  # every agent of a worker process
+            if hasattr(cfg, name):
+                setattr(cfg, name, max(getattr(cfg, name), 256))
+        self.fn, self.compiled = fn, torch.compile(fn, fullgraph=True, dynamic=False)
+
+    def __call__(self, *args):
+        if self.compiled is None:
+            return self.fn(*args)
+        try:
+            return self.compiled(*args)
+        except Exception as e:  # noqa: BLE001 - retried eagerly below
+            out = self.fn(*args)  # raises if the inputs, not the compiler, are at fault
+            warnings.warn(f"thesislib: PEARL's compiled planner is unavailable ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0] if str(e) else ''}); planning eagerly", RuntimeWarning,
+                          stacklevel=2)
+            self.compiled = None
+            return out
 
 
 # ============================================================================== agent
@@ -488,6 +557,7 @@ class PEARL:
         self.X, self.Y = [], []
         self.history: list[np.ndarray] = []
         self.model_losses: list[float] = []
+        self._fns: tuple[Callable, Callable] | None = None
 
     # ------------------------------------------------------------------ helpers
     def state(self, obs: np.ndarray) -> np.ndarray:
@@ -504,30 +574,47 @@ class PEARL:
             out[..., j] = obs[..., j] * c - obs[..., i] * s
         return out
 
-    def _step_fn(self, gen: torch.Generator | None = None):
-        """A particle step: learned columns from the ensemble (plus the current value with
+    def _transition(self, s: torch.Tensor, a: torch.Tensor, eps: torch.Tensor | None) -> torch.Tensor:
+        """One particle step, a pure function of its tensors (what the compiled engine
+        compiles): learned columns from the ensemble (plus the current value with
         ``predict_delta``) clipped to the observation bounds, calendar columns rotated,
-        history window shifted. ``gen``: the noise generator (the agent's if None)."""
+        history window shifted; ``eps`` is the step's noise (:func:`particle_noise`)."""
         obs_dim, learned = self.obs_dim, self._learned
+        current = s[..., :obs_dim]
+        out = ensemble_advance(self.model, torch.cat([s, a], -1), eps)  # next value, or change from the current
+        nxt = self.advance_clock(current)
+        value = current[..., learned] + out if self.cfg.predict_delta else out
+        nxt[..., learned] = torch.minimum(torch.maximum(value, self._low[learned]), self._high[learned])
+        return torch.cat([nxt, s[..., :-obs_dim]], -1)  # shift the history window
 
-        def make_input(s, a):
-            return torch.cat([s, a], -1)
+    def _engine(self) -> tuple[Callable, Callable]:
+        """``(transition, reward)`` as the config's engine runs them (built once per agent)."""
+        if self._fns is None:
+            self._fns = (self._transition, self._reward)
+            if self.cfg.engine == "compiled" and os.environ.get("THESISLIB_ENGINE", "").lower() != "eager":
+                self._fns = (_Compiled(self._transition), _Compiled(self._reward))
+        return self._fns
 
-        advance = ensemble_step(self.model, make_input, self.gen if gen is None else gen,
-                                deterministic=self.deterministic)
+    def _step_fn(self, gen: torch.Generator | None = None):
+        """A particle step for the planner: the noise drawn eagerly from ``gen`` (the
+        agent's if None), then :meth:`_transition` on the config's engine."""
+        transition, _ = self._engine()
+        gen = self.gen if gen is None else gen
+        model, det = self.model, self.deterministic
 
         def step(s, a):
-            current = s[..., :obs_dim]
-            out = advance(s, a)  # learned columns: next value, or change from the current one
-            nxt = self.advance_clock(current)
-            value = current[..., learned] + out if self.cfg.predict_delta else out
-            nxt[..., learned] = torch.minimum(torch.maximum(value, self._low[learned]), self._high[learned])
-            return torch.cat([nxt, s[..., :-obs_dim]], -1)  # shift the history window
+            U, M, _ = s.shape
+            if M % model.members:
+                raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({model.members})")
+            return transition(s, a, None if det else particle_noise(model, U, M, gen))
 
         return step
 
     def _reward(self, s, a):
         return self.reward_fn(s[..., : self.obs_dim], a)
+
+    def _planning_reward(self, s, a):
+        return self._engine()[1](s, a)
 
     @property
     def commissioning(self) -> bool:
@@ -542,10 +629,10 @@ class PEARL:
         if len(self.X) < 2:  # nothing to fit yet: explore at random
             return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
         if self.commissioning:
-            return self.planner.plan(self._step_fn(), self._reward, s, objective="variance").astype(np.float32)
+            return self.planner.plan(self._step_fn(), self._planning_reward, s, objective="variance").astype(np.float32)
         if self.cfg.planner == "random_shooting":
-            return self.planner.random_shooting(self._step_fn(), self._reward, s).astype(np.float32)
-        return self.planner.plan(self._step_fn(), self._reward, s, objective="return").astype(np.float32)
+            return self.planner.random_shooting(self._step_fn(), self._planning_reward, s).astype(np.float32)
+        return self.planner.plan(self._step_fn(), self._planning_reward, s, objective="return").astype(np.float32)
 
     def observe(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray, *,
                 refit: bool | None = None) -> None:
