@@ -4,8 +4,11 @@
 (:mod:`thesislib.agents.networks`) -- for ``steps`` gradient steps on an
 :class:`~thesislib.data.dataset.OfflineDataset`, evaluating every ``eval_every`` steps
 with the thesis's protocol (:mod:`thesislib.evaluation`). Seed ``k`` draws its batches
-from its own generator (``numpy.random.default_rng([seed, 0])``), so a stacked run's
-seed ``k`` sees exactly the batches a separate run of seed ``k`` would.
+from its own generator, so a stacked run's seed ``k`` sees exactly the batches a separate
+run of seed ``k`` would. The batches are drawn on tensors on the agent's device
+(:class:`~thesislib.data.batches.TensorBatches`, a ``torch.Generator`` per seed);
+``sampler="numpy"`` draws them with the numpy samplers instead
+(``numpy.random.default_rng([seed, 0])``), the stream of the package's earlier results.
 
 Inside a cached run (:class:`thesislib.results.RunContext`) the loop checkpoints after
 every evaluation -- agent, batch generators, history -- and a killed run resumes from its
@@ -43,6 +46,10 @@ class EvalProtocolConfig:
     """Reward-labelled states z is inferred from at evaluation (Eq. (z inference))."""
 
 
+#: how :func:`train` draws its batches
+SAMPLERS = ("torch", "numpy")
+
+
 def _batch_rngs(seeds: Sequence[int]) -> list[np.random.Generator]:
     return [np.random.default_rng([int(s), 0]) for s in seeds]
 
@@ -76,7 +83,8 @@ def _takes_step(evaluate: Callable) -> bool:
 def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
           eval_every: int | None = None, evaluate: Callable[[Any], dict] | None = None,
           ctx: RunContext | None = None, progress: bool = False, log_every: int = 100,
-          on_step: Callable[[int, dict], None] | None = None, views: dict | None = None) -> dict:
+          on_step: Callable[[int, dict], None] | None = None, views: dict | None = None,
+          sampler: str = "torch") -> dict:
     """Train ``agent`` for ``steps`` updates; evaluate every ``eval_every`` steps and at the end.
 
     An agent with a ``sequence_length`` (FB-M, FB-stack) trains on trajectory windows
@@ -88,8 +96,11 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
     where ``log`` holds the metrics every ``log_every`` steps (means over seeds).
     ``evaluate`` is called as ``evaluate(agent)``, or ``evaluate(agent, step)`` where it
     takes two arguments (Chapter 4 draws fresh reward labels per evaluation, seeded by the
-    step, so a resumed run draws the same ones).
+    step, so a resumed run draws the same ones). ``sampler``: "torch" (batches drawn on
+    tensors on the agent's device) or "numpy" (see the module docstring).
     """
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be one of {SAMPLERS}, not {sampler!r}")
     if steps <= 0 or batch_size <= 0:
         raise ValueError(f"steps and batch_size must be positive, got {steps} and {batch_size}")
     if dataset.obs_dim != agent.obs_dim or dataset.action_dim != agent.action_dim:
@@ -99,20 +110,40 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
     needs_reward = getattr(agent, "needs_reward", False)
     if needs_reward and dataset.reward is None:
         raise ValueError(f"{method} trains on reward-labelled data, but dataset {dataset.name!r} has no rewards")
-    rngs = _batch_rngs(agent.seeds)
+    future_gamma = getattr(agent, "future_gamma", None)
+    views = dict(views or {})
+    seq_len = getattr(agent, "sequence_length", 0) or (2 if views else 0)
+    if sampler == "torch":
+        from .data.batches import TensorBatches
+
+        batches = TensorBatches(dataset, agent.seeds, device=getattr(agent, "device", "cpu"), future_gamma=future_gamma,
+                                window=seq_len, **views)
+        draw, sampler_state, load_sampler = (lambda: batches.sample(batch_size)), batches.state, batches.load_state
+    else:
+        from .data.sequences import sample_stacked_sequences
+
+        rngs = _batch_rngs(agent.seeds)
+
+        def draw():
+            return (sample_stacked_sequences(dataset, rngs, batch_size, seq_len, **views) if seq_len
+                    else sample_stacked(dataset, rngs, batch_size, future_gamma))
+
+        def sampler_state():
+            return [r.bit_generator.state for r in rngs]
+
+        def load_sampler(states):
+            if len(states) != len(rngs) or not all(isinstance(s, dict) for s in states):
+                raise ValueError("this checkpoint was written by the torch sampler: resume it with "
+                                 "train(..., sampler='torch')")
+            for rng, s in zip(rngs, states):
+                rng.bit_generator.state = s
     state = {"eval_steps": [], "evaluations": [], "log": {"step": []}}
     start = 0
     if ctx is not None and (resumed := ctx.resume()) is not None:
         saved, start = resumed
         agent.load_state_dict(saved["agent"])
-        for rng, s in zip(rngs, saved["rngs"]):
-            rng.bit_generator.state = s
+        load_sampler(saved["rngs"])
         state = saved["history"]
-    future_gamma = getattr(agent, "future_gamma", None)
-    views = dict(views or {})
-    seq_len = getattr(agent, "sequence_length", 0) or (2 if views else 0)
-    if seq_len:
-        from .data.sequences import sample_stacked_sequences
     eval_at = set(range(eval_every, steps + 1, eval_every)) if eval_every else set()
     eval_at.add(steps)
 
@@ -126,8 +157,7 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
     lazy = getattr(agent, "update_tensors", None)
     checked = start
     for step in range(start + 1, steps + 1):
-        batch = (sample_stacked_sequences(dataset, rngs, batch_size, seq_len, **views) if seq_len
-                 else sample_stacked(dataset, rngs, batch_size, future_gamma))
+        batch = draw()
         if lazy is None:
             metrics = agent.update(batch, step)
             _check(metrics, method, step, ctx)
@@ -156,7 +186,7 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
                 state["evaluations"].append({t: np.asarray(v).tolist() for t, v in result.items()})
             if ctx is not None:
                 ctx.checkpoint({"agent": agent.state_dict(),
-                                "rngs": [r.bit_generator.state for r in rngs],
+                                "rngs": sampler_state(),
                                 "history": state}, step)
     bar.close()
     state["train_seconds"] = time.perf_counter() - t0
