@@ -138,11 +138,8 @@ def _build(agent) -> Callable:
     """The pure update of ``agent``'s kind; ``agent`` is the template whose networks give
     the structure (every parameter is swapped in) and whose config gives the constants."""
     nets, cfg = agent.nets, agent.cfg
-    names = [n for n, _ in nets.named_parameters()]
-    fb_names = [n for n in names if n.startswith(("F.", "B."))]
-    actor_names = [n for n in names if n.startswith("actor.")]
-    target_names = [n for n in names if n.startswith(("F_target.", "B_target."))]
-    source_of = {n: n.replace("_target.", ".", 1) for n in target_names}
+    names = _names(agent, _fb_layout(agent))
+    fb_names, actor_names, target_names = names["fb"], names["actor"], names["targets"]
     buffers = dict(nets.named_buffers())  # constants (FB-stack's device anchor), read as they are
     h_fb, h_actor = _hyper(agent.fb_opt), _hyper(agent.actor_opt)
     conservative = agent.conservative != "none"
@@ -160,38 +157,22 @@ def _build(agent) -> Callable:
         return agent.actor_objective(n, context, noise)
 
     def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, r: dict, seq: dict | None = None) -> dict:
-        actor_p = {k: P[k] for k in actor_names}
-
-        def objective(fb_p):
-            dual = {}
-            alpha_of = _alpha_step(opt, h_alpha, budget, dual)
-
-            loss, (context, out) = torch.func.functional_call(
-                nets, {**fb_p, **actor_p, **T, **buffers}, (fb_fn, obs, action, next_obs, discount, seq, r, alpha_of),
-                strict=True)
+        def fb_loss(n):
+            dual = {}  # α's new state leaves through the aux output
+            loss, (context, out) = fb_fn(n, obs, action, next_obs, discount, seq, r,
+                                         _alpha_step(opt, h_alpha, budget, dual))
             return loss, (context, out, dual)
 
-        fb_p = {k: P[k] for k in fb_names}
-        grads, (_, (context, out, dual)) = torch.func.grad_and_value(objective, has_aux=True)(fb_p)
-        g = [grads[k] for k in fb_names]
-        if clip is not None:  # element-wise clamp (Appendix G, VC-FB update step)
-            g = [x.clamp(-clip, clip) for x in g]
-        adam_([P[k] for k in fb_names], g, opt["fb_m"], opt["fb_v"], opt["fb_t"], **h_fb)
+        # element-wise clamp of F's, B's and the actor's gradients (Appendix G, VC-FB update
+        # step; the reference's update_actor clamps the actor's too)
+        context, out, dual = _grad_step(nets, P, T, opt, "fb", fb_names, actor_names, fb_loss, h_fb, clip=clip,
+                                        constants=buffers)
         for k, v in dual.items():
             opt[k].copy_(v)
-
-        def actor_objective(a_p):
-            pi = torch.func.functional_call(nets, {**{k: P[k] for k in fb_names}, **a_p, **T, **buffers},
-                                            (actor_fn, context, r["noise"], seq), strict=True)
-            return pi.sum(), pi.detach()
-
-        a_grads, (_, pi_loss) = torch.func.grad_and_value(actor_objective, has_aux=True)(actor_p)
-        ga = [a_grads[k] for k in actor_names]
-        if clip is not None:  # the actor's gradients are clamped too (the reference's update_actor)
-            ga = [x.clamp(-clip, clip) for x in ga]
-        adam_([P[k] for k in actor_names], ga, opt["actor_m"], opt["actor_v"], opt["actor_t"], **h_actor)
-        for k in target_names:  # Polyak targets
-            T[k].lerp_(P[source_of[k]], polyak)
+        pi_loss = _grad_step(nets, P, T, opt, "actor", actor_names, fb_names,
+                             lambda n: _with_value(actor_fn(n, context, r["noise"], seq)), h_actor, clip=clip,
+                             constants=buffers)
+        _polyak_(T, P, target_names, polyak)
         out = {**out, "actor_loss": pi_loss}
         return {k: v.float().mean() for k, v in out.items()}
 
@@ -245,6 +226,23 @@ class Layout:
     carried: tuple[str, ...] = ()
 
 
+def _polyak_(T: dict, P: dict, names, rate: float | Callable[[str], float]) -> None:
+    """The Polyak averages, in place: each target ``T[k]`` of ``names`` moves to its online
+    parameter (``k`` without ``_target``) by ``lerp`` with weight ``rate`` (a number, or a
+    function of the target's name), as the eager agents' ``soft_update``."""
+    for k in names:
+        T[k].lerp_(P[k.replace("_target.", ".", 1)], rate(k) if callable(rate) else rate)
+
+
+def _names(agent, layout: Layout) -> dict[str, list[str]]:
+    """The parameter names each of ``layout``'s optimiser groups trains, and (``"targets"``)
+    its Polyak targets', in the networks' order: the one place where a step and
+    :meth:`Step.rebind` learn them from the layout's prefixes."""
+    names = [n for n, _ in agent.nets.named_parameters()]
+    out = {group: [n for n in names if n.startswith(prefixes)] for group, (prefixes, _) in layout.groups.items()}
+    return out | {"targets": [n for n in names if n.startswith(layout.targets)]}
+
+
 class Step:
     """A pure step bound to one agent's tensors, as ``step(P, T, opt, *inputs)`` reads them:
     ``P`` the trained parameters by name, ``T`` the targets, ``opt`` every optimiser's Adam
@@ -259,14 +257,14 @@ class Step:
 
     def rebind(self) -> None:
         a, lay = self.agent, self.layout
-        named = dict(a.nets.named_parameters())
+        named, names = dict(a.nets.named_parameters()), _names(a, lay)
         self.P = {k: p.detach() for k, p in named.items() if not k.startswith(lay.targets)}
         self.T = {k: p.detach() for k, p in named.items() if k.startswith(lay.targets)}
         opt = {}
         for group, (prefixes, attr) in lay.groups.items():
             params, m, v, t = _adam_state(getattr(a, attr))
             # the engine indexes parameters by name: the optimiser must hold them in the nets' order
-            order = [k for k in named if k.startswith(prefixes)]
+            order = names[group]
             if [self.P[k].data_ptr() for k in order] != [p.data_ptr() for p in params]:
                 raise EngineUnavailable(f"the {group} optimiser's parameters are not the networks' in order")
             opt |= {f"{group}_m": m, f"{group}_v": v, f"{group}_t": t}
@@ -318,18 +316,23 @@ def compiled_fb_step(agent) -> Step | None:
 # --------------------------------------------------------------------------------------
 # CQL (the offline baseline of Chapter 3)
 # --------------------------------------------------------------------------------------
-def _grad_step(nets, P, T, opt, group: str, keys: list, others: list, fn: Callable, h: dict):
+def _grad_step(nets, P, T, opt, group: str, keys: list, others: list, fn: Callable, h: dict, *,
+               clip: float | None = None, constants: dict | None = None):
     """Adam on the parameters ``keys`` (optimiser ``group``) down the gradient of
-    ``fn(nets) -> (per-seed loss, aux)``, with the ``others`` and the targets read as they
-    are; returns ``aux``."""
+    ``fn(nets) -> (per-seed loss, aux)``, with the ``others``, the targets and the
+    ``constants`` (buffers) read as they are; ``clip`` clamps the gradient element-wise
+    first. Returns ``aux``."""
 
     def loss_of(p):
-        loss, aux = torch.func.functional_call(nets, {**p, **{k: P[k] for k in others}, **T}, (fn,), strict=True)
+        swapped = {**p, **{k: P[k] for k in others}, **T, **(constants or {})}
+        loss, aux = torch.func.functional_call(nets, swapped, (fn,), strict=True)
         return loss.sum(), aux
 
     grads, (_, aux) = torch.func.grad_and_value(loss_of, has_aux=True)({k: P[k] for k in keys})
-    adam_([P[k] for k in keys], [grads[k] for k in keys], opt[f"{group}_m"], opt[f"{group}_v"], opt[f"{group}_t"],
-          **h)
+    g = [grads[k] for k in keys]
+    if clip is not None:
+        g = [x.clamp(-clip, clip) for x in g]
+    adam_([P[k] for k in keys], g, opt[f"{group}_m"], opt[f"{group}_v"], opt[f"{group}_t"], **h)
     return aux
 
 
@@ -341,10 +344,8 @@ def _build_cql(agent) -> Callable:
     nets, cfg = agent.nets, agent.cfg
     if cfg.cql_lagrange:
         raise EngineUnavailable("the compiled CQL step implements the thesis's fixed α (cql_lagrange=False)")
-    names = [n for n, _ in nets.named_parameters()]
-    critic_names = [n for n in names if n.startswith("critic.")]
-    actor_names = [n for n in names if n.startswith("actor.")]
-    target_names = [n for n in names if n.startswith("critic_target.")]
+    names = _names(agent, _cql_layout(agent))
+    critic_names, actor_names, target_names = names["critic"], names["actor"], names["targets"]
     h_c, h_a, h_t = _hyper(agent.critic_opt), _hyper(agent.actor_opt), _hyper(agent.temperature_opt)
     polyak, H = float(cfg.cql_polyak), float(agent.target_entropy)
 
@@ -370,8 +371,7 @@ def _build_cql(agent) -> Callable:
         a_out, new = _grad_step(nets, P, T, opt, "actor", actor_names, critic_names, actor_loss, h_a)
         for k, v in new.items():
             opt[k].copy_(v)
-        for k in target_names:
-            T[k].lerp_(P[k.replace("critic_target.", "critic.", 1)], polyak)
+        _polyak_(T, P, target_names, polyak)
         return {k: v.float().mean() for k, v in {**out, **a_out}.items()}
 
     return step
@@ -401,8 +401,8 @@ def _build_td3(agent) -> Callable:
     :meth:`~.offline.TD3.actor_objective` when ``actor_step`` (every ``td3_actor_delay``
     updates; a Python flag, so a delayed TD3 compiles two variants), then the targets."""
     nets, cfg = agent.nets, agent.cfg
-    names = [n for n, _ in nets.named_parameters()]
-    critic, actor = ([n for n in names if n.startswith(p)] for p in ("critic.", "actor."))
+    names = _names(agent, _td3_layout(agent))
+    critic, actor = names["critic"], names["actor"]
     h_c, h_a, polyak = _hyper(agent.critic_opt), _hyper(agent.actor_opt), float(cfg.polyak)
 
     def step(P: dict, T: dict, opt: dict, obs, action, next_obs, reward, gamma, r: dict, actor_step: bool) -> dict:
@@ -412,9 +412,7 @@ def _build_td3(agent) -> Callable:
             out["actor_loss"] = _grad_step(nets, P, T, opt, "actor", actor, critic,
                                            lambda n: _with_value(agent.actor_objective(obs, r)),
                                            h_a)
-        for k in T:
-            if k.startswith("critic_target.") or actor_step:
-                T[k].lerp_(P[k.replace("_target.", ".", 1)], polyak)
+        _polyak_(T, P, [k for k in T if actor_step or k.startswith("critic_target.")], polyak)
         return {k: v.float().mean() for k, v in out.items()}
 
     return step
@@ -437,8 +435,8 @@ def _build_gciql(agent) -> Callable:
     :meth:`~.offline.GCIQL.value_objective`, the actor's AWR step of
     :meth:`~.offline.GCIQL.actor_objective` at the advantage from before it, the target."""
     nets, cfg = agent.nets, agent.cfg
-    names = [n for n, _ in nets.named_parameters()]
-    value, actor = ([n for n in names if n.startswith(p)] for p in ("value.", "actor."))
+    names = _names(agent, _gciql_layout(agent))
+    value, actor = names["value"], names["actor"]
     h_v, h_a, polyak = _hyper(agent.value_opt), _hyper(agent.actor_opt), float(cfg.polyak)
 
     def step(P: dict, T: dict, opt: dict, obs, action, next_obs, discount, future_obs, r: dict) -> dict:
@@ -446,8 +444,7 @@ def _build_gciql(agent) -> Callable:
                                   lambda n: agent.value_objective(obs, next_obs, discount, future_obs, r), h_v)
         out["actor_loss"] = _grad_step(nets, P, T, opt, "actor", actor, value,
                                        lambda n: _with_value(agent.actor_objective(obs, action, context)), h_a)
-        for k in T:
-            T[k].lerp_(P[k.replace("_target.", ".", 1)], polyak)
+        _polyak_(T, P, T, polyak)
         return {k: v.float().mean() for k, v in out.items()}
 
     return step
@@ -480,11 +477,8 @@ def _build_sf(agent) -> Callable:
     Adam on each, HILP's running feature mean, the actor's step of
     :meth:`~.sf.SF.actor_objective` at the updated ψ, then the Polyak / EMA targets."""
     nets, cfg = agent.nets, agent.cfg
-    names = [n for n, _ in nets.named_parameters()]
-    psi_names = [n for n in names if n.startswith("psi.")]
-    phi_names = [n for n in names if n.startswith("phi.")]
-    actor_names = [n for n in names if n.startswith("actor.")]
-    target_names = [n for n in names if n.startswith(("psi_target.", "phi_target."))]
+    names = _names(agent, _sf_layout(agent))
+    psi_names, phi_names, actor_names, target_names = names["psi"], names["phi"], names["actor"], names["targets"]
     h_psi, h_phi, h_actor = _hyper(agent.psi_opt), _hyper(agent.phi_opt), _hyper(agent.actor_opt)
     h_alpha = _hyper(agent.alpha_opt) if agent.conservative != "none" else None
     hilp = agent.features_kind == "hilp"
@@ -519,9 +513,7 @@ def _build_sf(agent) -> Callable:
 
         pi_loss = _grad_step(nets, P, T, opt, "actor", actor_names, (*psi_names, *phi_names),
                              lambda n: _with_value(agent.actor_objective(context, r["noise"])), h_actor)
-        for k in target_names:
-            prefix = k[:k.index(".") + 1]
-            T[k].lerp_(P[k.replace("_target.", ".", 1)], rate[prefix])
+        _polyak_(T, P, target_names, lambda k: rate[k[:k.index(".") + 1]])
         return {k: v.float().mean() for k, v in {**out, "actor_loss": pi_loss}.items()}
 
     return step
