@@ -113,36 +113,17 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
     future_gamma = getattr(agent, "future_gamma", None)
     views = dict(views or {})
     seq_len = getattr(agent, "sequence_length", 0) or (2 if views else 0)
-    if sampler == "torch":
-        from .data.batches import TensorBatches
+    from .data.batches import NumpyBatches, TensorBatches
 
-        batches = TensorBatches(dataset, agent.seeds, device=getattr(agent, "device", "cpu"), future_gamma=future_gamma,
-                                window=seq_len, **views)
-        draw, sampler_state, load_sampler = (lambda: batches.sample(batch_size)), batches.state, batches.load_state
-    else:
-        from .data.sequences import sample_stacked_sequences
-
-        rngs = _batch_rngs(agent.seeds)
-
-        def draw():
-            return (sample_stacked_sequences(dataset, rngs, batch_size, seq_len, **views) if seq_len
-                    else sample_stacked(dataset, rngs, batch_size, future_gamma))
-
-        def sampler_state():
-            return [r.bit_generator.state for r in rngs]
-
-        def load_sampler(states):
-            if len(states) != len(rngs) or not all(isinstance(s, dict) for s in states):
-                raise ValueError("this checkpoint was written by the torch sampler: resume it with "
-                                 "train(..., sampler='torch')")
-            for rng, s in zip(rngs, states):
-                rng.bit_generator.state = s
+    sample_with = TensorBatches if sampler == "torch" else NumpyBatches
+    batches = sample_with(dataset, agent.seeds, device=getattr(agent, "device", "cpu"), future_gamma=future_gamma,
+                          window=seq_len, **views)
     state = {"eval_steps": [], "evaluations": [], "log": {"step": []}}
     start = 0
     if ctx is not None and (resumed := ctx.resume()) is not None:
         saved, start = resumed
         agent.load_state_dict(saved["agent"])
-        load_sampler(saved["rngs"])
+        batches.load_state(saved["rngs"])
         state = saved["history"]
     eval_at = set(range(eval_every, steps + 1, eval_every)) if eval_every else set()
     eval_at.add(steps)
@@ -157,7 +138,7 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
     lazy = getattr(agent, "update_tensors", None)
     checked = start
     for step in range(start + 1, steps + 1):
-        batch = draw()
+        batch = batches.sample(batch_size)
         if lazy is None:
             metrics = agent.update(batch, step)
             _check(metrics, method, step, ctx)
@@ -186,7 +167,7 @@ def train(agent, dataset, *, steps: int, batch_size: int, method: str = "agent",
                 state["evaluations"].append({t: np.asarray(v).tolist() for t, v in result.items()})
             if ctx is not None:
                 ctx.checkpoint({"agent": agent.state_dict(),
-                                "rngs": sampler_state(),
+                                "rngs": batches.state(),
                                 "history": state}, step)
     bar.close()
     state["train_seconds"] = time.perf_counter() - t0

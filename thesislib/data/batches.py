@@ -12,8 +12,8 @@ Seed ``s`` draws from its own generator, seeded from ``numpy.random.SeedSequence
 0])``, and its draws do not depend on which other seeds share the run: seed ``k`` of a
 stacked run sees exactly the batches a separate run of seed ``k`` would. The stream is
 not numpy's: a run sampled with :class:`TensorBatches` sees other batches than one
-sampled with the numpy samplers (``train(..., sampler="numpy")``), so its numbers differ
-from the numpy stream's as another seed's would.
+sampled with the numpy samplers (:class:`NumpyBatches`, ``train(..., sampler="numpy")``),
+so its numbers differ from the numpy stream's as another seed's would.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from .dataset import OfflineDataset
+from .sequences import sample_stacked_sequences
 
 
 def seed_generator(seed: int, device: torch.device | str = "cpu", stream: int = 0) -> torch.Generator:
@@ -132,3 +133,35 @@ class TensorBatches:
                              "checkpoint of the numpy sampler resumes with train(..., sampler='numpy')")
         for g, s in zip(self.generators, states):
             g.set_state(s.cpu())
+
+
+class NumpyBatches:
+    """The numpy batch stream, with :class:`TensorBatches`'s interface: seed ``s`` draws
+    from ``numpy.random.default_rng([s, 0])`` through
+    :func:`thesislib.training.sample_stacked` (``window``:
+    :func:`.sequences.sample_stacked_sequences` with the views), as every run did before
+    the tensor sampler. ``device`` is accepted and unused: the arrays stay in numpy."""
+
+    def __init__(self, dataset: OfflineDataset, seeds: Sequence[int], *, device=None,
+                 future_gamma: float | None = None, window: int = 0, **views):
+        from ..training import _batch_rngs
+
+        self.dataset, self.future_gamma, self.window, self.views = dataset, future_gamma, int(window), views
+        self.rngs = _batch_rngs(seeds)
+
+    def sample(self, batch_size: int) -> dict[str, np.ndarray]:
+        from ..training import sample_stacked
+
+        if self.window:
+            return sample_stacked_sequences(self.dataset, self.rngs, batch_size, self.window, **self.views)
+        return sample_stacked(self.dataset, self.rngs, batch_size, self.future_gamma)
+
+    def state(self) -> list[dict]:
+        return [r.bit_generator.state for r in self.rngs]
+
+    def load_state(self, states: Sequence[dict]) -> None:
+        if len(states) != len(self.rngs) or not all(isinstance(s, dict) for s in states):
+            raise ValueError("this checkpoint was written by the torch sampler: resume it with "
+                             "train(..., sampler='torch')")
+        for rng, s in zip(self.rngs, states):
+            rng.bit_generator.state = s
