@@ -290,3 +290,17 @@ def test_a_claim_not_decided_is_shown_apart_from_holds_and_fails(tmp_path):
     page = S.verdict_table(rows, "claim")
     assert page.count("✔ holds</td>") == 1 and page.count("✘ does not hold</td>") == 1
     assert page.count("– not decided</td>") == 1
+
+
+def test_readme_results_at_a_glance_counts_the_committed_verdicts():
+    """Each chapter's row of "Results at a glance" gives the claim counts of its committed
+    ``figures/chNN/verdicts.csv``: a regeneration that moves a verdict must move the row."""
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Results at a glance", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| (\d) \| (\d+) of (\d+) \| (\d+) \| (\d+) \|", section, flags=re.M)
+    assert {int(r[0]) for r in rows} == {2, 3, 4, 5}, rows
+    for chapter, holds, total, fails, undecided in rows:
+        path = REPO / "figures" / f"ch{int(chapter):02d}" / "verdicts.csv"
+        states = [v["state"] for v in S.read_verdicts(path) if v["kind"] == "claim"]
+        counted = (states.count("holds"), len(states), states.count("does not hold"), states.count("not decided"))
+        assert tuple(map(int, (holds, total, fails, undecided))) == counted, (chapter, counted)
