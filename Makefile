@@ -33,7 +33,9 @@ $(UV):
 
 $(STAMP): environment.lock pyproject.toml | $(UV)
 	$(UV) venv -q --allow-existing --python "$(PYTHON312)" $(VENV)
-	$(UV) pip sync -q --require-hashes --python $(VENV)/bin/python environment.lock
+	# bytecode compiled once at install: where PYTHONDONTWRITEBYTECODE is set (containers, CI)
+	# every process would otherwise recompile torch's sources, ~10 s per import of torch alone
+	$(UV) pip sync -q --require-hashes --compile-bytecode --python $(VENV)/bin/python environment.lock
 	$(UV) pip install -q --no-deps --python $(VENV)/bin/python -e .
 	touch $(STAMP)
 
