@@ -49,7 +49,7 @@ def random_walker(root: Path, episodes: int) -> str:
     return "random"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--method", default="fbm", choices=["fbm", "fb", "fb_stack", "hilp"])
     ap.add_argument("--memory", default="gru", choices=["gru", "transformer", "s4d"])
@@ -59,9 +59,11 @@ def main() -> None:
     ap.add_argument("--root", default=None, help="an ExORL-layout root holding walker/<algo>/buffer")
     ap.add_argument("--algo", default="rnd", help="the dataset under --root")
     ap.add_argument("--episodes", type=int, default=20, help="random walker episodes when --root is not given")
+    ap.add_argument("--engine", default=None, choices=["compiled", "eager"], help="default: the preset's")
+    ap.add_argument("--max-episode-steps", type=int, default=None, help="default: the preset's (full episodes)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.steps <= 0 or args.eval_every <= 0:
         raise SystemExit("--steps and --eval-every must be positive")
     torch.set_num_threads(args.threads)
@@ -78,6 +80,8 @@ def main() -> None:
     if args.method == "fbm":
         cfg = dataclasses.replace(cfg, **ch04.memory_changes(cfg, args.memory, pc.memory_state_size,
                                                              pc.memory_gru_state_size))
+    if args.engine:
+        cfg = dataclasses.replace(cfg, engine=args.engine)
     if args.root is None:
         root = Path(tempfile.mkdtemp(prefix="profile-walker-"))
         algo = random_walker(root, args.episodes)
@@ -88,7 +92,7 @@ def main() -> None:
                              config=cfg, observation=pc.memory_observation, route="all", seeds=seeds,
                              tasks=training.domain_tasks("walker"), steps=args.steps, eval_every=args.eval_every,
                              eval_episodes=cfg.eval_episodes, labels=cfg.z_inference_labels,
-                             max_episode_steps=pc.max_episode_steps, noise_std=pc.noise_std,
+                             max_episode_steps=args.max_episode_steps or pc.max_episode_steps, noise_std=pc.noise_std,
                              flicker_prob=pc.flicker_prob)
 
     T: dict[str, list[float]] = collections.defaultdict(list)
@@ -146,7 +150,7 @@ def main() -> None:
         rows = [r for r in old.get("runs", []) if (r["method"], r.get("memory"), r["seeds"]) !=
                 (row["method"], row["memory"], row["seeds"])] + [row]
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_text(json.dumps(dict(device=platform.machine(), threads=args.threads, torch=torch.__version__,
+        out_path.write_text(json.dumps(dict(max_episode_steps=args.max_episode_steps,device=platform.machine(), threads=args.threads, torch=torch.__version__,
                                             load_average_1min=os.getloadavg()[0], runs=rows), indent=1) + "\n")
         print(f"wrote {out_path}")
 

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fixtures.scripts import benchmark_script
 from thesislib import regenerate as RG
 from thesislib.experiments import ch04 as X
 from thesislib.experiments import ch04_runs as R
@@ -437,3 +438,21 @@ def test_memory_models_figure_shows_every_bar_and_its_ci():
     for ax in fig.axes:
         bottom, top = ax.get_ylim()
         assert bottom == 0 and top >= 36 + 20
+
+
+def test_the_run_profile_times_a_real_run_and_restores_what_it_wrapped(walker_data, tmp_path):
+    """benchmarks/profile_pomdp_run.py runs the real pomdp_run (eager, 4 updates, short
+    episodes) and splits its time; every function it wrapped is the original again after."""
+    from thesislib import evaluation, training
+
+    before = (training.train, training.task_labels, evaluation.Evaluator.__call__)
+    prof = benchmark_script("profile_pomdp_run")
+    out = tmp_path / "profile.json"
+    prof.main(["--method", "fb", "--engine", "eager", "--steps", "4", "--eval-every", "2", "--max-episode-steps", "5",
+               "--root", walker_data, "--algo", "random", "--out", str(out)])
+    (row,) = json.loads(out.read_text())["runs"]
+    assert row["engine"] == "eager" and row["evaluations"] == 2 and row["steps"] == 4
+    assert row["seconds"]["updates"] >= 0 and row["seconds"]["evaluation rollouts"] > 0
+    assert row["seconds"]["reward labels"] > 0 and row["labels_s_each"] > 0
+    assert abs(sum(row["share"].values()) - 1) < 1e-9 and row["seconds"]["other"] > -1e-3
+    assert (training.train, training.task_labels, evaluation.Evaluator.__call__) == before
