@@ -135,6 +135,7 @@ def main(argv=None) -> None:
     parts["other"] = total - sum(parts.values())
     row = dict(method=args.method, memory=args.memory if args.method == "fbm" else None, seeds=list(seeds),
                engine=engine, steps=args.steps, eval_every=args.eval_every, evaluations=len(T["evaluation rollouts"]),
+               max_episode_steps=run.max_episode_steps,
                batch=cfg.batch_size, transitions=out["transitions"], total_s=total,
                seconds=parts, share={k: v / total for k, v in parts.items()},
                share_without_compile={k: v / (total - first) for k, v in parts.items() if k != "first update (compiles)"},
@@ -143,14 +144,15 @@ def main(argv=None) -> None:
                labels_s_each=float(np.mean(T["reward labels"])))
     for k, v in parts.items():
         print(f"{k:26s} {v:8.1f} s  {100 * v / total:5.1f}%", flush=True)
-    print(f"total {total:.1f} s; median update {row['update_ms_median']:.1f} ms ({engine})")
+    median = "" if row["update_ms_median"] is None else f"; median update {row['update_ms_median']:.1f} ms"
+    print(f"total {total:.1f} s{median} ({engine})")
     if args.out:
         out_path = Path(args.out)
         old = json.loads(out_path.read_text()) if out_path.exists() else {}
         rows = [r for r in old.get("runs", []) if (r["method"], r.get("memory"), r["seeds"]) !=
                 (row["method"], row["memory"], row["seeds"])] + [row]
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_text(json.dumps(dict(max_episode_steps=args.max_episode_steps,device=platform.machine(), threads=args.threads, torch=torch.__version__,
+        out_path.write_text(json.dumps(dict(device=platform.machine(), threads=args.threads, torch=torch.__version__,
                                             load_average_1min=os.getloadavg()[0], runs=rows), indent=1) + "\n")
         print(f"wrote {out_path}")
 

@@ -452,6 +452,7 @@ def test_the_run_profile_times_a_real_run_and_restores_what_it_wrapped(walker_da
                "--root", walker_data, "--algo", "random", "--out", str(out)])
     (row,) = json.loads(out.read_text())["runs"]
     assert row["engine"] == "eager" and row["evaluations"] == 2 and row["steps"] == 4
+    assert row["max_episode_steps"] == 5
     assert row["seconds"]["updates"] >= 0 and row["seconds"]["evaluation rollouts"] > 0
     assert row["seconds"]["reward labels"] > 0 and row["labels_s_each"] > 0
     assert abs(sum(row["share"].values()) - 1) < 1e-9 and row["seconds"]["other"] > -1e-3
