@@ -66,7 +66,10 @@
 # 2022): $U = 25$ candidates from $\mathcal{N}(\mu, \sigma)$, the top 20% re-weighted by
 # $\exp(\tau \, z)$ and momentum 0.1 on the mean, 5 iterations; every control step starts
 # from the thesis's initial Gaussian, $\mu^0 = 0$ (mid-range setpoints) and $\sigma^0 = 0.25$,
-# as the thesis's code does. Warm-starting from the shifted last plan (Hansen et al. 2022;
+# as the thesis's code does. Trajectory sampling uses Appendix C's $M = 10$ particles at
+# `long` and `full`; `default` uses $M = 5$, one per ensemble member
+# (`presets.DEFAULT_PEARL_PARTICLES`), which halves PEARL's planning so that the chapter
+# fits its 90 minutes on 2 cores (docs/ch05.md, "Cost"). Warm-starting from the shifted last plan (Hansen et al. 2022;
 # `PEARLConfig.warm_start`, this package's earlier choice) made PEARL execute noise: in
 # every setpoint the model is indifferent to, each step's elite noise was carried into the
 # next step's start, so the executed setpoints random-walked towards their bounds
@@ -122,6 +125,9 @@ buildings = check_buildings([f"office_{c}" for c in bcfg.climates] + list(bcfg.b
 decomposition_building = bcfg.decomposition_building if bcfg.decomposition_building in buildings else buildings[0]
 print(f"preset {preset.name!r}: {bcfg.simulated_days} simulated days from {bcfg.start}, {bcfg.runs} run(s); "
       f"buildings {buildings} (decomposition and system ID: {decomposition_building}); device {device}")
+pc = bcfg.pearl
+print(f"PEARL's planner: {pc.candidates} candidates x {pc.particles} particles x {pc.mppi_iterations} MPPI iterations "
+      f"over {pc.horizon_minutes} min, a {pc.ensemble}-member ensemble (Appendix C: 25 x 10 x 5 over 300 min, 5 members)")
 
 # %% [markdown]
 # ## Runs

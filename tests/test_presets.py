@@ -2,6 +2,7 @@ import dataclasses
 
 import pytest
 
+from thesislib.agents.pearl import PEARLConfig
 from thesislib.presets import PRESET_NAMES, UnknownPresetError, get_preset
 
 
@@ -62,7 +63,7 @@ def test_sizes_grow_from_smoke_to_full():
 
 def test_long_is_default_with_walker_trained_longer():
     """`long` changes only what it says: walker's updates in Chapters 3-4 and Chapter 5's
-    period and system-ID curve; every maze run is `default`'s own (the same
+    period, system-ID curve and PEARL's particles; every maze run is `default`'s own (the same
     runs, shared in the cache)."""
     from thesislib.experiments import ch03, ch04
 
@@ -74,7 +75,8 @@ def test_long_is_default_with_walker_trained_longer():
     assert (long.buildings.simulated_days, d.buildings.simulated_days) == (10, 4)
     assert long.buildings.decomposition_runs == d.buildings.decomposition_runs == 3
     assert dataclasses.replace(long.buildings, system_id_hours=d.buildings.system_id_hours, system_id_runs=3,
-                               simulated_days=4) == d.buildings
+                               simulated_days=4,
+                               pearl=dataclasses.replace(long.buildings.pearl, particles=5)) == d.buildings
     assert dataclasses.replace(long.conservative, domain_budgets=()) == d.conservative
     src = {dom: ch03.DataSource(dom, "rnd", "/nowhere", "tag", 100_000, True) for dom in ("walker", "point_mass_maze")}
     maze_d = ch03.make_runs(d, "vcfb", src["point_mass_maze"], transitions=100_000, device="cpu")
@@ -98,3 +100,15 @@ def test_pearl_plans_on_the_compiled_engine_at_default_long_and_full_and_eagerly
     for name in ("default", "long", "full"):
         assert get_preset(name).buildings.pearl.engine == "compiled", name
     assert get_preset("smoke").buildings.pearl.engine == "eager"
+
+
+def test_pearl_plans_with_one_particle_per_member_at_default_and_the_thesis_s_ten_at_long_and_full():
+    """`default` halves PEARL's particles to fit Chapter 5 in 90 minutes; `long` and `full`
+    keep Appendix C's M = 10, and every other planner size is Appendix C's at all three."""
+    thesis = PEARLConfig()
+    assert thesis.particles == 10
+    for name, particles in (("default", 5), ("long", 10), ("full", 10)):
+        pearl = get_preset(name).buildings.pearl
+        assert pearl.particles == particles, name
+        assert pearl.particles % pearl.ensemble == 0, name
+        assert (pearl.candidates, pearl.mppi_iterations, pearl.horizon_minutes) == (25, 5, 300), name

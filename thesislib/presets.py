@@ -200,6 +200,12 @@ def _smoke() -> Preset:
     )
 
 
+#: PEARL's trajectory-sampling particles at `default`: one per ensemble member, half of
+#: Appendix C's 10, which halves the planning cost (0.32 -> 0.14 s an action on one thread,
+#: docs/ch05.md "Cost"); `long` and `full` plan with the thesis's 10
+DEFAULT_PEARL_PARTICLES = 5
+
+
 def _default() -> Preset:
     ch3_steps = 8_000  # Chapter 3's learning steps (FB family and offline baselines)
     ch4_steps = 8_000  # Chapter 4's (every method)
@@ -289,14 +295,16 @@ def _default() -> Preset:
                         learning_steps=ch4_steps, hilp_hidden=(64, 64)),
         ),
         # the thesis's three Energym buildings, 5 runs of every stochastic controller (the
-        # deterministic RBC and Constant once), 4 January days, the thesis's planner sizes on
+        # deterministic RBC and Constant once), 4 January days, the thesis's planner sizes
+        # but M = 5 particles (one per ensemble member; Appendix C: 10, kept at `long` and
+        # `full`), which halves PEARL's planning so that the chapter fits 90 minutes here, on
         # the compiled planning engine (docs/ch05.md, "Cost"); the decomposition's 3 runs
         # per cell in Mixed-Use (the thesis's building for it) fit the 4 days;
         # the system-ID model refit after every commissioning step, as PEARL's, so its curve
         # stops at 24 h here (72 h at `long`/`full`); the Sinergym offices only at `full`
         buildings=BuildingsConfig(simulated_days=4, runs=5, climates=(), decomposition_runs=3,
                                   system_id_hours=(0, 3, 6, 12, 24), system_id_runs=3, system_id_refit_every=1,
-                                  pearl=PEARLConfig(engine="compiled")),
+                                  pearl=PEARLConfig(engine="compiled", particles=DEFAULT_PEARL_PARTICLES)),
         # a narrower, faster-learning RND/DIAYN explorer on 16 lock-step environments, one
         # update every 4 environment steps (URLB: 1024 wide, lr 1e-4, one environment, one
         # update every 2); why: docs/agents.md "Datasets" and docs/ch03.md
@@ -322,14 +330,15 @@ def _long() -> Preset:
     budget this CPU affords reached a far goal (the best evaluation step is what a run
     reports). Chapter 5 runs 10 days instead of 4 (the agent decomposition too, 3 runs
     per cell as at `default`), the system-ID curve's 48 and 72 hours (the thesis's seven
-    durations) and 5 system-ID runs."""
+    durations), 5 system-ID runs and PEARL's 10 particles (Appendix C; `default`: 5)."""
     d = _default()
     steps, every = WALKER_STEPS_LONG
     conservative = dataclasses.replace(d.conservative, domain_budgets=(("walker", steps, every),))
     partial = dataclasses.replace(d.partial, fb=dataclasses.replace(d.partial.fb, learning_steps=steps,
                                                                      eval_every=every))
     buildings = dataclasses.replace(d.buildings, simulated_days=10, system_id_runs=5,
-                                    system_id_hours=(0, 3, 6, 12, 24, 48, 72))
+                                    system_id_hours=(0, 3, 6, 12, 24, 48, 72),
+                                    pearl=dataclasses.replace(d.buildings.pearl, particles=PEARLConfig().particles))
     return dataclasses.replace(d, name="long", description="overnight on a 2-core CPU: default's grids, walker trained "
                                "30k updates, Chapter 5 over 10 days with the 72-hour "
                                "system-ID curve", conservative=conservative, partial=partial,

@@ -450,13 +450,20 @@ def ensemble_step(model: ProbabilisticEnsemble, make_input: Callable, gen: torch
     a)`` with the noise of :func:`particle_noise` (see there for ``common_noise``)."""
 
     def step(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        U, M, _ = s.shape
-        if M % model.members:
-            raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({model.members})")
-        eps = None if deterministic else particle_noise(model, U, M, gen, common_noise=common_noise)
+        eps = _step_noise(model, s, gen, deterministic=deterministic, common_noise=common_noise)
         return ensemble_advance(model, make_input(s, a), eps)
 
     return step
+
+
+def _step_noise(model: ProbabilisticEnsemble, s: torch.Tensor, gen: torch.Generator, *, deterministic: bool,
+                common_noise: bool = True) -> torch.Tensor | None:
+    """The noise of one particle step from states ``s`` (candidates x particles x d), or
+    None for a deterministic model; particles must be a multiple of the members."""
+    U, M, _ = s.shape
+    if M % model.members:
+        raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({model.members})")
+    return None if deterministic else particle_noise(model, U, M, gen, common_noise=common_noise)
 
 
 def planner_flops(cfg: PlannerConfig, d_in: int, d_out: int, layers: int, width: int) -> float:
@@ -603,10 +610,7 @@ class PEARL:
         model, det = self.model, self.deterministic
 
         def step(s, a):
-            U, M, _ = s.shape
-            if M % model.members:
-                raise ValueError(f"particles ({M}) must be a multiple of ensemble members ({model.members})")
-            return transition(s, a, None if det else particle_noise(model, U, M, gen))
+            return transition(s, a, _step_noise(model, s, gen, deterministic=det))
 
         return step
 
