@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pearl_latency.py [--obs-dim 40] [--action-dim 12] [--repeats 10]
     .venv/bin/python benchmarks/bench_pearl_latency.py --engines [--threads 1] [--out FILE]
+    .venv/bin/python benchmarks/bench_pearl_latency.py --particles 10 5 [--threads 1] [--out FILE]
 
 25 candidates x 10 particles x 5 MPPI iterations over a 300-minute horizon (30 steps of
 10 minutes) through a 5-member ensemble of 200-wide tanh networks (5 layers), inputs the
@@ -15,6 +16,10 @@ ensemble, and writes ``benchmarks/results/pearl-latency-cpu.json``: each engine'
 and minimum latency per action, the compiled engine's first-action time (compilation),
 and the largest difference between the two engines' planned returns on the same
 candidates and noise.
+
+``--particles M [M ...]`` times :meth:`PEARL.act` on the compiled engine at each number
+of trajectory-sampling particles (Appendix C: 10; `default`: 5, one per ensemble member),
+everything else as ``--engines``, and writes ``benchmarks/results/pearl-particles-cpu.json``.
 
 ``--year`` adds the wall time of a full-year PEARL run, *estimated* from measured parts
 (a year of 52,560 steps is ~13 h here, too long to run as a benchmark): the planning
@@ -55,8 +60,15 @@ def main() -> None:
     ap.add_argument("--year", action="store_true", help="estimate a full-year run's wall time")
     ap.add_argument("--engines", action="store_true", help="time PEARL.act on the eager and compiled engines")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for --engines (a Chapter 5 worker: 1)")
-    ap.add_argument("--out", default="benchmarks/results/pearl-latency-cpu.json")
+    ap.add_argument("--particles", type=int, nargs="+", help="time the compiled agent at these particle counts")
+    ap.add_argument("--out", default=None, help="JSON to write (default: benchmarks/results/pearl-latency-cpu.json, "
+                                                "or pearl-particles-cpu.json with --particles)")
     args = ap.parse_args()
+    if args.out is None:
+        args.out = f"benchmarks/results/pearl-{'particles' if args.particles else 'latency'}-cpu.json"
+    if args.particles:
+        particles(args)
+        return
     if args.engines:
         engines(args)
         return
@@ -91,10 +103,11 @@ def main() -> None:
         year_estimate(model, d_in, args.obs_dim, float(np.median(times)))
 
 
-def _commissioned(engine: str, obs_dim: int, action_dim: int) -> PEARL:
-    """A PEARL agent at the thesis's sizes, fitted on a commissioning period of random
-    transitions of a stable linear system, past commissioning (it plans for return)."""
-    cfg = PEARLConfig(engine=engine)
+def _commissioned(engine: str, obs_dim: int, action_dim: int, particles: int = 10) -> PEARL:
+    """A PEARL agent at the thesis's sizes (``particles`` aside), fitted on a commissioning
+    period of random transitions of a stable linear system, past commissioning (it plans
+    for return)."""
+    cfg = PEARLConfig(engine=engine, particles=particles)
     agent = PEARL(obs_dim, action_dim, lambda s, a: -(s ** 2).sum(-1) - 0.1 * (a ** 2).sum(-1), cfg, seed=0)
     rng = np.random.default_rng(0)
     A = rng.uniform(-1, 1, (action_dim, obs_dim)).astype(np.float32) * 0.2
@@ -114,15 +127,7 @@ def engines(args) -> None:
     rows, agents = {}, {}
     for engine in ("eager", "compiled"):
         agent = agents[engine] = _commissioned(engine, obs_dim, action_dim)
-        start = time.perf_counter()
-        agent.act(s)
-        first = time.perf_counter() - start
-        times = []
-        for _ in range(args.repeats):
-            start = time.perf_counter()
-            agent.act(s)
-            times.append(time.perf_counter() - start)
-        rows[engine] = {"first_action_s": first, "median_s": float(np.median(times)), "min_s": float(min(times))}
+        rows[engine] = _latency(agent, s, args.repeats)
         print(engine, {k: round(v, 3) for k, v in rows[engine].items()}, flush=True)
     cfg = agents["eager"].planner.cfg
     U = torch.rand(cfg.candidates, cfg.horizon, action_dim, generator=torch.Generator().manual_seed(1)) * 2 - 1
@@ -145,6 +150,40 @@ def engines(args) -> None:
     print(f"compiled is {result['speedup_median']:.2f}x eager; floor {result['floor_s'] * 1e3:.0f} ms per action; "
           f"returns differ by at most {result['max_return_difference']:.2e} "
           f"(of {result['max_return_magnitude']:.2e})")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+def _latency(agent: PEARL, s: np.ndarray, repeats: int) -> dict:
+    start = time.perf_counter()
+    agent.act(s)
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        agent.act(s)
+        times.append(time.perf_counter() - start)
+    return {"first_action_s": first, "median_s": float(np.median(times)), "min_s": float(min(times))}
+
+
+def particles(args) -> None:
+    torch.set_num_threads(args.threads)
+    obs_dim, action_dim = 34, 12  # Mixed-Use
+    s = np.full(obs_dim, 0.1, np.float32)
+    rows = {}
+    for M in args.particles:
+        agent = _commissioned("compiled", obs_dim, action_dim, particles=M)
+        row = _latency(agent, s, args.repeats)
+        cfg = agent.planner.cfg
+        row["gflop_per_action"] = planner_flops(cfg, agent.model.d_in, obs_dim, layers=5, width=200) / 1e9
+        rows[str(M)] = row
+        print(f"{M} particles: {row['median_s'] * 1e3:.0f} ms median, {row['min_s'] * 1e3:.0f} ms min per action "
+              f"({row['gflop_per_action']:.2f} GFLOP)", flush=True)
+    result = {"device": platform.processor() or platform.machine(), "threads": args.threads,
+              "torch": torch.__version__, "obs_dim": obs_dim, "action_dim": action_dim, "engine": "compiled",
+              "repeats": args.repeats, "matmul_gflops": matmul_rate() / 1e9, "particles": rows}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")

@@ -201,7 +201,7 @@ def _smoke() -> Preset:
 
 
 #: PEARL's trajectory-sampling particles at `default`: one per ensemble member, half of
-#: Appendix C's 10, which halves the planning cost (0.32 -> 0.14 s an action on one thread,
+#: Appendix C's 10, which nearly halves the planning cost (0.19 -> 0.11 s an action on one thread,
 #: docs/ch05.md "Cost"); `long` and `full` plan with the thesis's 10
 DEFAULT_PEARL_PARTICLES = 5
 
