@@ -82,6 +82,12 @@ CH5_SYSID = "thesislib.experiments.ch05_runs.system_id_curve"
 #: (one network and particle; one evaluation instead of 5 MPPI iterations), so their
 #: share of the estimate is an upper bound
 DECOMPOSITION_VARIANTS = ("det_mppi", "prob_rs", "pearl_rw")
+#: `long`'s PEARL particles over `default`'s (10 / 5): a PEARL run (and so a decomposition
+#: cell, charged at its cost) and a system-ID curve (max-variance commissioning plans
+#: through the particles) recorded at `default` are scaled by it. Planning grows at most
+#: linearly in the particles (measured: twice the particles, 1.75 times an action,
+#: ``benchmarks/results/pearl-particles-cpu.json``), so this share is an upper bound.
+PARTICLE_SCALE = _LONG.buildings.pearl.particles / _DEFAULT.buildings.pearl.particles
 
 
 def _grid_cost(bcfg, per_day: dict[tuple[str, str], float]) -> tuple[float, int]:
@@ -107,7 +113,8 @@ def chapter5_ratio(results: Path) -> tuple[float, float, float, str]:
     from runs of `long`'s period where the cache holds them, else from `default`'s. Both
     presets' grids are summed at those costs (a decomposition cell at PEARL's, an upper
     bound: :data:`DECOMPOSITION_VARIANTS`), and `default`'s system-ID curves scale by their
-    longest commissioning and their number of runs. Costs that grow with the data (SAC's
+    longest commissioning and their number of runs. PEARL's and the system-ID curves' costs
+    recorded at `default` also scale by :data:`PARTICLE_SCALE`. Costs that grow with the data (SAC's
     daily epochs over its whole buffer, the models' refits) grow faster than the period,
     and fixed ones (EnergyPlus's start) do not grow at all, so where a cost is scaled
     rather than recorded the estimate has no bound direction."""
@@ -126,17 +133,20 @@ def chapter5_ratio(results: Path) -> tuple[float, float, float, str]:
         raise SystemExit(f"no Chapter 5 runs of {bd.simulated_days} days under {results / CH5_RUNS}: regenerate "
                          "the chapter at `default` first")
     recorded_long = per_day(bl.simulated_days)
-    at_long = {**at_default, **recorded_long}
+    scaled = {k: v * (PARTICLE_SCALE if k[0] == "pearl" else 1.0) for k, v in at_default.items()}
+    at_long = {**scaled, **recorded_long}
     before, n_default = _grid_cost(bd, at_default)
     after, n_long = _grid_cost(bl, at_long)
     sysid = sum(r["wall_time_s"] for r in latest_runs(results / CH5_SYSID, ("hours",))
                 if list(r["hours"] or ()) == list(bd.system_id_hours))
-    sysid_scale = (max(bl.system_id_hours) / max(bd.system_id_hours)) * (bl.system_id_runs / bd.system_id_runs)
+    sysid_scale = ((max(bl.system_id_hours) / max(bd.system_id_hours)) * (bl.system_id_runs / bd.system_id_runs)
+                   * PARTICLE_SCALE)
     recorded = sum(k in recorded_long for k in at_long)
     basis = (f"{n_long} building runs of {bl.simulated_days} days against default's {n_default} of "
              f"{bd.simulated_days}, at each controller's recorded cost per day ({recorded} of {len(at_long)} "
              f"controller-building pairs recorded at {bl.simulated_days} days, the rest scaled from "
-             f"{bd.simulated_days}), and the system-ID curves x {sysid_scale:.3g}")
+             f"{bd.simulated_days}; PEARL's scaled runs x {PARTICLE_SCALE:.3g} for long's particles), and the "
+             f"system-ID curves x {sysid_scale:.3g}")
     before, after = before + sysid, after + sysid * sysid_scale
     return before, after, after / before, basis
 

@@ -75,11 +75,17 @@ def test_chapter5_scales_each_controllers_cost_per_day_to_longs_grid(est, tmp_pa
     d, long = get_preset("default").buildings, get_preset("long").buildings
     before, after, ratio, basis = est.chapter5_ratio(tmp_path)
     runs_default = len(ch05.build_grid(d, d.buildings, d.decomposition_building).building)
-    runs_long = len(ch05.build_grid(long, long.buildings, long.decomposition_building).building)
-    scale = (max(long.system_id_hours) / max(d.system_id_hours)) * (long.system_id_runs / d.system_id_runs)
+    long_grid = ch05.build_grid(long, long.buildings, long.decomposition_building).building
+    planning = sum(s.config.controller in ("pearl", *est.DECOMPOSITION_VARIANTS) for s in long_grid)
+    # long plans with twice default's particles: PEARL's runs and the system-ID curves cost twice as much
+    ps = long.pearl.particles / d.pearl.particles
+    assert est.PARTICLE_SCALE == ps == 2.0 and f"x {ps:.3g} for long's particles" in basis
+    scale = (max(long.system_id_hours) / max(d.system_id_hours)) * (long.system_id_runs / d.system_id_runs) * ps
     # both grids at 10 s a simulated day; only the system-ID runs of default's curve count (not "s_other")
     assert before == pytest.approx(runs_default * 10.0 * d.simulated_days + 60.0)
-    assert after == pytest.approx(runs_long * 10.0 * long.simulated_days + 60.0 * scale)
+    assert after == pytest.approx(((len(long_grid) - planning) + planning * ps) * 10.0 * long.simulated_days
+                                  + 60.0 * scale)
+    runs_long = len(long_grid)
     assert ratio == pytest.approx(after / before) and f"{runs_long} building runs" in basis
     # a recorded run of long's own length wins over the scaled default one
     r = tmp_path / est.CH5_RUNS / "r_long"
@@ -89,7 +95,8 @@ def test_chapter5_scales_each_controllers_cost_per_day_to_longs_grid(est, tmp_pa
     (r / "result.json").write_text(json.dumps({"code": "x", "wall_time_s": 5.0 * long.simulated_days}))
     pearl_offices = sum(s.config.building == "offices" and s.config.controller in ("pearl", *est.DECOMPOSITION_VARIANTS)
                         for s in ch05.build_grid(long, long.buildings, long.decomposition_building).building)
-    assert est.chapter5_ratio(tmp_path)[1] == pytest.approx(after - pearl_offices * 5.0 * long.simulated_days)
+    assert est.chapter5_ratio(tmp_path)[1] == pytest.approx(after - pearl_offices * (10.0 * ps - 5.0)
+                                                            * long.simulated_days)
 
 
 def test_chapter5_without_its_runs_says_what_to_do(est, tmp_path):
