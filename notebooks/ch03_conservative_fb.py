@@ -214,9 +214,9 @@ iqm = agg.set_index("method")["IQM"]
 C.decide(report, main, C.MAIN, sanity, iqm=iqm, maze_note=True)
 for m in ("vcfb", "mcfb"):
     if {m, "fb"} <= set(methods):
-        report.value(f"ratio_to_FB.{L[m]}", iqm[m] / iqm["fb"] if iqm["fb"] > 0 else None,
+        report.value(f"ratio_to_FB.{L[m]}", X.iqm_ratio(agg, m, "fb"),
                      thesis=X.thesis_value(thesis, "text:chapter3/results", "exorl-100k/ALL", L[m], "ratio_to_FB_iqm"),
-                     note="IQM ratio (None: FB's IQM is 0)")
+                     note=f"IQM ratio (None: FB's IQM is below {X.NORMALISE_FLOOR:g}, the normalisation floor)")
 
 # %% [markdown]
 # **DVC-FB** (Table chapter/dvcfb-exposition): the thesis finds DVC-FB < MC-FB < VC-FB.

@@ -115,6 +115,12 @@ def test_iqm_table_matches_the_closed_form_and_normalises():
         X.normalised(tiny, "cql")
     with pytest.raises(ValueError, match="cql has no row"):
         X.normalised(tiny[tiny["method"] == "fb"], "cql")
+    # the "x times FB" ratios use the same floor: a collapsed denominator gives None
+    assert X.iqm_ratio(t.reset_index(), "fb", "cql") == pytest.approx(415 / 215)
+    assert X.iqm_ratio(tiny, "fb", "cql") is None
+    assert X.iqm_ratio(tiny, "cql", "fb") is None  # FB's IQM, 5, is below the floor of 10 too
+    assert X.iqm_ratio(tiny, "cql", "fb", floor=1.0) == pytest.approx(1e-6 / 5.0)
+    assert X.iqm_ratio(tiny, "fb", "cql", floor=1e-7) == pytest.approx(5.0 / 1e-6)
 
 
 def test_aggregates_only_use_settings_every_method_ran():

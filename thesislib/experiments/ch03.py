@@ -627,6 +627,18 @@ def normalisable(table: pd.DataFrame, baseline: str = "cql", floor: float = NORM
     return not base.empty and float(base.iloc[0]) >= floor
 
 
+def iqm_ratio(table: pd.DataFrame, method: str, baseline: str = "fb",
+              floor: float = NORMALISE_FLOOR) -> float | None:
+    """``method``'s IQM over ``baseline``'s (the thesis's "x times FB's IQM"), or None
+    where the baseline's IQM is below ``floor``: as with :func:`normalised`, a quotient
+    by a score that has collapsed to ~0 is noise divided by noise (an FB IQM of 0.0025
+    made MC-FB "251x FB")."""
+    if not normalisable(table, baseline, floor):
+        return None
+    iqm = table.set_index("method")["IQM"]
+    return float(iqm[method] / iqm[baseline])
+
+
 def normalised(table: pd.DataFrame, baseline: str = "cql", floor: float = NORMALISE_FLOOR) -> pd.DataFrame:
     """IQM and CI divided by the baseline's IQM (the thesis's "normalised to CQL").
 

@@ -138,16 +138,16 @@ def d4rl(preset, report, thesis: pd.DataFrame, *, device: str, **sweep) -> tuple
     a4 = agg.set_index("method")["IQM"]
     for m in ("vcfb", "mcfb"):
         if {m, "fb"} <= set(a4.index):
-            report.value(f"d4rl.ratio_to_FB.{L[m]}", a4[m] / a4["fb"] if a4["fb"] > 0 else None,
+            report.value(f"d4rl.ratio_to_FB.{L[m]}", X.iqm_ratio(agg, m, "fb", floor=1.0),
                          thesis=X.thesis_value(thesis, "text:chapter3/results", "d4rl/all", L[m], "ratio_to_FB_iqm"),
-                         note="IQM ratio (None: FB's IQM is not positive)")
+                         note="IQM ratio (None: FB's IQM is below 1, the normalisation floor)")
     # FB, which the thesis says fails D4RL, is compared but not gated
     C.decide(report, scores, C.D4RL, sanity)
     if {"cql", "fb"} <= set(methods):
-        ratio = a4["fb"] / a4["cql"] if a4["cql"] > 0 else None
+        ratio = X.iqm_ratio(agg, "fb", "cql", floor=1.0)
         report.value("d4rl.ratio_to_CQL.FB", ratio, thesis=X.thesis_value(thesis, "text:chapter3/results", "d4rl/all",
                                                                            "FB", "ratio_to_CQL_iqm"),
-                     note="IQM ratio (None: CQL's IQM is not positive)")
+                     note="IQM ratio (None: CQL's IQM is below 1, the normalisation floor)")
         C.d4rl_fb_fails(report, scores, a4, sanity, ratio)
     C.decide(report, scores, C.D4RL_SFLAP, sanity)
     report.value("d4rl.run", len(grid), note="D4RL runs of this preset")
