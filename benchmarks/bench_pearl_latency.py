@@ -121,9 +121,7 @@ def _commissioned(engine: str, obs_dim: int, action_dim: int, particles: int = 1
 
 
 def engines(args) -> None:
-    torch.set_num_threads(args.threads)
-    obs_dim, action_dim = 34, 12  # Mixed-Use
-    s = np.full(obs_dim, 0.1, np.float32)
+    obs_dim, action_dim, s = _mixed_use(args)
     rows, agents = {}, {}
     for engine in ("eager", "compiled"):
         agent = agents[engine] = _commissioned(engine, obs_dim, action_dim)
@@ -139,8 +137,7 @@ def engines(args) -> None:
                                               agent._planning_reward, s0, U)
     flops = planner_flops(cfg, agents["eager"].model.d_in, obs_dim, layers=5, width=200)
     rate = matmul_rate()
-    result = {"device": platform.processor() or platform.machine(), "threads": args.threads,
-              "torch": torch.__version__, "obs_dim": obs_dim, "action_dim": action_dim,
+    result = {**_header(args, obs_dim, action_dim),
               "planner": {"horizon": cfg.horizon, "candidates": cfg.candidates, "particles": cfg.particles,
                           "iterations": cfg.iterations},
               "gflop_per_action": flops / 1e9, "matmul_gflops": rate / 1e9, "floor_s": flops / rate,
@@ -150,10 +147,26 @@ def engines(args) -> None:
     print(f"compiled is {result['speedup_median']:.2f}x eager; floor {result['floor_s'] * 1e3:.0f} ms per action; "
           f"returns differ by at most {result['max_return_difference']:.2e} "
           f"(of {result['max_return_magnitude']:.2e})")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {out}")
+    _write(result, args.out)
+
+
+def _mixed_use(args) -> tuple[int, int, np.ndarray]:
+    """Mixed-Use's observation and action sizes and a state to plan from, on ``args.threads``."""
+    torch.set_num_threads(args.threads)
+    obs_dim, action_dim = 34, 12
+    return obs_dim, action_dim, np.full(obs_dim, 0.1, np.float32)
+
+
+def _header(args, obs_dim: int, action_dim: int) -> dict:
+    return {"device": platform.processor() or platform.machine(), "threads": args.threads,
+            "torch": torch.__version__, "obs_dim": obs_dim, "action_dim": action_dim}
+
+
+def _write(result: dict, out: str) -> None:
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {path}")
 
 
 def _latency(agent: PEARL, s: np.ndarray, repeats: int) -> dict:
@@ -169,9 +182,7 @@ def _latency(agent: PEARL, s: np.ndarray, repeats: int) -> dict:
 
 
 def particles(args) -> None:
-    torch.set_num_threads(args.threads)
-    obs_dim, action_dim = 34, 12  # Mixed-Use
-    s = np.full(obs_dim, 0.1, np.float32)
+    obs_dim, action_dim, s = _mixed_use(args)
     rows = {}
     for M in args.particles:
         agent = _commissioned("compiled", obs_dim, action_dim, particles=M)
@@ -181,13 +192,8 @@ def particles(args) -> None:
         rows[str(M)] = row
         print(f"{M} particles: {row['median_s'] * 1e3:.0f} ms median, {row['min_s'] * 1e3:.0f} ms min per action "
               f"({row['gflop_per_action']:.2f} GFLOP)", flush=True)
-    result = {"device": platform.processor() or platform.machine(), "threads": args.threads,
-              "torch": torch.__version__, "obs_dim": obs_dim, "action_dim": action_dim, "engine": "compiled",
-              "repeats": args.repeats, "matmul_gflops": matmul_rate() / 1e9, "particles": rows}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {out}")
+    _write({**_header(args, obs_dim, action_dim), "engine": "compiled", "repeats": args.repeats,
+            "matmul_gflops": matmul_rate() / 1e9, "particles": rows}, args.out)
 
 
 def year_estimate(model, d_in: int, obs_dim: int, plan_s: float, days: int = 365) -> None:

@@ -94,7 +94,7 @@ def test_chapter5_scales_each_controllers_cost_per_day_to_longs_grid(est, tmp_pa
                                                           "days": long.simulated_days}}))
     (r / "result.json").write_text(json.dumps({"code": "x", "wall_time_s": 5.0 * long.simulated_days}))
     pearl_offices = sum(s.config.building == "offices" and s.config.controller in ("pearl", *est.DECOMPOSITION_VARIANTS)
-                        for s in ch05.build_grid(long, long.buildings, long.decomposition_building).building)
+                        for s in long_grid)
     assert est.chapter5_ratio(tmp_path)[1] == pytest.approx(after - pearl_offices * (10.0 * ps - 5.0)
                                                             * long.simulated_days)
 
